@@ -1,0 +1,10 @@
+"""deformer-ref: the independent float64 NumPy answer key for Deformer (ICCV 2023).
+
+Modules: nn, attention, transformer, posenc, heatmap, rotation, mano, fusion, losses,
+discriminator, metrics, params, model, golden. The written spec (spec/) wins over this code.
+"""
+__version__ = "0.1.0"
+
+from . import nn, attention, transformer, posenc, heatmap, rotation  # noqa: E402,F401
+
+COMPONENTS = ["nn", "attention", "transformer", "posenc", "heatmap", "rotation"]

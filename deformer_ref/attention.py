@@ -1,0 +1,102 @@
+"""Scaled dot-product and multi-head attention with torch.nn.MultiheadAttention's layout.
+
+Spec: spec/attention.md (ATTN-1 .. ATTN-7).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from . import _checks as C
+from .nn import linear, softmax
+
+__all__ = ["scaled_dot_product_attention", "multi_head_attention"]
+
+
+def _additive_mask(mask, name):
+    """bool mask (True = may not attend) -> 0 / -inf; float mask unchanged."""
+    m = np.asarray(mask)
+    if m.dtype == np.bool_:
+        return np.where(m, -np.inf, 0.0)
+    return C.as_float(m, name)
+
+
+def scaled_dot_product_attention(q, k, v, mask=None):
+    """ATTN-1. out = softmax(q k^T / sqrt(d) + mask) v.
+
+    q (..., Lq, d), k (..., Lk, d), v (..., Lk, dv), mask broadcastable to (..., Lq, Lk):
+    bool True = may not attend (torch.nn.MultiheadAttention's convention, the opposite of
+    F.scaled_dot_product_attention's), float = added to the scores.
+    Returns (out (..., Lq, dv), weights (..., Lq, Lk)). A fully masked row gives NaN (ATTN-5).
+    """
+    q = C.tail(C.as_float(q, "q"), "q", ("Lq", "d"))
+    k = C.tail(C.as_float(k, "k"), "k", ("Lk", q.shape[-1]))
+    v = C.tail(C.as_float(v, "v"), "v", (k.shape[-2], "dv"))
+    scores = (q * np.sqrt(1.0 / q.shape[-1])) @ np.swapaxes(k, -1, -2)
+    if mask is not None:
+        add = _additive_mask(mask, "mask")
+        try:
+            np.broadcast_shapes(add.shape, scores.shape[-2:])
+        except ValueError:
+            raise ValueError(f"mask: expected a shape broadcastable to (..., {scores.shape[-2]}, "
+                             f"{scores.shape[-1]}), got {tuple(add.shape)}") from None
+        scores = scores + add
+    weights = softmax(scores, axis=-1)
+    return weights @ v, weights
+
+
+def multi_head_attention(query, key, value, params, num_heads, *, key_padding_mask=None,
+                         attn_mask=None):
+    """ATTN-2..4. torch.nn.MultiheadAttention (eval) on batch-first inputs.
+
+    query (..., Lq, E), key (..., Lk, E), value (..., Lk, E) with equal batch dims.
+    params: in_proj_weight (3E, E) rows [W_q; W_k; W_v], in_proj_bias (3E,),
+    out_proj.weight (E, E), out_proj.bias (E,).
+    attn_mask: (Lq, Lk) or (..., num_heads, Lq, Lk); key_padding_mask: (..., Lk).
+    Bool True = may not attend, float = added to the scores; both masks are summed.
+    Returns (out (..., Lq, E), weights (..., Lq, Lk) averaged over heads).
+    """
+    query = C.tail(C.as_float(query, "query"), "query", ("Lq", "E"))
+    e = query.shape[-1]
+    num_heads = C.positive_int(num_heads, "num_heads")
+    if e % num_heads:
+        raise ValueError(f"num_heads: embedding dim E={e} of query {tuple(query.shape)} is not "
+                         f"divisible by num_heads={num_heads}")
+    key = C.tail(C.as_float(key, "key"), "key", ("Lk", e))
+    value = C.tail(C.as_float(value, "value"), "value", ("Lk", e))
+    batch = query.shape[:-2]
+    if key.shape[:-2] != batch or value.shape[:-2] != batch:
+        raise ValueError(f"query, key, value: batch dims must be equal, got {tuple(query.shape)}, "
+                         f"{tuple(key.shape)}, {tuple(value.shape)}")
+    if key.shape[-2] != value.shape[-2]:
+        raise ValueError(f"key and value: sequence lengths differ, got {tuple(key.shape)} and "
+                         f"{tuple(value.shape)}")
+    lq, lk = query.shape[-2], key.shape[-2]
+    w_in = C.param(params, "in_proj_weight", (3 * e, e))
+    b_in = C.param(params, "in_proj_bias", (3 * e,))
+    w_out = C.param(params, "out_proj.weight", (e, e))
+    b_out = C.param(params, "out_proj.bias", (e,))
+    hd = e // num_heads
+
+    def heads(x, i):  # (..., L, E) -> (..., h, L, hd)
+        y = linear(x, w_in[i * e:(i + 1) * e], b_in[i * e:(i + 1) * e])
+        return np.swapaxes(y.reshape(y.shape[:-1] + (num_heads, hd)), -2, -3)
+
+    mask = None
+    if attn_mask is not None:
+        am = _additive_mask(attn_mask, "attn_mask")
+        if am.ndim == 2:
+            C.exact(am, "attn_mask", (lq, lk))
+        else:
+            C.tail(am, "attn_mask", (num_heads, lq, lk))
+            if am.shape[:-3] != batch:
+                raise ValueError(f"attn_mask: expected shape (Lq, Lk) or {batch + (num_heads, lq, lk)}, "
+                                 f"got {tuple(am.shape)}")
+        mask = am
+    if key_padding_mask is not None:
+        kp = C.exact(_additive_mask(key_padding_mask, "key_padding_mask"), "key_padding_mask",
+                     batch + (lk,))
+        kp = kp[..., None, None, :]
+        mask = kp if mask is None else mask + kp
+    out, w = scaled_dot_product_attention(heads(query, 0), heads(key, 1), heads(value, 2), mask)
+    out = np.swapaxes(out, -2, -3).reshape(batch + (lq, e))
+    return linear(out, w_out, b_out), w.mean(axis=-3)

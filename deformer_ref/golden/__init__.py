@@ -1,0 +1,1 @@
+"""Golden cases: registry, store, verify/check, tolerances, report, pytest plugin."""

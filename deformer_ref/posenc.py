@@ -1,0 +1,53 @@
+"""DETR sine positional embeddings (2D for the ROI grid, 1D for time).
+
+Spec: spec/posenc.md (POS-1 .. POS-5).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from . import _checks as C
+
+__all__ = ["sine_2d", "sine_1d"]
+
+
+def _embed_axis(n, num_pos_feats, temperature, normalize, scale, eps):
+    """POS-1/2. (n,) positions 1..n (optionally normalised) -> (n, num_pos_feats), sin/cos interleaved."""
+    n = C.positive_int(n, "length")
+    f = C.positive_int(num_pos_feats, "num_pos_feats")
+    if f % 2:
+        raise ValueError(f"num_pos_feats: expected an even number (sin/cos pairs), got {f}")
+    pos = np.arange(1, n + 1, dtype=np.float64)
+    if normalize:
+        pos = pos / (pos[-1] + eps) * scale
+    i = np.arange(f)
+    dim_t = float(temperature) ** (2.0 * (i // 2) / f)
+    ang = pos[:, None] / dim_t  # (n, f)
+    out = np.empty_like(ang)
+    out[:, 0::2] = np.sin(ang[:, 0::2])
+    out[:, 1::2] = np.cos(ang[:, 1::2])
+    return out
+
+
+def sine_2d(height, width, num_pos_feats=128, temperature=10000.0, normalize=True,
+            scale=2 * np.pi, eps=1e-6):
+    """POS-3. DETR PositionEmbeddingSine for an unpadded H x W grid -> (H, W, 2*num_pos_feats).
+
+    Channels [0, F) encode the row (y), [F, 2F) the column (x); within a block channel 2i is
+    sin(p / T^(2i/F)) and 2i+1 is cos(p / T^(2i/F)), p = (row+1)/(H+eps)*scale when normalised.
+    """
+    h = C.positive_int(height, "height")
+    w = C.positive_int(width, "width")
+    ey = _embed_axis(h, num_pos_feats, temperature, normalize, scale, eps)  # (H, F)
+    ex = _embed_axis(w, num_pos_feats, temperature, normalize, scale, eps)  # (W, F)
+    f = ey.shape[1]
+    out = np.empty((h, w, 2 * f))
+    out[:, :, :f] = ey[:, None, :]
+    out[:, :, f:] = ex[None, :, :]
+    return out
+
+
+def sine_1d(length, num_pos_feats=256, temperature=10000.0, normalize=True, scale=2 * np.pi,
+            eps=1e-6):
+    """POS-4. Deformer's PositionEmbeddingSine1D over `length` steps -> (length, num_pos_feats)."""
+    return _embed_axis(length, num_pos_feats, temperature, normalize, scale, eps)

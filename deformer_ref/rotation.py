@@ -1,0 +1,189 @@
+"""Rotations: axis-angle (Rodrigues), rotation matrices, quaternions (w, x, y, z), 6D (Zhou).
+
+Spec: spec/rotation.md (ROT-1 .. ROT-10).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from . import _checks as C
+
+__all__ = [
+    "axis_angle_to_matrix", "matrix_to_axis_angle", "rot6d_to_matrix", "matrix_to_rot6d",
+    "axis_angle_to_quaternion", "quaternion_to_matrix", "matrix_to_quaternion",
+    "quaternion_to_axis_angle",
+]
+
+_SMALL = 1e-3      # below this angle the Taylor series are used (ROT-1)
+_NORMALIZE_EPS = 1e-12  # torch.nn.functional.normalize's eps (ROT-7)
+
+
+def _skew(v):  # (..., 3) -> (..., 3, 3), skew(v) @ x == cross(v, x)
+    x, y, z = v[..., 0], v[..., 1], v[..., 2]
+    o = np.zeros_like(x)
+    return np.stack([np.stack([o, -z, y], -1), np.stack([z, o, -x], -1),
+                     np.stack([-y, x, o], -1)], -2)
+
+
+def _sinc_terms(t):
+    """A = sin(t)/t and B = (1 - cos t)/t^2, exact for every t >= 0 (Taylor below _SMALL)."""
+    small = t < _SMALL
+    ts = np.where(small, 1.0, t)
+    t2 = t * t
+    a = np.where(small, 1.0 - t2 / 6.0 + t2 * t2 / 120.0, np.sin(ts) / ts)
+    half = np.sin(ts / 2.0) / (ts / 2.0)
+    b = np.where(small, 0.5 - t2 / 24.0 + t2 * t2 / 720.0, 0.5 * half * half)
+    return a, b
+
+
+def axis_angle_to_matrix(aa, *, compat=None):
+    """ROT-1..3. aa (..., 3) -> R (..., 3, 3).
+
+    compat=None: exact R = cos(t) I + (sin t / t) [r]x + ((1 - cos t)/t^2) r r^T, Taylor near 0.
+    compat="manopth": manopth / official Deformer batch_rodrigues: t' = |r + 1e-8|,
+      q = (cos(t'/2), sin(t'/2) r / t'), normalised, then the quaternion matrix.
+    compat="smplx": smplx batch_rodrigues: t' = |r + 1e-8|, k = r / t',
+      R = I + sin(t') [k]x + (1 - cos t') [k]x^2.
+    Both compat variants are biased by ~1e-8 and differ from each other.
+    """
+    aa = C.tail(C.as_float(aa, "aa"), "aa", (3,))
+    C.choice(compat, "compat", {None, "manopth", "smplx"})
+    if compat is None:
+        t = np.linalg.norm(aa, axis=-1)
+        a, b = _sinc_terms(t)
+        eye = np.broadcast_to(np.eye(3), aa.shape[:-1] + (3, 3))
+        return (np.cos(t)[..., None, None] * eye + a[..., None, None] * _skew(aa)
+                + b[..., None, None] * (aa[..., :, None] * aa[..., None, :]))
+    t = np.linalg.norm(aa + 1e-8, axis=-1, keepdims=True)
+    if compat == "manopth":
+        q = np.concatenate([np.cos(t / 2), np.sin(t / 2) * (aa / t)], axis=-1)
+        return quaternion_to_matrix(q)
+    with np.errstate(divide="ignore", invalid="ignore"):  # NaN at r = -1e-8 (1, 1, 1), as smplx
+        k = _skew(aa / t)
+        s, c = np.sin(t)[..., None], np.cos(t)[..., None]
+        return np.eye(3) + s * k + (1.0 - c) * (k @ k)
+
+
+def axis_angle_to_quaternion(aa):
+    """ROT-4. aa (..., 3) -> q (..., 4) = (cos(t/2), sin(t/2)/t * r), exact near 0."""
+    aa = C.tail(C.as_float(aa, "aa"), "aa", (3,))
+    t = np.linalg.norm(aa, axis=-1, keepdims=True)
+    small = t < _SMALL
+    ts = np.where(small, 1.0, t)
+    k = np.where(small, 0.5 - t * t / 48.0, np.sin(ts / 2.0) / ts)
+    return np.concatenate([np.cos(t / 2.0), k * aa], axis=-1)
+
+
+def quaternion_to_matrix(q):
+    """ROT-5. q (..., 4) as (w, x, y, z), normalised first -> R (..., 3, 3)."""
+    q = C.tail(C.as_float(q, "q"), "q", (4,))
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    rows = [
+        [w * w + x * x - y * y - z * z, 2 * (x * y - w * z), 2 * (w * y + x * z)],
+        [2 * (w * z + x * y), w * w - x * x + y * y - z * z, 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (w * x + y * z), w * w - x * x - y * y + z * z],
+    ]
+    return np.stack([np.stack(r, -1) for r in rows], -2)
+
+
+def matrix_to_quaternion(R):
+    """ROT-6. R (..., 3, 3) -> unit q (..., 4), w >= 0, by Shepperd's largest-component rule.
+
+    At exactly pi (w = 0) the sign is the one that makes the largest axis component positive.
+    """
+    R = C.tail(C.as_float(R, "R"), "R", (3, 3))
+    r00, r11, r22 = R[..., 0, 0], R[..., 1, 1], R[..., 2, 2]
+    d = [r00 + r11 + r22, r00, r11, r22]
+    k = np.argmax(np.stack(d, -1), axis=-1)
+    a21, a02, a10 = R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]
+    s01, s02, s12 = R[..., 0, 1] + R[..., 1, 0], R[..., 0, 2] + R[..., 2, 0], R[..., 1, 2] + R[..., 2, 1]
+    t = np.stack([1 + d[0], 1 + r00 - r11 - r22, 1 - r00 + r11 - r22, 1 - r00 - r11 + r22], -1)
+    t = np.take_along_axis(t, k[..., None], -1)[..., 0]
+    cand = np.stack([
+        np.stack([t, a21, a02, a10], -1),
+        np.stack([a21, t, s01, s02], -1),
+        np.stack([a02, s01, t, s12], -1),
+        np.stack([a10, s02, s12, t], -1),
+    ], -2)  # (..., case, 4): each row is 4 * (the largest component) * q
+    q = np.take_along_axis(cand, k[..., None, None], -2)[..., 0, :]
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    return np.where(q[..., :1] < 0, -q, q)
+
+
+def quaternion_to_axis_angle(q):
+    """ROT-8. q (..., 4) (w, x, y, z) -> aa (..., 3) with angle in [0, pi]; Taylor for tiny |v|."""
+    q = C.tail(C.as_float(q, "q"), "q", (4,))
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    q = np.where(q[..., :1] < 0, -q, q)
+    w, v = q[..., :1], q[..., 1:]
+    s = np.linalg.norm(v, axis=-1, keepdims=True)
+    small = s < 1e-6
+    ss = np.where(small, 1.0, s)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        k = np.where(small, 2.0 / w - 2.0 * s * s / (3.0 * w ** 3), 2.0 * np.arctan2(ss, w) / ss)
+    return k * v
+
+
+def _kornia_matrix_to_axis_angle(R, eps=1e-6):
+    """ROT-9. The official Deformer mat2aa (torchgeometry route): masked quaternion, quat2aa, NaN -> 0."""
+    r00, r11, r22 = R[..., 0, 0], R[..., 1, 1], R[..., 2, 2]
+    a21, a02, a10 = R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]
+    s01, s02, s12 = R[..., 0, 1] + R[..., 1, 0], R[..., 0, 2] + R[..., 2, 0], R[..., 1, 2] + R[..., 2, 1]
+    t0, t1 = 1 + r00 - r11 - r22, 1 - r00 + r11 - r22
+    t2, t3 = 1 - r00 - r11 + r22, 1 + r00 + r11 + r22
+    d2, d0d1, d0nd1 = r22 < eps, r00 > r11, r00 < -r11
+    case = np.where(d2, np.where(d0d1, 0, 1), np.where(d0nd1, 2, 3))
+    cand = np.stack([
+        np.stack([a21, t0, s01, s02], -1), np.stack([a02, s01, t1, s12], -1),
+        np.stack([a10, s02, s12, t2], -1), np.stack([t3, a21, a02, a10], -1)], -2)
+    q = np.take_along_axis(cand, case[..., None, None], -2)[..., 0, :]
+    t = np.take_along_axis(np.stack([t0, t1, t2, t3], -1), case[..., None], -1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        q = q * 0.5 / np.sqrt(t)
+        c, v = q[..., :1], q[..., 1:]
+        s2 = np.sum(v * v, axis=-1, keepdims=True)
+        s = np.sqrt(s2)
+        two_theta = 2.0 * np.where(c < 0, np.arctan2(-s, -c), np.arctan2(s, c))
+        k = np.where(s2 > 0, two_theta / s, 2.0)
+        aa = v * k
+    return np.where(np.isnan(aa), 0.0, aa)
+
+
+def matrix_to_axis_angle(R, *, compat=None):
+    """ROT-8/9. R (..., 3, 3) -> aa (..., 3), angle in [0, pi].
+
+    compat=None: quaternion by Shepperd's rule then 2 atan2(|v|, w) (accurate at 0 and pi).
+    compat="kornia": the official Deformer mat2aa (eps=1e-6 branch masks, NaN set to 0); agrees
+    with the exact route to ~1e-15 on rotations, differs on non-rotations and in the sign at pi.
+    """
+    R = C.tail(C.as_float(R, "R"), "R", (3, 3))
+    C.choice(compat, "compat", {None, "kornia"})
+    if compat == "kornia":
+        return _kornia_matrix_to_axis_angle(R)
+    return quaternion_to_axis_angle(matrix_to_quaternion(R))
+
+
+def _normalize(v):  # torch.nn.functional.normalize: v / max(|v|, 1e-12)
+    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), _NORMALIZE_EPS)
+
+
+def rot6d_to_matrix(x):
+    """ROT-7. x (..., 6) -> R (..., 3, 3) with columns b1, b2, b3 (Zhou / official layout).
+
+    b1 = normalize(a1), b2 = normalize(a2 - (b1 . a2) b1), b3 = b1 x b2, a1 = x[:3], a2 = x[3:];
+    normalize(v) = v / max(|v|, 1e-12) as torch's F.normalize, so degenerate input
+    (a1 = 0, or a2 parallel to a1) gives a finite matrix with zero columns, not NaN.
+    """
+    x = C.tail(C.as_float(x, "x"), "x", (6,))
+    a1, a2 = x[..., :3], x[..., 3:]
+    b1 = _normalize(a1)
+    b2 = _normalize(a2 - np.sum(b1 * a2, axis=-1, keepdims=True) * b1)
+    b3 = np.cross(b1, b2)
+    return np.stack([b1, b2, b3], axis=-1)
+
+
+def matrix_to_rot6d(R):
+    """ROT-10. R (..., 3, 3) -> (..., 6) = [first column, second column]; inverse of ROT-7 on rotations."""
+    R = C.tail(C.as_float(R, "R"), "R", (3, 3))
+    return np.concatenate([R[..., :, 0], R[..., :, 1]], axis=-1)

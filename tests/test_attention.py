@@ -1,0 +1,102 @@
+"""attention: ATTN-1..ATTN-7."""
+import numpy as np
+import pytest
+from hypothesis import given, strategies as st
+
+from deformer_ref import attention as A
+from deformer_ref.nn import softmax
+from tests.helpers import mha_params
+
+
+def _loop_mha(q, k, v, p, h):
+    """Independent route: one head at a time, plain loops over heads and batch."""
+    e = q.shape[-1]
+    d = e // h
+    W, b = p["in_proj_weight"], p["in_proj_bias"]
+    Q, K, V = (x @ W[i * e:(i + 1) * e].T + b[i * e:(i + 1) * e] for i, x in enumerate((q, k, v)))
+    outs, ws = [], []
+    for j in range(h):
+        s = Q[:, j * d:(j + 1) * d] @ K[:, j * d:(j + 1) * d].T / np.sqrt(d)
+        w = np.exp(s - s.max(-1, keepdims=True))
+        w /= w.sum(-1, keepdims=True)
+        outs.append(w @ V[:, j * d:(j + 1) * d])
+        ws.append(w)
+    return np.concatenate(outs, -1) @ p["out_proj.weight"].T + p["out_proj.bias"], np.mean(ws, 0)
+
+
+def test_mha_matches_per_head_loop(rng):  # ATTN-2
+    e, h = 12, 3
+    p = mha_params(rng, e)
+    q, k = rng.normal(size=(2, 4, e)), rng.normal(size=(2, 6, e))
+    out, w = A.multi_head_attention(q, k, k, p, h)
+    for i in range(2):
+        ro, rw = _loop_mha(q[i], k[i], k[i], p, h)
+        np.testing.assert_allclose(out[i], ro, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(w[i], rw, rtol=1e-12, atol=1e-14)
+
+
+@given(st.integers(0, 10_000), st.integers(1, 6), st.integers(1, 6))
+def test_weights_row_stochastic(seed, lq, lk):  # ATTN-3
+    rng = np.random.default_rng(seed)
+    out, w = A.multi_head_attention(rng.normal(size=(lq, 8)), rng.normal(size=(lk, 8)),
+                                    rng.normal(size=(lk, 8)), mha_params(rng, 8), 2)
+    assert out.shape == (lq, 8) and w.shape == (lq, lk)
+    assert np.all(w >= 0)
+    np.testing.assert_allclose(w.sum(-1), 1, rtol=1e-12)
+
+
+@given(st.integers(0, 10_000))
+def test_self_attention_permutation_equivariant(seed):  # ATTN-6
+    rng = np.random.default_rng(seed)
+    x, p = rng.normal(size=(5, 8)), mha_params(rng, 8)
+    perm = rng.permutation(5)
+    out, w = A.multi_head_attention(x, x, x, p, 4)
+    out_p, w_p = A.multi_head_attention(x[perm], x[perm], x[perm], p, 4)
+    np.testing.assert_allclose(out_p, out[perm], rtol=1e-11, atol=1e-12)
+    np.testing.assert_allclose(w_p, w[perm][:, perm], rtol=1e-11, atol=1e-14)
+
+
+@given(st.integers(0, 10_000), st.integers(0, 4))
+def test_masking_a_key_equals_removing_it(seed, drop):  # ATTN-4
+    rng = np.random.default_rng(seed)
+    q, k, v, p = rng.normal(size=(3, 8)), rng.normal(size=(5, 8)), rng.normal(size=(5, 8)), mha_params(rng, 8)
+    keep = np.arange(5) != drop
+    ref, rw = A.multi_head_attention(q, k[keep], v[keep], p, 2)
+    for kw in ({"key_padding_mask": ~keep}, {"attn_mask": np.broadcast_to(~keep, (3, 5))},
+               {"attn_mask": np.where(keep, 0.0, -np.inf)[None].repeat(3, 0)}):
+        out, w = A.multi_head_attention(q, k, v, p, 2, **kw)
+        np.testing.assert_allclose(out, ref, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(w[:, keep], rw, rtol=1e-12, atol=1e-14)
+        assert np.all(w[:, drop] == 0)
+
+
+def test_float_mask_is_added(rng):  # ATTN-4
+    q, k = rng.normal(size=(2, 4)), rng.normal(size=(3, 4))
+    m = rng.normal(size=(2, 3))
+    _, w = A.scaled_dot_product_attention(q, k, k, m)
+    np.testing.assert_allclose(w, softmax(q @ k.T / 2.0 + m), rtol=1e-13)
+
+
+def test_fully_masked_row_is_nan(rng):  # ATTN-5
+    q = rng.normal(size=(2, 8))
+    out, w = A.multi_head_attention(q, q, q, mha_params(rng, 8), 2,
+                                    attn_mask=np.array([[True, True], [False, True]]))
+    assert np.all(np.isnan(out[0])) and np.all(np.isnan(w[0]))
+    assert np.all(np.isfinite(out[1]))
+
+
+def test_bad_input(rng):  # ATTN-7
+    p = mha_params(rng, 8)
+    x = rng.normal(size=(2, 8))
+    with pytest.raises(ValueError, match=r"E=8 .* not divisible by num_heads=3"):
+        A.multi_head_attention(x, x, x, p, 3)
+    with pytest.raises(ValueError, match=r"key and value: sequence lengths differ, got \(2, 8\) and \(3, 8\)"):
+        A.multi_head_attention(x, x, rng.normal(size=(3, 8)), p, 2)
+    with pytest.raises(ValueError, match=r"missing parameter 'out_proj.bias'"):
+        A.multi_head_attention(x, x, x, {k: v for k, v in p.items() if k != "out_proj.bias"}, 2)
+    with pytest.raises(ValueError, match=r"in_proj_weight'\]: expected shape \(24, 8\)"):
+        A.multi_head_attention(x, x, x, dict(p, in_proj_weight=np.zeros((24, 4))), 2)
+    with pytest.raises(ValueError, match="key_padding_mask"):
+        A.multi_head_attention(x, x, x, p, 2, key_padding_mask=np.zeros(3, bool))
+    with pytest.raises(ValueError, match="batch dims"):
+        A.multi_head_attention(x[None], x, x, p, 2)

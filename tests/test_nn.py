@@ -1,0 +1,83 @@
+"""nn: NN-1..NN-6."""
+import numpy as np
+import pytest
+from hypothesis import given, strategies as st
+from hypothesis.extra.numpy import arrays
+
+from deformer_ref import nn
+
+finite = st.floats(-50, 50, allow_nan=False, width=64)
+
+
+def test_linear_matches_loop(rng):  # NN-1
+    x, w, b = rng.normal(size=(2, 3, 4)), rng.normal(size=(5, 4)), rng.normal(size=5)
+    y = nn.linear(x, w, b)
+    ref = np.array([[[sum(x[i, j, k] * w[o, k] for k in range(4)) + b[o] for o in range(5)]
+                     for j in range(3)] for i in range(2)])
+    np.testing.assert_allclose(y, ref, rtol=1e-13, atol=1e-13)
+    assert y.dtype == np.float64
+    np.testing.assert_allclose(nn.linear(x, w), ref - b, rtol=1e-13, atol=1e-13)
+
+
+def test_linear_bad_shapes():
+    with pytest.raises(ValueError, match=r"x: expected shape \(\.\.\., 4\), got \(2, 3\)"):
+        nn.linear(np.zeros((2, 3)), np.zeros((5, 4)))
+    with pytest.raises(ValueError, match="weight"):
+        nn.linear(np.zeros((2, 4)), np.zeros(4))
+    with pytest.raises(ValueError, match="bias"):
+        nn.linear(np.zeros((2, 4)), np.zeros((5, 4)), np.zeros(4))
+
+
+@given(arrays(np.float64, (3, 7), elements=finite))
+def test_layer_norm_standardises(x):  # NN-2
+    x = x + np.arange(7) * 1e-3  # avoid constant rows where var = 0 and eps dominates
+    y = nn.layer_norm(x, np.ones(7), np.zeros(7), eps=0.0)
+    np.testing.assert_allclose(y.mean(-1), 0, atol=1e-9)
+    np.testing.assert_allclose(y.var(-1), 1, rtol=1e-7)
+
+
+def test_layer_norm_affine_and_eps(rng):
+    x = rng.normal(size=(4, 6))
+    w, b = rng.normal(size=6), rng.normal(size=6)
+    mu, var = x.mean(-1, keepdims=True), x.var(-1, keepdims=True)
+    np.testing.assert_allclose(nn.layer_norm(x, w, b), (x - mu) / np.sqrt(var + 1e-5) * w + b, rtol=1e-13)
+    # a constant row: output = bias (eps keeps it finite)
+    np.testing.assert_array_equal(nn.layer_norm(np.full((1, 6), 3.0), w, b)[0], b)
+
+
+def test_activations():  # NN-3
+    x = np.array([-2.0, -0.0, 0.0, 3.0, np.nan])
+    np.testing.assert_array_equal(nn.relu(x)[:4], [0, 0, 0, 3])
+    assert np.isnan(nn.relu(x)[4])
+    np.testing.assert_array_equal(nn.leaky_relu(x)[:4], [-0.02, 0, 0, 3])
+    np.testing.assert_array_equal(nn.leaky_relu(x, 0.2)[:1], [-0.4])
+
+
+@given(arrays(np.float64, (4, 5), elements=st.floats(-1e300, 1e300, allow_nan=False)))
+def test_softmax_stochastic_no_overflow(x):  # NN-4
+    s = nn.softmax(x, axis=-1)
+    assert np.all(np.isfinite(s)) and np.all(s >= 0)
+    np.testing.assert_allclose(s.sum(-1), 1, rtol=1e-12)
+
+
+def test_softmax_shift_invariant_and_masked_row(rng):
+    x = rng.normal(size=(3, 5))
+    np.testing.assert_allclose(nn.softmax(x + 1e3), nn.softmax(x), rtol=1e-12)
+    e = np.exp(x)
+    np.testing.assert_allclose(nn.softmax(x, axis=0), e / e.sum(0), rtol=1e-13)
+    assert np.all(np.isnan(nn.softmax(np.full(4, -np.inf))))
+
+
+def test_mlp_and_scope(rng):  # NN-5, NN-6
+    p = {"head.layers.0.weight": rng.normal(size=(4, 3)), "head.layers.0.bias": rng.normal(size=4),
+         "head.layers.1.weight": rng.normal(size=(2, 4)), "head.layers.1.bias": rng.normal(size=2),
+         "other.x": np.zeros(1)}
+    sub = nn.scope(p, "head")
+    assert sorted(sub) == ["layers.0.bias", "layers.0.weight", "layers.1.bias", "layers.1.weight"]
+    x = rng.normal(size=(5, 3))
+    h = np.maximum(x @ sub["layers.0.weight"].T + sub["layers.0.bias"], 0)
+    np.testing.assert_allclose(nn.mlp(x, sub, 2), h @ sub["layers.1.weight"].T + sub["layers.1.bias"], rtol=1e-13)
+    with pytest.raises(ValueError, match="no parameter under prefix 'hed'"):
+        nn.scope(p, "hed")
+    with pytest.raises(ValueError, match="missing parameter 'layers.2.weight'"):
+        nn.mlp(x, sub, 3)

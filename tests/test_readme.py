@@ -1,0 +1,20 @@
+"""The README's examples run as written."""
+import pathlib
+import re
+
+import pytest
+
+README = pathlib.Path(__file__).resolve().parents[1] / "README.md"
+
+
+def _blocks():
+    return re.findall(r"```python\n(.*?)```", README.read_text(), re.S)
+
+
+def test_numpy_example_runs():
+    exec(compile(_blocks()[0], "README-example-1", "exec"), {})
+
+
+def test_torch_example_runs():
+    pytest.importorskip("torch")
+    exec(compile(_blocks()[1], "README-example-2", "exec"), {})
