@@ -23,6 +23,8 @@ def _cmd_list(args) -> int:
         mod = importlib.import_module(f"deformer_ref.{name}")
         print(f"{name}  (spec/{name}.md)")
         for fn in getattr(mod, "__all__", []):
+            if not callable(getattr(mod, fn)):
+                continue
             print(f"  {name + '.' + fn:<44} {spec_ids(getattr(mod, fn))}")
     return 0
 

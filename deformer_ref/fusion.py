@@ -1,0 +1,75 @@
+"""Dynamic fusion: pose warping by cumulative motions and softmax confidence fusion.
+
+Spec: spec/fusion.md (FUSION-1 .. FUSION-6).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from . import _checks as C
+from .nn import softmax
+
+__all__ = ["warp_poses", "fusion_weights", "fuse", "fuse_center"]
+
+
+def _check_seq(theta, d_fw, d_bw):
+    theta = C.tail(C.as_float(theta, "theta"), "theta", ("T", "D"))
+    d_fw = C.as_float(d_fw, "d_fw")
+    d_bw = C.as_float(d_bw, "d_bw")
+    for name, d in (("d_fw", d_fw), ("d_bw", d_bw)):
+        if d.shape != theta.shape:
+            raise ValueError(f"{name}: expected the shape of theta {tuple(theta.shape)} (one motion per "
+                             f"frame), got {tuple(d.shape)}")
+    return theta, d_fw, d_bw
+
+
+def warp_poses(theta, d_fw, d_bw):
+    """FUSION-1/2. theta, d_fw, d_bw (..., T, D) -> out (..., T, T, D), out[..., i, j] = theta_{i->j}.
+
+    j > i: theta_i + sum_{k=i}^{j-1} d_fw[k]; j < i: theta_i + sum_{k=j+1}^{i} d_bw[k];
+    j = i: theta_i. With exact motions (d_fw[t] = theta[t+1] - theta[t],
+    d_bw[t] = theta[t-1] - theta[t]) every theta_{i->j} equals theta_j (the sums telescope).
+    d_fw[T-1] and d_bw[0] are never used.
+    """
+    theta, d_fw, d_bw = _check_seq(theta, d_fw, d_bw)
+    T = theta.shape[-2]
+    zero = np.zeros_like(theta[..., :1, :])
+    cf = np.concatenate([zero, np.cumsum(d_fw, axis=-2)], axis=-2)  # cf[m] = sum_{k<m} d_fw[k]
+    cb = np.concatenate([zero, np.cumsum(d_bw, axis=-2)], axis=-2)  # cb[m] = sum_{k<m} d_bw[k]
+    i = np.arange(T)[:, None]
+    j = np.arange(T)[None, :]
+    fw = cf[..., None, :, :] - cf[..., :T, None, :]          # [i, j] = cf[j] - cf[i]
+    bw = cb[..., 1:, None, :] - cb[..., None, 1:, :]          # [i, j] = cb[i+1] - cb[j+1]
+    motion = np.where((j > i)[..., None], fw[..., :T, :], np.where((j < i)[..., None], bw, 0.0))
+    return theta[..., :, None, :] + motion
+
+
+def fusion_weights(confidences):
+    """FUSION-3. softmax over T of confidences (..., T) -> (..., T); stable for huge values."""
+    confidences = C.tail(C.as_float(confidences, "confidences"), "confidences", ("T",))
+    return softmax(confidences, axis=-1)
+
+
+def fuse(warped, confidences):
+    """FUSION-4. Paper: every target frame. warped (..., T, T, D), confidences (..., T) -> (..., T, D).
+
+    out[..., j, :] = sum_i w_i warped[..., i, j, :], w = fusion_weights(confidences).
+    """
+    warped = C.tail(C.as_float(warped, "warped"), "warped", ("T", "T", "D"))
+    T = warped.shape[-3]
+    if warped.shape[-2] != T:
+        raise ValueError(f"warped: expected shape (..., T, T, D), got {tuple(warped.shape)}")
+    confidences = C.as_float(confidences, "confidences")
+    if confidences.shape != warped.shape[:-3] + (T,):
+        raise ValueError(f"confidences: expected shape {warped.shape[:-3] + (T,)}, got {tuple(confidences.shape)}")
+    w = fusion_weights(confidences)
+    return np.einsum("...i,...ijd->...jd", w, warped)
+
+
+def fuse_center(theta, d_fw, d_bw, confidences):
+    """FUSION-5. Official: fuse to the centre frame c = T // 2. Equals fuse(warp_poses(...))[..., c, :].
+
+    theta, d_fw, d_bw (..., T, D), confidences (..., T) -> (..., D).
+    """
+    warped = warp_poses(theta, d_fw, d_bw)
+    return fuse(warped, confidences)[..., warped.shape[-3] // 2, :]

@@ -1,0 +1,224 @@
+"""Losses: maxMSE, mse, the 2D joint loss, LSGAN, the paper's smoothness term, and the official
+ManoLoss / DynamicManoLoss term dictionaries.
+
+Spec: spec/losses.md (LOSS-1 .. LOSS-10).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from . import _checks as C
+
+__all__ = ["max_mse", "max_mse_weights", "mse", "joint2d_loss", "lsgan_generator_loss",
+           "lsgan_discriminator_loss", "smooth_loss", "mano_loss", "dynamic_mano_loss",
+           "MANO_LOSS_LAMBDAS", "DYNAMIC_LOSS_LAMBDAS"]
+
+
+def _errors(pred, target):  # (..., N, 3) -> e (..., N) = squared distance per point
+    pred = C.tail(C.as_float(pred, "pred"), "pred", ("N", 3))
+    target = C.as_float(target, "target")
+    C.same_shape(pred, target, "pred", "target")
+    if pred.shape[-2] == 0:
+        raise ValueError(f"pred: expected at least one point, got shape {tuple(pred.shape)}")
+    d = pred - target
+    return np.sum(d * d, axis=-1)
+
+
+def max_mse_weights(pred, target):
+    """LOSS-2. w_i = e_i / sum_j e_j, e_i = |pred_i - target_i|^2; (..., N, 3) -> (..., N).
+
+    Where every e_i is 0 the weights are uniform 1/N (so they always sum to 1).
+    """
+    e = _errors(pred, target)
+    s = e.sum(axis=-1, keepdims=True)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        w = e / s
+    return np.where(s > 0, w, 1.0 / e.shape[-1])
+
+
+def max_mse(pred, target, reduction="mean"):
+    """LOSS-1. maxMSE = sum_i e_i^2 / sum_i e_i per sample; "mean" averages over all leading dims
+    (the official torch.mean), "none" returns (...). Defined as 0 where every e_i is 0 (the
+    limit; the official code gives NaN). Computed as M * sum (e/M)^2 / sum (e/M), M = max e,
+    so neither e^2 overflows nor underflows.
+    """
+    C.choice(reduction, "reduction", {"mean", "none"})
+    e = _errors(pred, target)
+    m = e.max(axis=-1, keepdims=True)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        r = e / m
+        val = m[..., 0] * np.sum(r * r, axis=-1) / np.sum(r, axis=-1)
+    val = np.where(m[..., 0] > 0, val, 0.0)
+    return float(np.mean(val)) if reduction == "mean" else val
+
+
+def mse(pred, target):
+    """LOSS-3. torch F.mse_loss(reduction="mean"): mean of (pred - target)^2; shapes must match."""
+    pred, target = C.as_float(pred, "pred"), C.as_float(target, "target")
+    C.same_shape(pred, target, "pred", "target")
+    if pred.size == 0:
+        raise ValueError(f"pred: expected a non-empty array, got shape {tuple(pred.shape)}")
+    d = pred - target
+    return float(np.mean(d * d))
+
+
+def joint2d_loss(pred, gt, weight=1.0):
+    """LOSS-4. Official Joint2DLoss: mask = gt > 0 elementwise; weight * mse(pred[mask], gt[mask]);
+    0 if no entry is valid. The official weight is lambda_joints2d = 100."""
+    pred, gt = C.as_float(pred, "pred"), C.as_float(gt, "gt")
+    C.same_shape(pred, gt, "pred", "gt")
+    mask = gt > 0
+    if not mask.any():
+        return 0.0
+    return float(weight) * mse(pred[mask], gt[mask])
+
+
+def lsgan_generator_loss(d_fake, weight=1.0):
+    """LOSS-5. weight * sum((d_fake - 1)^2) / batch, batch = d_fake.shape[0] (official weight 10)."""
+    d = C.as_float(d_fake, "d_fake")
+    if d.ndim < 1 or d.shape[0] == 0:
+        raise ValueError(f"d_fake: expected shape (B, ...), B >= 1, got {tuple(d.shape)}")
+    return float(weight) * float(np.sum((d - 1.0) ** 2) / d.shape[0])
+
+
+def lsgan_discriminator_loss(d_real, d_fake):
+    """LOSS-6. (sum((d_real - 1)^2)/B_real, sum(d_fake^2)/B_fake, their sum)."""
+    r, f = C.as_float(d_real, "d_real"), C.as_float(d_fake, "d_fake")
+    for name, a in (("d_real", r), ("d_fake", f)):
+        if a.ndim < 1 or a.shape[0] == 0:
+            raise ValueError(f"{name}: expected shape (B, ...), B >= 1, got {tuple(a.shape)}")
+    real = float(np.sum((r - 1.0) ** 2) / r.shape[0])
+    fake = float(np.sum(f * f) / f.shape[0])
+    return real, fake, real + fake
+
+
+def smooth_loss(theta, lambda_vel=1.0, lambda_acc=1.0):
+    """LOSS-7. Paper L_smooth (not in the official code): theta (..., T, D) ->
+    lambda_vel * mean_t |theta_{t+1} - theta_t|^2 + lambda_acc * mean_t |theta_{t+2} - 2 theta_{t+1} + theta_t|^2,
+    means over t and the leading dims, squared norms over D. A term with too few frames is 0."""
+    theta = C.tail(C.as_float(theta, "theta"), "theta", ("T", "D"))
+    vel = np.diff(theta, n=1, axis=-2)
+    acc = np.diff(theta, n=2, axis=-2)
+    v = float(np.mean(np.sum(vel * vel, -1))) if vel.shape[-2] else 0.0
+    a = float(np.mean(np.sum(acc * acc, -1))) if acc.shape[-2] else 0.0
+    return lambda_vel * v + lambda_acc * a
+
+
+# LOSS-8: the official option defaults (utils/options.py) as Deformer.__init__ passes them
+MANO_LOSS_LAMBDAS = {"verts3d": 1e4, "joints3d": 1e4, "manopose": 10.0, "manoshape": 0.1,
+                     "regulshape": None, "regulpose": None}
+DYNAMIC_LOSS_LAMBDAS = {"dynamic_verts3d": 1e4, "dynamic_joints3d": 1e4, "dynamic_manopose": 10.0,
+                        "end2end_verts3d": 1e4, "end2end_joints3d": 1e4, "end2end_manopose": 10.0,
+                        "temporal_verts3d": 1e4, "temporal_joints3d": 1e4, "temporal_manopose": 10.0}
+
+
+def _lambdas(defaults, given):
+    if given is None:
+        return dict(defaults)
+    unknown = set(given) - set(defaults)
+    if unknown:
+        raise ValueError(f"lambdas: unknown names {sorted(unknown)}; expected a subset of {sorted(defaults)}")
+    return {**defaults, **given}
+
+
+def _base(loss_base):
+    C.choice(loss_base, "loss_base", {"maxmse", "mse"})
+    return max_mse if loss_base == "maxmse" else mse
+
+
+def mano_loss(pred, gt, *, lambdas=None, loss_base="maxmse"):
+    """LOSS-8. Official ManoLoss. pred: a dict or a list of dicts (averaged, terms reported for the
+    last); keys verts3d, joints3d, mano_pose (rotation matrices), mano_shape. A term is on when its
+    lambda is not None (regul terms: truthy) and the key is in gt. Returns floats named
+    mano_mesh3d_loss, mano_joints3d_loss, manopose_loss, manoshape_loss, regul_manoshape_loss,
+    regul_manopose_loss, mano_total_loss. loss_base "maxmse" uses maxMSE for verts and joints only.
+    """
+    lam = _lambdas(MANO_LOSS_LAMBDAS, lambdas)
+    fn = _base(loss_base)
+    preds = pred if isinstance(pred, list) else [pred]
+    total, terms = 0.0, {}
+    for i, p in enumerate(preds):
+        cur = {}
+        if lam["verts3d"] is not None and "verts3d" in gt:
+            cur["mano_mesh3d_loss"] = lam["verts3d"] * fn(p["verts3d"], gt["verts3d"])
+        if lam["joints3d"] is not None and "joints3d" in gt:
+            cur["mano_joints3d_loss"] = lam["joints3d"] * fn(p["joints3d"], gt["joints3d"])
+        if lam["manopose"] is not None and "mano_pose" in gt:
+            cur["manopose_loss"] = lam["manopose"] * mse(p["mano_pose"], gt["mano_pose"])
+        if lam["manoshape"] is not None and "mano_shape" in gt:
+            cur["manoshape_loss"] = lam["manoshape"] * mse(p["mano_shape"], gt["mano_shape"])
+        if lam["regulshape"]:
+            s = C.as_float(p["mano_shape"], "pred['mano_shape']")
+            cur["regul_manoshape_loss"] = lam["regulshape"] * mse(s, np.zeros_like(s))
+        if lam["regulpose"]:
+            q = C.as_float(p["mano_pose"], "pred['mano_pose']")[:, 3:]
+            cur["regul_manopose_loss"] = lam["regulpose"] * mse(q, np.zeros_like(q))
+        total += sum(cur.values())
+        if i == len(preds) - 1:
+            terms = cur
+    terms["mano_total_loss"] = total / len(preds)
+    return terms
+
+
+# LOSS-9: (kind, quantity, lambda name, official term name), in the official order
+_DYNAMIC_TERMS = [
+    ("dynamic", "verts3d", "dynamic_verts3d", "dynamic_mano_mesh3d_loss"),
+    ("dynamic", "joints3d", "dynamic_joints3d", "dynamic_mano_joints3d_loss"),
+    ("dynamic", "mano_pose", "dynamic_manopose", "dynamic_mano_pose_loss"),
+    ("temporal", "verts3d", "temporal_verts3d", "temporal_mano_mesh3d_loss"),
+    ("temporal", "joints3d", "temporal_joints3d", "temporal_mano_joints3d_loss"),
+    ("temporal", "mano_pose", "temporal_manopose", "temporal_manopose_loss"),
+    ("end2end", "verts3d", "end2end_verts3d", "dynamic_end2end_mesh3d_loss"),
+    ("end2end", "joints3d", "end2end_joints3d", "dynamic_end2end_joints3d_loss"),
+    ("end2end", "mano_pose", "end2end_manopose", "dynamic_end2end_manopose_loss"),
+]
+
+
+def _seq(x, batch, T, name):  # (B*T, ...) or (B, T, ...) -> (B, T, ...)
+    x = C.as_float(x, name)
+    if x.shape[:2] == (batch, T):
+        return x
+    if x.shape[0] == batch * T:
+        return x.reshape((batch, T) + x.shape[1:])
+    raise ValueError(f"{name}: expected shape ({batch}, {T}, ...) or ({batch * T}, ...), got {tuple(x.shape)}")
+
+
+def dynamic_mano_loss(pred, gt, batch, T, *, lambdas=None, loss_base="maxmse", temporal_constrained=False):
+    """LOSS-9. Official DynamicManoLoss. Per-frame tensors may be (B*T, ...) (official) or (B, T, ...).
+
+    dynamic: fw of frames 0..T-2 vs gt of 1..T-1 plus bw of 1..T-1 vs gt of 0..T-2 (verts, joints:
+    loss_base; rotmats: mse); end2end: t_verts3d / t_joints3d / t_mano_pose vs gt frame T//2;
+    temporal (only if temporal_constrained): fw and bw vs the same frame's prediction.
+    Returns dynamic_mano_mesh3d_loss, dynamic_mano_joints3d_loss, dynamic_mano_pose_loss,
+    temporal_mano_mesh3d_loss, temporal_mano_joints3d_loss, temporal_manopose_loss,
+    dynamic_end2end_mesh3d_loss, dynamic_end2end_joints3d_loss, dynamic_end2end_manopose_loss
+    (those that are on) and dynamic_mano_total_loss.
+    """
+    batch, T = C.positive_int(batch, "batch"), C.positive_int(T, "T")
+    lam = _lambdas(DYNAMIC_LOSS_LAMBDAS, lambdas)
+    if not temporal_constrained:
+        lam.update(temporal_verts3d=None, temporal_joints3d=None, temporal_manopose=None)
+    base = _base(loss_base)
+    preds = pred if isinstance(pred, list) else [pred]
+    g = {k: _seq(gt[k], batch, T, f"gt['{k}']") for k in ("verts3d", "joints3d", "mano_pose") if k in gt}
+    c = T // 2
+    total, terms = 0.0, {}
+    for i, p in enumerate(preds):
+        cur = {}
+        for kind, key, lk, name in _DYNAMIC_TERMS:
+            f = mse if key == "mano_pose" else base
+            if lam[lk] is None or key not in g or f"{'t' if kind == 'end2end' else 'fw'}_{key}" not in p:
+                continue
+            if kind == "dynamic":
+                fw = _seq(p[f"fw_{key}"], batch, T, f"pred['fw_{key}']")
+                bw = _seq(p[f"bw_{key}"], batch, T, f"pred['bw_{key}']")
+                cur[name] = lam[lk] * (f(fw[:, :-1], g[key][:, 1:]) + f(bw[:, 1:], g[key][:, :-1]))
+            elif kind == "temporal":
+                cur[name] = lam[lk] * (f(p[f"fw_{key}"], p[key]) + f(p[f"bw_{key}"], p[key]))
+            else:
+                cur[name] = lam[lk] * f(p[f"t_{key}"], g[key][:, c])
+        total += sum(cur.values())
+        if i == len(preds) - 1:
+            terms = cur
+    terms["dynamic_mano_total_loss"] = total / len(preds)
+    return terms

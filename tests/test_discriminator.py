@@ -1,0 +1,96 @@
+"""discriminator: DISC-1..DISC-5 (loop re-derivations; torch cross-checks in tests/crosscheck)."""
+import numpy as np
+import pytest
+
+from deformer_ref import discriminator as D
+
+
+def gru_params(rng, I, H, L, bi, scale=0.3):
+    p = {}
+    for k in range(L):
+        for sfx in ([""] + (["_reverse"] if bi else [])):
+            ins = I if k == 0 else H * (2 if bi else 1)
+            p[f"weight_ih_l{k}{sfx}"] = rng.normal(scale=scale, size=(3 * H, ins))
+            p[f"weight_hh_l{k}{sfx}"] = rng.normal(scale=scale, size=(3 * H, H))
+            p[f"bias_ih_l{k}{sfx}"] = rng.normal(scale=0.1, size=3 * H)
+            p[f"bias_hh_l{k}{sfx}"] = rng.normal(scale=0.1, size=3 * H)
+    return p
+
+
+def disc_params(rng, I=46, H=16, L=2, bi=False, layers=3, pool="attention"):
+    p = {f"gru.{k}": v for k, v in gru_params(rng, I, H, L, bi).items()}
+    F = H * (2 if bi else 1)
+    for i in range(layers):
+        out = 1 if i == layers - 1 else F
+        p[f"attention.attention.{3 * i}.weight"] = rng.normal(scale=0.3, size=(out, F))
+        p[f"attention.attention.{3 * i}.bias"] = rng.normal(scale=0.1, size=out)
+    fin = 2 * F if pool == "concat" else F
+    p["fc.weight"], p["fc.bias"] = rng.normal(scale=0.3, size=(1, fin)), rng.normal(scale=0.1, size=1)
+    return p
+
+
+def _sig(x):
+    return 1 / (1 + np.exp(-x))
+
+
+def test_gru_single_step_by_hand(rng):  # DISC-1 gate order r, z, n and b_hn inside r
+    p = gru_params(rng, 3, 2, 1, False)
+    x, h0 = rng.normal(size=(1, 1, 3)), rng.normal(size=(1, 1, 2))
+    W, U, b, c = p["weight_ih_l0"], p["weight_hh_l0"], p["bias_ih_l0"], p["bias_hh_l0"]
+    h = h0[0, 0]
+    r = _sig(W[0:2] @ x[0, 0] + b[0:2] + U[0:2] @ h + c[0:2])
+    z = _sig(W[2:4] @ x[0, 0] + b[2:4] + U[2:4] @ h + c[2:4])
+    n = np.tanh(W[4:6] @ x[0, 0] + b[4:6] + r * (U[4:6] @ h + c[4:6]))
+    out, hn = D.gru(x, p, 1, h0=h0)
+    np.testing.assert_allclose(out[0, 0], (1 - z) * n + z * h, rtol=1e-14)
+    np.testing.assert_array_equal(hn[0], out[:, -1])
+
+
+def test_bidirectional_layout(rng):  # DISC-1: [fwd | bwd], h_n [l0 f, l0 b, l1 f, l1 b]
+    p = gru_params(rng, 4, 3, 2, True)
+    x = rng.normal(size=(2, 5, 4))
+    out, hn = D.gru(x, p, 2, bidirectional=True)
+    assert out.shape == (2, 5, 6) and hn.shape == (4, 2, 3)
+    np.testing.assert_array_equal(hn[2], out[:, -1, :3])
+    np.testing.assert_array_equal(hn[3], out[:, 0, 3:])
+    # the backward direction of a reversed sequence is the forward one run on the reversal
+    fwd_only = {k.replace("_reverse", ""): v for k, v in p.items() if k.endswith("_l0_reverse")}
+    rev, _ = D.gru(x[:, ::-1], fwd_only, 1)
+    l0, _ = D.gru(x, {k: v for k, v in p.items() if "_l0" in k}, 1, bidirectional=True)
+    np.testing.assert_allclose(l0[:, ::-1, 3:], rev, rtol=1e-13)
+
+
+def test_attention_pool_weights(rng):  # DISC-2
+    p = disc_params(rng, H=8)
+    h = rng.normal(size=(3, 6, 8))
+    pooled, w = D.attention_pool(h, {k[len("attention."):]: v for k, v in p.items() if k.startswith("attention.")}, 3)
+    np.testing.assert_allclose(w.sum(-1), 1, rtol=1e-13)
+    np.testing.assert_allclose(pooled, np.einsum("bt,btf->bf", w, h), rtol=1e-13)
+    s = h
+    for i in range(3):
+        s = np.tanh(s @ p[f"attention.attention.{3 * i}.weight"].T + p[f"attention.attention.{3 * i}.bias"])
+    e = np.exp(s[..., 0])
+    np.testing.assert_allclose(w, e / e.sum(-1, keepdims=True), rtol=1e-13)
+
+
+@pytest.mark.parametrize("pool", ["attention", "concat", "last"])
+def test_motion_discriminator_pools(rng, pool):  # DISC-3/4
+    p = disc_params(rng, pool=pool)
+    m = rng.normal(size=(2, 7, 46))
+    out = D.motion_discriminator(m, p, feature_pool=pool)
+    assert out.shape == (2, 1)
+    o, _ = D.gru(m, {k[4:]: v for k, v in p.items() if k.startswith("gru.")}, 2)
+    feat = {"last": o[:, -1], "concat": np.concatenate([np.maximum(o, 0).mean(1), np.maximum(o, 0).max(1)], -1)}
+    if pool != "attention":
+        np.testing.assert_allclose(out, feat[pool] @ p["fc.weight"].T + p["fc.bias"], rtol=1e-13)
+
+
+def test_bad_input(rng):  # DISC-5
+    p = disc_params(rng)
+    with pytest.raises(ValueError, match=r"weight_ih_l0'\]: expected shape \(48, 45\), got \(48, 46\)"):
+        D.motion_discriminator(rng.normal(size=(2, 7, 45)), p)
+    with pytest.raises(ValueError, match=r"h0: expected shape \(2, 2, 16\)"):
+        D.gru(rng.normal(size=(2, 7, 46)), {k[4:]: v for k, v in p.items() if k.startswith("gru.")}, 2,
+              h0=np.zeros((2, 3, 16)))
+    with pytest.raises(ValueError, match="missing parameter 'weight_ih_l2'"):
+        D.gru(rng.normal(size=(2, 7, 46)), {k[4:]: v for k, v in p.items() if k.startswith("gru.")}, 3)
