@@ -6,7 +6,7 @@ discriminator, metrics, params, model, golden. The written spec (spec/) wins ove
 __version__ = "0.1.0"
 
 from . import nn, attention, transformer, posenc, heatmap, rotation, mano  # noqa: E402,F401
-from . import fusion, losses, discriminator, metrics  # noqa: E402,F401
+from . import fusion, losses, discriminator, metrics, params, model  # noqa: E402,F401
 
 COMPONENTS = ["nn", "attention", "transformer", "posenc", "heatmap", "rotation", "mano", "fusion", "losses",
-              "discriminator", "metrics"]
+              "discriminator", "metrics", "params", "model"]

@@ -1,0 +1,228 @@
+"""The full Deformer forward from ROI features to meshes, composed of the public components.
+
+Spec: spec/model.md (MODEL-1 .. MODEL-14).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import _checks as C
+from .fusion import fuse, fuse_center, fusion_weights, warp_poses
+from .heatmap import spatial_soft_argmax
+from .mano import MANOModel, PRESETS, forward as mano_forward
+from .nn import leaky_relu, linear, mlp, scope
+from .posenc import sine_1d, sine_2d
+from .rotation import matrix_to_axis_angle, rot6d_to_matrix
+from .transformer import decoder, encoder_layer
+
+__all__ = ["DeformerConfig", "forward", "decode_pose6d"]
+
+COORD_CHANGE = np.diag([1.0, -1.0, -1.0])  # utils.get_model: always this matrix
+
+
+@dataclass(frozen=True)
+class DeformerConfig:
+    """MODEL-1. Paper-scale defaults (README commands, utils/options.py); `tiny()` for fixtures.
+
+    temporal_heads: heads of the temporal encoder (the temporal decoder uses num_heads, as the
+    official code does). fusion: "center" (official) | "all" (the paper: every frame).
+    """
+
+    channels: int = 256
+    roi_res: int = 32
+    num_joints: int = 21
+    num_heads: int = 8
+    spatial_layers: int = 3
+    temporal_layers: int = 3
+    dim_feedforward: int = 256
+    mano_neurons: tuple = (1024, 512)
+    mano_preset: str = "deformer_dexycb"
+    fusion: str = "center"
+    temporal_heads: int = 8
+
+    def __post_init__(self):
+        for f in ("channels", "roi_res", "num_heads", "spatial_layers", "temporal_layers", "dim_feedforward",
+                  "temporal_heads"):
+            C.positive_int(getattr(self, f), f"DeformerConfig.{f}")
+        if self.num_joints != 21:
+            raise ValueError(f"DeformerConfig.num_joints: the MANO head needs 21 joints, got {self.num_joints}")
+        if self.channels % 2 or self.channels % self.num_heads or self.channels % self.temporal_heads:
+            raise ValueError(f"DeformerConfig.channels: {self.channels} must be even and divisible by num_heads "
+                             f"({self.num_heads}) and temporal_heads ({self.temporal_heads})")
+        object.__setattr__(self, "mano_neurons", tuple(int(n) for n in self.mano_neurons))
+        if not self.mano_neurons:
+            raise ValueError("DeformerConfig.mano_neurons: expected at least one hidden size")
+        C.choice(self.mano_preset, "DeformerConfig.mano_preset", {"deformer_dexycb", "deformer_ho3d"})
+        C.choice(self.fusion, "DeformerConfig.fusion", {"center", "all"})
+
+    @classmethod
+    def tiny(cls, **overrides):
+        """A small configuration for fixtures and fast tests (C=16, 4x4 ROI, 2 + 2 layers)."""
+        base = dict(channels=16, roi_res=4, num_heads=2, spatial_layers=2, temporal_layers=2, dim_feedforward=24,
+                    mano_neurons=(32, 16), temporal_heads=4)
+        base.update(overrides)
+        return cls(**base)
+
+
+def decode_pose6d(pose6d):
+    """MODEL-9. (..., 96) -> (rotmats (..., 16, 3, 3), axis-angle (..., 48)): ROT-7 then ROT-9
+    (the official rot6d2mat and torchgeometry mat2aa)."""
+    pose6d = C.tail(C.as_float(pose6d, "pose6d"), "pose6d", (96,))
+    R = rot6d_to_matrix(pose6d.reshape(pose6d.shape[:-1] + (16, 6)))
+    return R, matrix_to_axis_angle(R, compat="kornia").reshape(pose6d.shape[:-1] + (48,))
+
+
+def _mano_models(mano):
+    if isinstance(mano, MANOModel):
+        return {mano.side: mano}
+    if hasattr(mano, "items"):
+        models = dict(mano)
+        for k, m in models.items():
+            if k not in ("right", "left") or not isinstance(m, MANOModel):
+                raise TypeError("mano: expected a MANOModel or {'right': MANOModel, 'left': MANOModel}")
+        return models
+    raise TypeError(f"mano: expected a MANOModel or a mapping, got {type(mano).__name__}")
+
+
+def _run_mano(models, side, aa, betas, preset):
+    """MODEL-10. MANO per element: side (...,) 0/1, aa (..., 48), betas (..., 10) -> verts, joints."""
+    cfg = PRESETS[preset]
+    verts = np.empty(side.shape + (778, 3))
+    joints = np.empty(side.shape + (21, 3))
+    for code, name in ((0, "right"), (1, "left")):
+        sel = side == code
+        if not sel.any():
+            continue
+        if name not in models:
+            raise ValueError(f"side: {int(sel.sum())} element(s) are {name} hands but mano has no {name!r} model")
+        out = mano_forward(models[name], aa[sel], betas[sel], config=cfg)
+        verts[sel], joints[sel] = out.vertices, out.joints
+    return verts, joints
+
+
+def _sides(side, B, T, models):
+    if side is None:
+        default = 0 if "right" in models else 1
+        return np.full((B, T), default, dtype=np.int64)
+    s = np.asarray(side)
+    if s.shape != (B, T):
+        raise ValueError(f"side: expected shape ({B}, {T}), got {tuple(s.shape)}")
+    if not np.all((s == 0) | (s == 1)):
+        raise ValueError(f"side: expected 0 (right) or 1 (left), got values {np.unique(s).tolist()}")
+    return s.astype(np.int64)
+
+
+def forward(features, params, config: DeformerConfig, mano, *, side=None, roots3d=None, mode="eval",
+            return_intermediates=False) -> dict:
+    """MODEL-2..14. features (B, T, C, H, W) ROI features -> dict with the official output names.
+
+    eval: joints2d (B, T, 21, 2), verts3d (B, 778, 3), joints3d (B, 21, 3), mano_shape (B, 10),
+    mano_pose (B, 16, 3, 3), mano_pose_aa (B, 48), confidences (B, T); verts/joints get
+    roots3d[:, T//2] (zeros if None) added, then x @ diag(1, -1, -1). With fusion="all" the eval
+    mesh outputs carry a T axis (every frame fused, roots3d per frame).
+    train: joints2d, per-frame verts3d (B, T, 778, 3), joints3d, mano_shape (B, T, 10),
+    mano_pose (B, T, 16, 3, 3), expanded_mano_pose_aa (B, T, 48), fw_* / bw_* (one-step warps),
+    t_verts3d / t_joints3d / t_mano_pose (centre fusion, no roots, no coordinate change).
+    return_intermediates adds out["intermediates"], every stage in pipeline order.
+    """
+    if not isinstance(config, DeformerConfig):
+        raise TypeError(f"config: expected a DeformerConfig, got {type(config).__name__}")
+    C.choice(mode, "mode", {"eval", "train"})
+    c, r, J = config.channels, config.roi_res, config.num_joints
+    x = C.as_float(features, "features")
+    if x.ndim != 5 or x.shape[2:] != (c, r, r):
+        raise ValueError(f"features: expected shape (B, T, {c}, {r}, {r}) for this config, got {tuple(x.shape)}")
+    B, T = x.shape[:2]
+    models = _mano_models(mano)
+    side = _sides(side, B, T, models)
+    if roots3d is not None:
+        roots3d = C.exact(C.as_float(roots3d, "roots3d"), "roots3d", (B, T, 3))
+    inter = {}
+    p = params
+
+    # MODEL-3: spatial transformer over the H*W cells (row-major), sine 2D pos on keys
+    tokens = x.reshape(B * T, c, r * r).transpose(0, 2, 1)                       # (BT, HW, C)
+    pos = sine_2d(r, r, c // 2).reshape(r * r, c)
+    inter["spatial_pos"] = pos
+    mem = tokens
+    for i in range(config.spatial_layers):
+        mem = encoder_layer(mem, scope(p, f"hand_transformer.encoder.layers.{i}"), config.num_heads, pos=pos)
+        inter[f"spatial_encoder.{i}"] = mem.reshape(B, T, r * r, c)
+    hs = decoder(np.zeros((B * T, 1, c)), mem, scope(p, "hand_transformer.decoder"), config.spatial_layers,
+                 config.num_heads, pos=pos, query_pos=C.param(p, "hand_query_embed.weight", (1, c)),
+                 return_intermediate=True)                                        # (L, BT, 1, C)
+    inter["spatial_decoder"] = hs[:, :, 0].reshape(config.spatial_layers, B, T, c)
+    frame_feat = hs[-1, :, 0]                                                     # F_t^+ (BT, C)
+
+    # MODEL-4: heatmap branch on the encoder memory
+    logits = mlp(mem, scope(p, "hand_hm_embed"), 3).transpose(0, 2, 1).reshape(B * T, J, r, r)
+    joints2d, heat = spatial_soft_argmax(logits, C.param(p, "hand_hm_layer.betas", (J, 1)))
+    inter["heatmap_logits"] = logits.reshape(B, T, J, r, r)
+    inter["heatmaps"] = heat.reshape(B, T, J, r, r)
+
+    # MODEL-5: temporal encoder (F^{++}) and the temporal decoder's sequence shape feature
+    tpos = sine_1d(T, c)
+    inter["temporal_pos"] = tpos
+    tmem = frame_feat.reshape(B, T, c)
+    for i in range(config.temporal_layers):
+        tmem = encoder_layer(tmem, scope(p, f"temporal_hand_transformer_encoder.layers.{i}"), config.temporal_heads,
+                             pos=tpos)
+        inter[f"temporal_encoder.{i}"] = tmem
+    shape_feat = decoder(np.zeros((B, 1, c)), tmem, scope(p, "temporal_hand_transformer_decoder"),
+                         config.temporal_layers, config.num_heads, pos=tpos,
+                         query_pos=C.param(p, "temporal_hand_query_embed.weight", (1, c)))[0, :, 0]
+    inter["shape_feature"] = shape_feat
+
+    # MODEL-6..8: the Dynamic Fusion Module's regressors
+    h = np.concatenate([tmem.reshape(B * T, c), joints2d.reshape(B * T, 2 * J)], axis=-1)
+    inter["pose_input"] = h.reshape(B, T, -1)
+    for i in range(len(config.mano_neurons)):
+        h = leaky_relu(linear(h, C.param(p, f"mano_branch.mano_base_layer.{2 * i}.weight"),
+                              C.param(p, f"mano_branch.mano_base_layer.{2 * i}.bias")))
+    inter["pose_features"] = h.reshape(B, T, -1)
+    head = lambda name, v: linear(v, C.param(p, f"mano_branch.{name}.weight"), C.param(p, f"mano_branch.{name}.bias"))  # noqa: E731
+    pose6d = head("pose_reg", h).reshape(B, T, 96)
+    d_fw = head("fw_dynamic_pose_reg", h).reshape(B, T, 96)
+    d_bw = head("bw_dynamic_pose_reg", h).reshape(B, T, 96)
+    conf_logits = head("confidence_reg", h).reshape(B, T)
+    shape = head("shape_reg", shape_feat)                                         # (B, 10)
+    inter.update(pose6d=pose6d, d_fw=d_fw, d_bw=d_bw, confidence_logits=conf_logits,
+                 confidences=fusion_weights(conf_logits))
+    shape_bt = np.broadcast_to(shape[:, None], (B, T, 10))
+
+    # MODEL-11: centre (official) or every-frame (paper) fusion in 6D, then decode and MANO
+    if config.fusion == "center" or mode == "train":
+        fused6d = fuse_center(pose6d, d_fw, d_bw, conf_logits)                     # (B, 96)
+        t_side = side.mean(axis=1)
+        if not np.all((t_side == 0) | (t_side == 1)):
+            raise ValueError("side: a sequence mixes right and left hands; the official centre prediction "
+                             "(mean of mano_side over T) is undefined for it")
+        t_side, t_shape = t_side.astype(np.int64), shape
+    else:
+        fused6d = fuse(warp_poses(pose6d, d_fw, d_bw), conf_logits)               # (B, T, 96)
+        t_side, t_shape = side, shape_bt
+    inter["fused_pose6d"] = fused6d
+    t_rot, t_aa = decode_pose6d(fused6d)
+    t_verts, t_joints = _run_mano(models, t_side, t_aa, t_shape, config.mano_preset)
+    out = {"joints2d": joints2d.reshape(B, T, J, 2)}
+
+    if mode == "eval":
+        # MODEL-12: roots3d of the centre frame (or each frame for fusion="all"), coordinate change
+        roots = np.zeros((B, T, 3)) if roots3d is None else roots3d
+        root = roots[:, T // 2][:, None] if config.fusion == "center" else roots[:, :, None]
+        out.update(verts3d=(t_verts + root) @ COORD_CHANGE, joints3d=(t_joints + root) @ COORD_CHANGE,
+                   mano_shape=t_shape, mano_pose=t_rot, mano_pose_aa=t_aa, confidences=inter["confidences"])
+    else:
+        # MODEL-13: per-frame, one-step forward / backward warps, and the centre fusion
+        for prefix, six in (("", pose6d), ("fw_", pose6d + d_fw), ("bw_", pose6d + d_bw)):
+            rot, aa = decode_pose6d(six)
+            v, j = _run_mano(models, side, aa, shape_bt, config.mano_preset)
+            out.update({f"{prefix}verts3d": v, f"{prefix}joints3d": j, f"{prefix}mano_pose": rot,
+                        f"expanded_{prefix}mano_pose_aa": aa})
+        out["mano_shape"] = np.array(shape_bt)
+        out.update(t_verts3d=t_verts, t_joints3d=t_joints, t_mano_pose=t_rot)
+    if return_intermediates:
+        out["intermediates"] = inter
+    return out

@@ -1,0 +1,55 @@
+"""params: PARAM-1..PARAM-5."""
+import numpy as np
+import pytest
+
+from deformer_ref import params as P
+from deformer_ref.model import DeformerConfig
+
+TINY = DeformerConfig.tiny()
+
+
+def test_paper_scale_count():  # PARAM-1, errata E-9
+    s = P.param_shapes(DeformerConfig())
+    assert len(s) == 207 and sum(int(np.prod(v)) for v in s.values()) == 7_451_733
+    # + the two (32, 32) buffers hand_hm_layer.uu / vv of a real state_dict = 209 tensors, 7,453,781 values
+    assert len(s) + 2 == 209 and sum(int(np.prod(v)) for v in s.values()) + 2 * 32 * 32 == 7_453_781
+    assert s["hand_transformer.encoder.layers.0.linear1.weight"] == (256, 256)  # dim_feedforward 256
+    assert s["mano_branch.mano_base_layer.0.weight"] == (1024, 298)
+    assert s["mano_branch.shape_reg.weight"] == (10, 256)
+    assert "hand_transformer.encoder.norm.weight" not in s and "hand_transformer.decoder.norm.weight" in s
+
+
+def test_init_deterministic_and_scaled():  # PARAM-2
+    a, b, c = P.init_params(TINY, 0), P.init_params(TINY, 0), P.init_params(TINY, 1)
+    assert all(np.array_equal(a[k], b[k]) for k in a) and not np.array_equal(a["hand_query_embed.weight"], c["hand_query_embed.weight"])
+    assert list(a) == list(P.param_shapes(TINY))
+    w = a["mano_branch.mano_base_layer.0.weight"]
+    assert np.abs(w).max() <= np.sqrt(6 / sum(w.shape))
+
+
+def test_round_trip_and_state_dict_prefixes(tmp_path):  # PARAM-3/4
+    p = P.init_params(TINY, 4)
+    P.save_params(p, tmp_path / "p.npz")
+    q = P.load_params(tmp_path / "p.npz", TINY)
+    assert all(np.array_equal(p[k], q[k]) for k in p)
+    for prefix in ("", "module.", "honet.", "honet.module."):
+        sd = {prefix + k: v for k, v in p.items()}
+        sd[prefix + "base_net.layer1.0.conv1.weight"] = np.zeros(3)
+        sd[prefix + "hand_hm_layer.uu"] = np.zeros((4, 4))
+        sd[prefix + "mano_branch.mano_layer_right.th_betas"] = np.zeros((1, 10))
+        got = P.from_state_dict({"state_dict": sd}, TINY)
+        assert set(got) == set(p) and all(np.array_equal(got[k], p[k]) for k in p)
+
+
+def test_one_error_lists_everything():  # PARAM-5
+    p = P.init_params(TINY)
+    del p["hand_query_embed.weight"]
+    p["mano_branch.pose_reg.weight"] = np.zeros((95, 16))
+    p["extra.weight"] = np.zeros(2)
+    p["hand_hm_layer.betas"] = np.full((21, 1), np.nan)
+    with pytest.raises(ValueError) as e:
+        P.from_state_dict(p, TINY)
+    msg = str(e.value)
+    for part in ("missing 1: hand_query_embed.weight", "unexpected 1: extra.weight",
+                 "mano_branch.pose_reg.weight: expected (96, 16), got (95, 16)", "non-finite 1: hand_hm_layer.betas"):
+        assert part in msg
