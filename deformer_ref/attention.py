@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import _checks as C
-from .nn import linear, softmax
+from .nn import linear, softmax_
 
 __all__ = ["scaled_dot_product_attention", "multi_head_attention"]
 
@@ -20,7 +20,38 @@ def _additive_mask(mask, name):
     return C.as_float(m, name)
 
 
-def scaled_dot_product_attention(q, k, v, mask=None):
+_BLOCK = 1 << 16  # score elements per block (512 KB): cache-sized, and no page faults per call
+
+
+def _attention(q, k, v, mask, keep_weights):
+    """ATTN-1 over the flattened leading dims, in row blocks of <= _BLOCK scores (softmax is per
+    row, so blocking changes nothing but memory traffic)."""
+    lead = np.broadcast_shapes(q.shape[:-2], k.shape[:-2], v.shape[:-2],
+                               () if mask is None else mask.shape[:-2])
+    lq, lk = q.shape[-2], k.shape[-2]
+    n = int(np.prod(lead))
+    qf = np.broadcast_to(q, lead + q.shape[-2:]).reshape((n,) + q.shape[-2:]) * np.sqrt(1.0 / q.shape[-1])
+    kt = np.swapaxes(np.broadcast_to(k, lead + k.shape[-2:]).reshape((n,) + k.shape[-2:]), -1, -2)
+    vf = np.broadcast_to(v, lead + v.shape[-2:]).reshape((n,) + v.shape[-2:])
+    mf = None if mask is None else np.broadcast_to(mask, lead + (lq, lk)).reshape(n, lq, lk)
+    out = np.empty((n, lq, v.shape[-1]))
+    weights = np.empty((n, lq, lk)) if keep_weights else None
+    rows = max(1, _BLOCK // max(1, lk))
+    for i in range(n):
+        for r0 in range(0, lq, rows):
+            r = slice(r0, r0 + rows)
+            scores = qf[i, r] @ kt[i]
+            if mf is not None:
+                scores += mf[i, r]
+            w = softmax_(scores, axis=-1)  # scores is ours: normalised in place
+            np.matmul(w, vf[i], out=out[i, r])
+            if keep_weights:
+                weights[i, r] = w
+    out = out.reshape(lead + out.shape[1:])
+    return out, (weights.reshape(lead + (lq, lk)) if keep_weights else None)
+
+
+def scaled_dot_product_attention(q, k, v, mask=None):  # -> (out, weights)
     """ATTN-1. out = softmax(q k^T / sqrt(d) + mask) v.
 
     q (..., Lq, d), k (..., Lk, d), v (..., Lk, dv), mask broadcastable to (..., Lq, Lk):
@@ -28,24 +59,28 @@ def scaled_dot_product_attention(q, k, v, mask=None):
     F.scaled_dot_product_attention's), float = added to the scores.
     Returns (out (..., Lq, dv), weights (..., Lq, Lk)). A fully masked row gives NaN (ATTN-5).
     """
+    return _sdpa(q, k, v, mask, keep_weights=True)
+
+
+def _sdpa(q, k, v, mask, keep_weights):
     q = C.tail(C.as_float(q, "q"), "q", ("Lq", "d"))
     k = C.tail(C.as_float(k, "k"), "k", ("Lk", q.shape[-1]))
     v = C.tail(C.as_float(v, "v"), "v", (k.shape[-2], "dv"))
-    scores = (q * np.sqrt(1.0 / q.shape[-1])) @ np.swapaxes(k, -1, -2)
+    add = None
     if mask is not None:
         add = _additive_mask(mask, "mask")
         try:
-            np.broadcast_shapes(add.shape, scores.shape[-2:])
+            np.broadcast_shapes(add.shape, q.shape[:-2] + (q.shape[-2], k.shape[-2]))
         except ValueError:
-            raise ValueError(f"mask: expected a shape broadcastable to (..., {scores.shape[-2]}, "
-                             f"{scores.shape[-1]}), got {tuple(add.shape)}") from None
-        scores = scores + add
-    weights = softmax(scores, axis=-1)
-    return weights @ v, weights
+            raise ValueError(f"mask: expected a shape broadcastable to (..., {q.shape[-2]}, "
+                             f"{k.shape[-2]}), got {tuple(add.shape)}") from None
+        if add.ndim < 2:
+            add = np.broadcast_to(add, (q.shape[-2], k.shape[-2]))
+    return _attention(q, k, v, add, keep_weights)
 
 
 def multi_head_attention(query, key, value, params, num_heads, *, key_padding_mask=None,
-                         attn_mask=None):
+                         attn_mask=None, need_weights=True):
     """ATTN-2..4. torch.nn.MultiheadAttention (eval) on batch-first inputs.
 
     query (..., Lq, E), key (..., Lk, E), value (..., Lk, E) with equal batch dims.
@@ -53,7 +88,8 @@ def multi_head_attention(query, key, value, params, num_heads, *, key_padding_ma
     out_proj.weight (E, E), out_proj.bias (E,).
     attn_mask: (Lq, Lk) or (..., num_heads, Lq, Lk); key_padding_mask: (..., Lk).
     Bool True = may not attend, float = added to the scores; both masks are summed.
-    Returns (out (..., Lq, E), weights (..., Lq, Lk) averaged over heads).
+    Returns (out (..., Lq, E), weights (..., Lq, Lk) averaged over heads), or (out, None) with
+    need_weights=False (torch's flag; the transformer layers use it).
     """
     query = C.tail(C.as_float(query, "query"), "query", ("Lq", "E"))
     e = query.shape[-1]
@@ -97,6 +133,6 @@ def multi_head_attention(query, key, value, params, num_heads, *, key_padding_ma
                      batch + (lk,))
         kp = kp[..., None, None, :]
         mask = kp if mask is None else mask + kp
-    out, w = scaled_dot_product_attention(heads(query, 0), heads(key, 1), heads(value, 2), mask)
+    out, w = _sdpa(heads(query, 0), heads(key, 1), heads(value, 2), mask, keep_weights=need_weights)
     out = np.swapaxes(out, -2, -3).reshape(batch + (lq, e))
-    return linear(out, w_out, b_out), w.mean(axis=-3)
+    return linear(out, w_out, b_out), (w.mean(axis=-3) if need_weights else None)

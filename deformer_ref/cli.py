@@ -21,7 +21,7 @@ def _cmd_list(args) -> int:
     import deformer_ref
     for name in deformer_ref.COMPONENTS:
         mod = importlib.import_module(f"deformer_ref.{name}")
-        print(f"{name}  (spec/{name}.md)")
+        print(f"{name}  (spec/{ {'params': 'model'}.get(name, name)}.md)")
         for fn in getattr(mod, "__all__", []):
             if not callable(getattr(mod, fn)):
                 continue

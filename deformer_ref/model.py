@@ -20,6 +20,7 @@ from .transformer import decoder, encoder_layer
 __all__ = ["DeformerConfig", "forward", "decode_pose6d"]
 
 COORD_CHANGE = np.diag([1.0, -1.0, -1.0])  # utils.get_model: always this matrix
+_FRAME_CHUNK = 8  # frames per spatial-transformer call (memory bound only; results are per frame)
 
 
 @dataclass(frozen=True)
@@ -142,17 +143,26 @@ def forward(features, params, config: DeformerConfig, mano, *, side=None, roots3
     inter = {}
     p = params
 
-    # MODEL-3: spatial transformer over the H*W cells (row-major), sine 2D pos on keys
+    # MODEL-3: spatial transformer over the H*W cells (row-major), sine 2D pos on keys; frames are
+    # independent here, so they go through in chunks of _FRAME_CHUNK to bound the attention memory
     tokens = x.reshape(B * T, c, r * r).transpose(0, 2, 1)                       # (BT, HW, C)
     pos = sine_2d(r, r, c // 2).reshape(r * r, c)
     inter["spatial_pos"] = pos
-    mem = tokens
-    for i in range(config.spatial_layers):
-        mem = encoder_layer(mem, scope(p, f"hand_transformer.encoder.layers.{i}"), config.num_heads, pos=pos)
-        inter[f"spatial_encoder.{i}"] = mem.reshape(B, T, r * r, c)
-    hs = decoder(np.zeros((B * T, 1, c)), mem, scope(p, "hand_transformer.decoder"), config.spatial_layers,
-                 config.num_heads, pos=pos, query_pos=C.param(p, "hand_query_embed.weight", (1, c)),
-                 return_intermediate=True)                                        # (L, BT, 1, C)
+    layers, hs, mem = [[] for _ in range(config.spatial_layers)], [], []
+    for s0 in range(0, B * T, _FRAME_CHUNK):
+        m = tokens[s0:s0 + _FRAME_CHUNK]
+        for i in range(config.spatial_layers):
+            m = encoder_layer(m, scope(p, f"hand_transformer.encoder.layers.{i}"), config.num_heads, pos=pos)
+            if return_intermediates:
+                layers[i].append(m)
+        mem.append(m)
+        hs.append(decoder(np.zeros((m.shape[0], 1, c)), m, scope(p, "hand_transformer.decoder"),
+                          config.spatial_layers, config.num_heads, pos=pos,
+                          query_pos=C.param(p, "hand_query_embed.weight", (1, c)), return_intermediate=True))
+    for i in range(config.spatial_layers if return_intermediates else 0):
+        inter[f"spatial_encoder.{i}"] = np.concatenate(layers[i]).reshape(B, T, r * r, c)
+    mem = np.concatenate(mem)                                                     # (BT, HW, C)
+    hs = np.concatenate(hs, axis=1)                                               # (L, BT, 1, C)
     inter["spatial_decoder"] = hs[:, :, 0].reshape(config.spatial_layers, B, T, c)
     frame_feat = hs[-1, :, 0]                                                     # F_t^+ (BT, C)
 

@@ -44,8 +44,7 @@ def layer_norm(x, weight, bias, eps=1e-5):
 
 def relu(x):
     """NN-3. max(x, 0) (NaN propagates)."""
-    x = C.as_float(x, "x")
-    return np.where(x > 0, x, np.where(np.isnan(x), x, 0.0))
+    return np.maximum(C.as_float(x, "x"), 0.0)  # np.maximum propagates NaN
 
 
 def leaky_relu(x, negative_slope=0.01):
@@ -60,11 +59,17 @@ def softmax(x, axis=-1):
     Max-subtracted, so huge inputs do not overflow. A slice that is entirely -inf gives NaN
     (as torch does for a fully masked attention row); +inf entries give NaN too.
     """
-    x = C.as_float(x, "x")
+    return softmax_(np.array(C.as_float(x, "x"), dtype=np.float64, copy=True), axis)
+
+
+def softmax_(x, axis=-1):
+    """NN-4 in place on a float64 array the caller owns (no temporaries); returns x."""
     m = np.max(x, axis=axis, keepdims=True)
     with np.errstate(invalid="ignore"):
-        z = np.exp(x - m)
-        return z / np.sum(z, axis=axis, keepdims=True)
+        np.subtract(x, m, out=x)
+        np.exp(x, out=x)
+        np.multiply(x, 1.0 / np.sum(x, axis=axis, keepdims=True), out=x)  # within 1.5 ulp of x / sum
+    return x
 
 
 _ACTIVATIONS = {"relu": relu, "leaky_relu": leaky_relu, "none": lambda x: x}

@@ -14,6 +14,10 @@ from .nn import layer_norm, linear, relu, scope
 __all__ = ["encoder_layer", "decoder_layer", "encoder", "decoder"]
 
 
+def _attend(*args, **kwargs):  # ATTN-2 output only: the layers never use the averaged weights
+    return multi_head_attention(*args, need_weights=False, **kwargs)[0]
+
+
 def _with_pos(x, pos):  # TF-1: the one place positions are added
     return x if pos is None else x + C.as_float(pos, "pos")
 
@@ -52,11 +56,11 @@ def encoder_layer(src, params, num_heads, *, pos=None, key_padding_mask=None,
     if normalize_before:
         y = _norm(src, params, "norm1")
         qk = _with_pos(y, pos)
-        src = src + multi_head_attention(qk, qk, y, attn, num_heads,
-                                         key_padding_mask=key_padding_mask)[0]
+        src = src + _attend(qk, qk, y, attn, num_heads,
+                                         key_padding_mask=key_padding_mask)
         return src + _ffn(_norm(src, params, "norm2"), params)
     qk = _with_pos(src, pos)
-    a = multi_head_attention(qk, qk, src, attn, num_heads, key_padding_mask=key_padding_mask)[0]
+    a = _attend(qk, qk, src, attn, num_heads, key_padding_mask=key_padding_mask)
     src = _norm(src + a, params, "norm1")
     return _norm(src + _ffn(src, params), params, "norm2")
 
@@ -79,13 +83,13 @@ def decoder_layer(tgt, memory, params, num_heads, *, pos=None, query_pos=None,
     if normalize_before:
         y = _norm(tgt, params, "norm1")
         qk = _with_pos(y, query_pos)
-        tgt = tgt + multi_head_attention(qk, qk, y, sa, num_heads)[0]
+        tgt = tgt + _attend(qk, qk, y, sa, num_heads)
         y = _norm(tgt, params, "norm2")
-        tgt = tgt + multi_head_attention(_with_pos(y, query_pos), kmem, memory, ca, num_heads, **kw)[0]
+        tgt = tgt + _attend(_with_pos(y, query_pos), kmem, memory, ca, num_heads, **kw)
         return tgt + _ffn(_norm(tgt, params, "norm3"), params)
     qk = _with_pos(tgt, query_pos)
-    tgt = _norm(tgt + multi_head_attention(qk, qk, tgt, sa, num_heads)[0], params, "norm1")
-    a = multi_head_attention(_with_pos(tgt, query_pos), kmem, memory, ca, num_heads, **kw)[0]
+    tgt = _norm(tgt + _attend(qk, qk, tgt, sa, num_heads), params, "norm1")
+    a = _attend(_with_pos(tgt, query_pos), kmem, memory, ca, num_heads, **kw)
     tgt = _norm(tgt + a, params, "norm2")
     return _norm(tgt + _ffn(tgt, params), params, "norm3")
 

@@ -58,6 +58,7 @@ def test_pose_feature_has_joints2d():  # MODEL-7, errata E-5
     out = model.forward(_feats(), PARAMS, CFG, MODELS, return_intermediates=True)
     it = out["intermediates"]
     np.testing.assert_array_equal(it["pose_input"][..., :CFG.channels], it[f"temporal_encoder.{CFG.temporal_layers - 1}"])
+    assert f"spatial_encoder.{CFG.spatial_layers - 1}" in it
     np.testing.assert_array_equal(it["pose_input"][..., CFG.channels:], out["joints2d"].reshape(2, 5, 42))
 
 

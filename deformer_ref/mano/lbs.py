@@ -121,6 +121,33 @@ def _rotations(model, pose, config):
     return pose.shape[:-1], axis_angle_to_matrix(aa, compat=_RODRIGUES[config.rodrigues])
 
 
+_CHUNK = 32  # samples per LBS block
+
+
+def _lbs(model, shapedirs, rots, betas):
+    """MANO-7/8 for a block. rots (n, 16, 3, 3), betas (n, 10) -> verts (n, 778, 3), Rg, tg (global frames)."""
+    n = rots.shape[0]
+    # MANO-7: shape blend, joints from the shaped unposed mesh, pose blend
+    v_shaped = model.v_template + (betas @ shapedirs.reshape(-1, 10).T).reshape(n, NUM_VERTS, 3)
+    joints = np.matmul(model.J_regressor, v_shaped)  # (n, 16, 3)
+    pose_feature = (rots[:, 1:] - np.eye(3)).reshape(n, -1)
+    v_posed = v_shaped + (pose_feature @ model.posedirs.reshape(-1, 135).T).reshape(n, NUM_VERTS, 3)
+    # MANO-8: forward kinematics G_k = G_parent [R_k | J_k - J_parent]
+    rg = np.empty_like(rots)
+    tg = np.empty_like(joints)
+    rg[:, 0], tg[:, 0] = rots[:, 0], joints[:, 0]
+    for k in range(1, NUM_JOINTS):
+        p = model.parents[k]
+        rg[:, k] = rg[:, p] @ rots[:, k]
+        tg[:, k] = np.einsum("nij,nj->ni", rg[:, p], joints[:, k] - joints[:, p]) + tg[:, p]
+    # skinning: A_k = [Rg_k | tg_k - Rg_k J_k], T_v = sum_k w_vk A_k, v = T_v [v_posed; 1]
+    a = np.concatenate([rg, (tg - np.einsum("nkij,nkj->nki", rg, joints))[..., None]], axis=-1)
+    tv = (model.weights @ a.transpose(1, 0, 2, 3).reshape(NUM_JOINTS, n * 12)).reshape(NUM_VERTS, n, 3, 4)
+    vp = v_posed.transpose(1, 0, 2)  # (778, n, 3), the layout of tv
+    verts = tv[..., 3] + tv[..., 0] * vp[..., 0:1] + tv[..., 1] * vp[..., 1:2] + tv[..., 2] * vp[..., 2:3]
+    return verts.transpose(1, 0, 2), rg, tg
+
+
 def forward(model: MANOModel, pose, betas=None, trans=None, config: MANOConfig = MANOConfig()) -> MANOOutput:
     """MANO-5..12. The MANO layer.
 
@@ -158,25 +185,12 @@ def forward(model: MANOModel, pose, betas=None, trans=None, config: MANOConfig =
     if config.fix_left_shapedirs and model.side == "left":  # MANO-9
         shapedirs = shapedirs.copy()
         shapedirs[:, 0, :] *= -1
-    # MANO-7: shape blend, joints from the shaped unposed mesh, pose blend
-    v_shaped = model.v_template + (betas @ shapedirs.reshape(-1, 10).T).reshape(n, NUM_VERTS, 3)
-    joints = np.matmul(model.J_regressor, v_shaped)  # (n, 16, 3)
-    pose_feature = (rots[:, 1:] - np.eye(3)).reshape(n, -1)
-    v_posed = v_shaped + (pose_feature @ model.posedirs.reshape(-1, 135).T).reshape(n, NUM_VERTS, 3)
-    # MANO-8: forward kinematics G_k = G_parent [R_k | J_k - J_parent]
+    verts = np.empty((n, NUM_VERTS, 3))
     rg = np.empty_like(rots)
-    tg = np.empty_like(joints)
-    rg[:, 0], tg[:, 0] = rots[:, 0], joints[:, 0]
-    for k in range(1, NUM_JOINTS):
-        p = model.parents[k]
-        rg[:, k] = rg[:, p] @ rots[:, k]
-        tg[:, k] = np.einsum("nij,nj->ni", rg[:, p], joints[:, k] - joints[:, p]) + tg[:, p]
-    # skinning: A_k = [Rg_k | tg_k - Rg_k J_k], T_v = sum_k w_vk A_k, v = T_v [v_posed; 1]
-    a = np.concatenate([rg, (tg - np.einsum("nkij,nkj->nki", rg, joints))[..., None]], axis=-1)
-    tv = (model.weights @ a.transpose(1, 0, 2, 3).reshape(NUM_JOINTS, n * 12)).reshape(NUM_VERTS, n, 3, 4)
-    tv = tv.transpose(1, 0, 2, 3)
-    verts = np.einsum("nvij,nvj->nvi", tv[..., :3], v_posed) + tv[..., 3]
-
+    tg = np.empty((n, NUM_JOINTS, 3))
+    for s0 in range(0, n, _CHUNK):  # per-sample math; chunks keep temporaries cache-sized
+        sl = slice(s0, s0 + _CHUNK)
+        verts[sl], rg[sl], tg[sl] = _lbs(model, shapedirs, rots[sl], betas[sl])
     transforms = np.zeros((n, NUM_JOINTS, 4, 4))
     transforms[..., :3, :3], transforms[..., :3, 3], transforms[..., 3, 3] = rg, tg, 1.0
     j16 = tg
@@ -192,7 +206,8 @@ def forward(model: MANOModel, pose, betas=None, trans=None, config: MANOConfig =
         shift = -out_j[:, config.center_idx:config.center_idx + 1]
     if trans is not None and (config.center_mode == "always" or not zero_trans):
         shift = shift + trans
-    verts, out_j, j16 = verts + shift, out_j + shift, j16 + shift
+    if not isinstance(shift, float):
+        verts, out_j, j16 = verts + shift, out_j + shift, j16 + shift
     if config.units == "mm":
         verts, out_j, j16 = verts * 1000.0, out_j * 1000.0, j16 * 1000.0
     if config.coord_change is not None:

@@ -1,0 +1,90 @@
+"""Time the paper-scale Deformer forward: oracle (NumPy float64) vs the same graph in torch float64.
+
+Same process, same thread count (torch.set_num_threads = the BLAS threads numpy uses here).
+Prints ratios (oracle / torch), achieved GFLOP/s against a measured np.matmul DGEMM peak, and how
+time and peak memory grow with T and with batch. Run: python benchmarks/forward.py [--quick]
+"""
+import argparse
+import os
+import sys
+import time
+import tracemalloc
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+from deformer_ref import mano, model, params  # noqa: E402
+
+
+def flops(cfg, B, T):
+    """Multiply-adds x 2 of the dense parts (attention, projections, FFN, heads)."""
+    C, FF, N, L, Lt = cfg.channels, cfg.dim_feedforward, cfg.roi_res ** 2, cfg.spatial_layers, cfg.temporal_layers
+    enc = 2 * N * C * 3 * C + 4 * N * N * C + 2 * N * C * C + 4 * N * C * FF
+    dec = 2 * N * C * 2 * C + 4 * N * C + 2 * C * C * 6 + 4 * C * FF          # cross-attn K/V dominate
+    hm = 2 * N * (2 * C * C + C * 21)
+    frame = L * (enc + dec) + hm
+    tenc = 2 * T * C * 3 * C + 4 * T * T * C + 2 * T * C * C + 4 * T * C * FF
+    head = 2 * ((C + 42) * 1024 + 1024 * 512 + 512 * (96 * 3 + 1))
+    return B * T * (frame + head) + B * Lt * (tenc + 2 * T * C * 2 * C)
+
+
+def best(fn, reps):
+    ts = []
+    for _ in range(reps):
+        t = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t)
+    return min(ts)
+
+
+def peak_mb(fn):
+    tracemalloc.start()
+    fn()
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    return peak / 2 ** 20
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--quick", action="store_true", help="skip T=128 and batch 4")
+    ap.add_argument("--reps", type=int, default=3)
+    args = ap.parse_args()
+    import torch
+    threads = int(os.environ.get("OMP_NUM_THREADS", os.cpu_count()))  # OpenBLAS uses every core by default
+    torch.set_num_threads(threads)
+    from tests.crosscheck.torch_deformer import TorchDeformer, load_numpy
+
+    a = np.random.default_rng(0).normal(size=(2048, 2048))
+    peak = 2 * 2048 ** 3 / best(lambda: a @ a, 3) / 1e9
+    print(f"threads: {threads}; np.matmul float64 peak: {peak:.1f} GFLOP/s")
+
+    cfg = model.DeformerConfig()
+    p = params.init_params(cfg)
+    models = {"right": mano.synthetic("right"), "left": mano.synthetic("left")}
+    tm = load_numpy(TorchDeformer(cfg, models), p)
+    rows = []
+    cases = [(1, 7), (1, 32)] + ([] if args.quick else [(1, 128), (4, 7)])
+    for B, T in cases:
+        x = np.random.default_rng(1).normal(size=(B, T, cfg.channels, cfg.roi_res, cfg.roi_res))
+        side, roots = np.zeros((B, T), np.int64), np.zeros((B, T, 3))
+        oracle = lambda: model.forward(x, p, cfg, models, side=side, roots3d=roots)  # noqa: E731
+        oracle()
+        t_o = best(oracle, args.reps if T <= 32 else 1)
+        mem = peak_mb(oracle)
+        t_t = None
+        if T <= 32 and B * T <= 32:
+            xt, st, rt = torch.tensor(x), torch.tensor(side), torch.tensor(roots)
+            with torch.no_grad():
+                run = lambda: tm(xt, st, rt)  # noqa: E731
+                run()
+                t_t = best(run, args.reps)
+        g = flops(cfg, B, T) / t_o / 1e9
+        rows.append((B, T, t_o, t_t, g, mem))
+        ratio = f"{t_o / t_t:.2f}x torch" if t_t else "torch skipped (memory)"
+        print(f"B={B:<2} T={T:<4} oracle/torch = {ratio:<22} oracle {g:5.1f} GFLOP/s = {100 * g / peak:4.0f}% of peak;"
+              f" oracle peak memory {mem:7.0f} MB; time vs B=1,T=7: {t_o / rows[0][2]:.1f}x")
+
+
+if __name__ == "__main__":
+    main()

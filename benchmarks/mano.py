@@ -1,0 +1,54 @@
+"""Time mano.forward (float64) against smplx.MANO (torch float64) on the synthetic model, same
+process and thread count, for batch 1, 64 and 1024. Prints oracle / smplx time ratios.
+Run: python benchmarks/mano.py
+"""
+import dataclasses
+import os
+import pickle
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+from deformer_ref import mano  # noqa: E402
+
+
+def best(fn, reps):
+    ts = []
+    for _ in range(reps):
+        t = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t)
+    return min(ts)
+
+
+def main():
+    import torch
+    import smplx
+    torch.set_num_threads(int(os.environ.get("OMP_NUM_THREADS", os.cpu_count())))
+    model = mano.synthetic()
+    d = {"v_template": model.v_template, "shapedirs": model.shapedirs, "posedirs": model.posedirs,
+         "J_regressor": model.J_regressor, "weights": model.weights, "f": model.faces,
+         "kintree_table": np.stack([np.where(model.parents < 0, 4294967295, model.parents), np.arange(16)]),
+         "hands_components": model.hands_components, "hands_mean": model.hands_mean}
+    path = os.path.join(tempfile.mkdtemp(), "MANO_RIGHT.pkl")
+    with open(path, "wb") as fh:
+        pickle.dump({k: np.array(v) for k, v in d.items()}, fh)
+    layer = smplx.MANO(model_path=path, is_rhand=True, use_pca=False, flat_hand_mean=True, dtype=torch.float64)
+    cfg = dataclasses.replace(mano.PRESETS["smplx"], pose_space="axis_angle", flat_hand_mean=True)
+    print(f"threads: {torch.get_num_threads()}")
+    for B in (1, 64, 1024):
+        rng = np.random.default_rng(B)
+        pose, betas = rng.normal(scale=0.5, size=(B, 48)), rng.normal(size=(B, 10))
+        tp, tb = torch.tensor(pose), torch.tensor(betas)
+        reps = 20 if B < 1024 else 5
+        t_o = best(lambda: mano.forward(model, pose, betas, config=cfg), reps)
+        with torch.no_grad():
+            t_s = best(lambda: layer(global_orient=tp[:, :3], hand_pose=tp[:, 3:], betas=tb), reps)
+        print(f"batch {B:5d}: oracle / smplx = {t_o / t_s:.2f}")
+
+
+if __name__ == "__main__":
+    main()
