@@ -72,24 +72,24 @@ def _torch_quat_rodrigues(aa):
 
 def _torch_manopth_layer(model, coeffs, betas, trans, ncomps, flat, tips, units_mm, center_idx):
     """manopth-semantics layer written with torch ops (batch-level trans test, tips, reorder, x1000)."""
-    T = lambda a: torch.tensor(np.asarray(a, dtype=np.float64))  # noqa: E731
+    T = lambda a: torch.tensor(np.asarray(a), dtype=coeffs.dtype)  # noqa: E731
     B = coeffs.shape[0]
-    mean = torch.zeros(45) if flat else T(model.hands_mean)
+    mean = torch.zeros(45, dtype=coeffs.dtype) if flat else T(model.hands_mean)
     hand = coeffs[:, 3:3 + ncomps] @ T(model.hands_components[:ncomps]) + mean
     R = _torch_quat_rodrigues(torch.cat([coeffs[:, :3], hand], 1).view(-1, 3)).view(B, 16, 3, 3)
     vs = T(model.v_template) + torch.einsum("vck,bk->bvc", T(model.shapedirs), betas)
     J = torch.einsum("jv,bvc->bjc", T(model.J_regressor), vs)
-    vp = vs + torch.einsum("vcp,bp->bvc", T(model.posedirs), (R[:, 1:] - torch.eye(3)).reshape(B, -1))
+    vp = vs + torch.einsum("vcp,bp->bvc", T(model.posedirs), (R[:, 1:] - torch.eye(3, dtype=coeffs.dtype)).reshape(B, -1))
     G = [None] * 16
     for k in range(16):
-        M = torch.zeros(B, 4, 4)
+        M = torch.zeros(B, 4, 4, dtype=coeffs.dtype)
         M[:, :3, :3], M[:, 3, 3] = R[:, k], 1
         p = int(model.parents[k])
         M[:, :3, 3] = J[:, k] if p < 0 else J[:, k] - J[:, p]
         G[k] = M if p < 0 else G[p] @ M
     G = torch.stack(G, 1)
-    Jh = torch.cat([J, torch.zeros(B, 16, 1)], 2).unsqueeze(3)
-    A = G - torch.cat([torch.zeros(B, 16, 4, 3), G @ Jh], 3)
+    Jh = torch.cat([J, torch.zeros(B, 16, 1, dtype=coeffs.dtype)], 2).unsqueeze(3)
+    A = G - torch.cat([torch.zeros(B, 16, 4, 3, dtype=coeffs.dtype), G @ Jh], 3)
     Tv = torch.einsum("vk,bkij->bvij", T(model.weights), A)
     v = (Tv[..., :3, :3] @ vp.unsqueeze(3)).squeeze(3) + Tv[..., :3, 3]
     jt = torch.cat([G[:, :, :3, 3], v[:, list(tips)]], 1)[:, list(mano.MANOPTH21_FROM_MANO)]

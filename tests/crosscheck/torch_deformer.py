@@ -41,7 +41,7 @@ def mat2aa(R, eps=1e-6):
     q2 = torch.stack([Rt[:, 0, 1] - Rt[:, 1, 0], Rt[:, 2, 0] + Rt[:, 0, 2], Rt[:, 1, 2] + Rt[:, 2, 1], t2], -1)
     q3 = torch.stack([t3, Rt[:, 1, 2] - Rt[:, 2, 1], Rt[:, 2, 0] - Rt[:, 0, 2], Rt[:, 0, 1] - Rt[:, 1, 0]], -1)
     m = [(d2 & d0d1), (d2 & ~d0d1), (~d2 & d0nd1), (~d2 & ~d0nd1)]
-    m = [x.double()[:, None] for x in m]
+    m = [x.to(R.dtype)[:, None] for x in m]
     q = q0 * m[0] + q1 * m[1] + q2 * m[2] + q3 * m[3]
     q = q / torch.sqrt(t0[:, None] * m[0] + t1[:, None] * m[1] + t2[:, None] * m[2] + t3[:, None] * m[3]) * 0.5
     s2 = (q[:, 1:] ** 2).sum(-1)
@@ -55,8 +55,9 @@ def mat2aa(R, eps=1e-6):
 
 
 class TorchDeformer(nn.Module):
-    def __init__(self, cfg, models):
+    def __init__(self, cfg, models, dtype=torch.float64):
         super().__init__()
+        self.dtype = dtype
         C, ff, J = cfg.channels, cfg.dim_feedforward, cfg.num_joints
         self.cfg, self.models = cfg, models
         self.hand_query_embed = nn.Embedding(1, C)
@@ -82,7 +83,7 @@ class TorchDeformer(nn.Module):
         mb.bw_dynamic_pose_reg = nn.Linear(sizes[-1], 96)
         mb.confidence_reg = nn.Linear(sizes[-1], 1)
         self.mano_branch = mb
-        self.double().eval()
+        self.to(dtype).eval()
 
     def mano(self, side, aa, shape):
         out_v, out_j = [], []
@@ -103,7 +104,7 @@ class TorchDeformer(nn.Module):
         B, T, C, H, W = feats.shape
         x = feats.flatten(0, 1)
         src = x.flatten(2).permute(2, 0, 1)                                   # HW x BT x C
-        pos = _torch_sine(H, W, C // 2).reshape(H * W, 1, C)
+        pos = _torch_sine(H, W, C // 2).to(self.dtype).reshape(H * W, 1, C)
         mem = src
         for layer in self.hand_transformer.encoder._layers:
             mem = layer(mem, pos)
@@ -120,10 +121,10 @@ class TorchDeformer(nn.Module):
             hm = F.relu(lin(hm)) if i < 2 else lin(hm)
         hm = hm.permute(1, 2, 0).reshape(B * T, 21, H * W) * self.hand_hm_layer.betas
         heat = torch.softmax(hm, dim=2).view(-1, 21, H, W)
-        vv, uu = torch.meshgrid(torch.arange(H, dtype=torch.float64), torch.arange(W, dtype=torch.float64), indexing="ij")
+        vv, uu = torch.meshgrid(torch.arange(H, dtype=self.dtype), torch.arange(W, dtype=self.dtype), indexing="ij")
         j2d = torch.stack(((heat * (uu + 0.5) / W).sum((2, 3)), (heat * (vv + 0.5) / H).sum((2, 3))), dim=2)
         f = hs.view(B, T, C).permute(1, 0, 2)                                 # T x B x C
-        tpos = _torch_sine(T, 1, C)[:, 0, :C].reshape(T, 1, C)
+        tpos = _torch_sine(T, 1, C)[:, 0, :C].to(self.dtype).reshape(T, 1, C)
         for layer in self.temporal_hand_transformer_encoder._layers:
             f = layer(f, tpos)
         tq = self.temporal_hand_query_embed.weight.unsqueeze(1).repeat(1, B, 1)
@@ -147,11 +148,11 @@ class TorchDeformer(nn.Module):
         w = torch.softmax(conf.view(B, T, 1), dim=1)
         fused = (allp * w).sum(1)
         t_rot, t_aa = self.decode(fused)
-        t_side = side.view(B, T).double().mean(1)
+        t_side = side.view(B, T).double().mean(1)  # integer sides
         tv, tj = self.mano(t_side, t_aa, shape)
         out = {"joints2d": j2d.view(B, T, 21, 2)}
         if not train:
-            cc = torch.diag(torch.tensor([1.0, -1.0, -1.0]))
+            cc = torch.diag(torch.tensor([1.0, -1.0, -1.0], dtype=self.dtype))
             r = roots3d.view(B, T, 3)[:, c:c + 1]
             out.update(verts3d=(tv + r).matmul(cc), joints3d=(tj + r).matmul(cc), mano_shape=shape, mano_pose=t_rot,
                        mano_pose_aa=t_aa, confidences=torch.softmax(conf.view(B, T), 1))
@@ -175,5 +176,5 @@ def state_dict_numpy(module, prefix="honet.module."):
 
 
 def load_numpy(module, params):
-    module.load_state_dict({k: torch.tensor(v) for k, v in params.items()}, strict=True)
+    module.load_state_dict({k: torch.tensor(v, dtype=module.dtype) for k, v in params.items()}, strict=True)
     return module

@@ -1,0 +1,51 @@
+"""Tolerance profiles: per component, per profile, (atol, rtol) with the reason (spec/tolerances.md).
+
+A value passes when |got - expected| <= atol + rtol * |expected| elementwise; NaN must meet NaN;
+integer and bool outputs must match exactly. Calibrated with `deformer-ref golden calibrate`
+(the float32 self-backend and torch float32); every float32 entry keeps a margin >= 4x over the
+worst error observed there.
+"""
+
+VERIFY = (1e-12, 1e-11)  # golden verify: the oracle against itself across platforms / BLAS builds
+
+_F64 = (1e-10, 1e-9, "float64 backends differ from the oracle by summation order and libm only (~1e-15); "
+                      "the margin allows long reductions")
+
+TOLERANCES = {
+    "float64": {c: _F64 for c in ("nn", "attention", "transformer", "posenc", "heatmap", "rotation", "mano",
+                                  "fusion", "losses", "discriminator", "metrics", "model")},
+    "float32": {
+        "nn": (1e-6, 1e-5, "single ops and short MLPs: a few float32 ulps (eps 6e-8) of O(1) values"),
+        "attention": (1e-6, 1e-5, "softmax over the keys and two contractions of width E"),
+        "transformer": (5e-6, 5e-5, "layer norm divides by a float32 std; errors grow with depth and FF width"),
+        "posenc": (2e-6, 2e-6, "sin/cos of arguments up to 2 pi: the absolute ulp error of the argument"),
+        "heatmap": (5e-7, 5e-6, "softmax over H*W cells, coordinates in [0, 1]"),
+        "rotation": (2e-6, 1e-5, "trigonometric and square-root routes; near 0 and pi float32 loses ~3e-7 rad"),
+        "mano": (1e-6, 1e-5, "metres: skinning sums of O(0.1 m) terms, float32 ulp ~1e-8 m"),
+        "fusion": (5e-7, 5e-6, "cumulative sums over T and a softmax over T"),
+        "losses": (1e-6, 2e-6, "ratios of sums over up to 778 points (relative)"),
+        "discriminator": (5e-7, 5e-6, "GRU recurrences over T steps with sigmoid/tanh"),
+        "metrics": (5e-7, 5e-6, "SVD-based Procrustes in float32; distances in metres"),
+        "model": (5e-5, 5e-4, "the whole network: errors of every stage compound (intermediates are compared too)"),
+    },
+}
+TOLERANCES["bfloat16"] = {
+    c: (a * 3e3, min(r * 3e2, 0.5), "bfloat16 has 8 mantissa bits (eps 7.8e-3): float32 tolerance x ~1e3 " + why)
+    for c, (a, r, why) in TOLERANCES["float32"].items()
+}
+
+# per-case overrides (id prefix -> profile -> (atol, rtol, reason))
+OVERRIDES = {
+    "mano/mm_centred": {"float32": (1e-3, 1e-5, "millimetres: the metre tolerance x 1000")},
+    "mano/preset_manopth": {"float32": (1e-3, 1e-5, "manopth outputs millimetres: the metre tolerance x 1000")},
+}
+
+
+def tolerance(case_id, component, profile):
+    """(atol, rtol, reason) for a case under a profile."""
+    if profile not in TOLERANCES:
+        raise ValueError(f"profile: expected one of {sorted(TOLERANCES)}, got {profile!r}")
+    for prefix, per in OVERRIDES.items():
+        if case_id.startswith(prefix) and profile in per:
+            return per[profile]
+    return TOLERANCES[profile][component]

@@ -1,0 +1,177 @@
+"""A torch float32 backend for the golden checker (a subset of the oracle's layout), built from
+torch.nn modules and the torch assemblies of tests/crosscheck. It stands in for the official
+PyTorch code run in float32 when the tolerances are calibrated and tested."""
+import types
+
+import numpy as np
+import torch
+from torch.nn import functional as F
+
+from tests.crosscheck.torch_deformer import TorchDeformer, load_numpy, mat2aa, rot6d2mat
+from tests.crosscheck.torch_ref import DecLayer, EncLayer
+
+DT = torch.float32
+
+
+def _t(x):
+    return torch.as_tensor(np.asarray(x), dtype=DT)
+
+
+def _n(x):
+    return x.detach().numpy()
+
+
+def _load(module, params):
+    module.load_state_dict({k: _t(v) for k, v in params.items()}, strict=True)
+    return module.to(DT).eval()
+
+
+def _flat(x):  # (..., L, E) -> (L, N, E), batch dims
+    x = _t(x)
+    lead = x.shape[:-2]
+    return x.reshape(-1, *x.shape[-2:]).transpose(0, 1), lead
+
+
+# ------------------------------------------------------------------------------------------ nn
+nn = types.SimpleNamespace(
+    linear=lambda x, w, b=None: _n(F.linear(_t(x), _t(w), None if b is None else _t(b))),
+    layer_norm=lambda x, w, b, eps=1e-5: _n(F.layer_norm(_t(x), (np.shape(x)[-1],), _t(w), _t(b), eps)),
+    relu=lambda x: _n(torch.relu(_t(x))),
+    leaky_relu=lambda x, negative_slope=0.01: _n(F.leaky_relu(_t(x), negative_slope)),
+    softmax=lambda x, axis=-1: _n(torch.softmax(_t(x), dim=axis)),
+)
+
+
+# ----------------------------------------------------------------------------------- attention
+def multi_head_attention(query, key, value, params, num_heads, *, key_padding_mask=None, attn_mask=None):
+    e = np.shape(query)[-1]
+    m = _load(torch.nn.MultiheadAttention(e, num_heads, dropout=0.0), params)
+    q, lead = _flat(query)
+    k, _ = _flat(key)
+    v, _ = _flat(value)
+    kpm = None
+    if key_padding_mask is not None:
+        kpm = np.asarray(key_padding_mask).reshape(-1, k.shape[0])
+        kpm = torch.as_tensor(kpm) if kpm.dtype == bool else _t(kpm)
+    am = None
+    if attn_mask is not None:
+        am = np.asarray(attn_mask)
+        if am.ndim > 2:
+            am = am.reshape(-1, *am.shape[-2:])
+        am = torch.as_tensor(am) if am.dtype == bool else _t(am)
+    with torch.no_grad():
+        o, w = m(q, k, v, key_padding_mask=kpm, attn_mask=am)
+    return (_n(o.transpose(0, 1)).reshape(tuple(lead) + (q.shape[0], e)),
+            _n(w).reshape(tuple(lead) + tuple(w.shape[1:])))
+
+
+attention = types.SimpleNamespace(multi_head_attention=multi_head_attention)
+
+
+# --------------------------------------------------------------------------------- transformer
+def encoder_layer(src, params, num_heads, *, pos=None, key_padding_mask=None, normalize_before=False):
+    e = np.shape(src)[-1]
+    ff = np.shape(params["linear1.weight"])[0]
+    layer = EncLayer(e, num_heads, ff, pre=normalize_before)
+    _load(layer.m, params)
+    s, lead = _flat(src)
+    p = None if pos is None else _flat(np.broadcast_to(pos, np.shape(src)))[0]
+    kpm = None if key_padding_mask is None else torch.as_tensor(np.asarray(key_padding_mask).reshape(-1, s.shape[0]))
+    with torch.no_grad():
+        out = layer(s, p, kpm)
+    return _n(out.transpose(0, 1)).reshape(np.shape(src))
+
+
+def decoder_layer(tgt, memory, params, num_heads, *, pos=None, query_pos=None, memory_key_padding_mask=None,
+                  normalize_before=False):
+    e = np.shape(tgt)[-1]
+    ff = np.shape(params["linear1.weight"])[0]
+    layer = DecLayer(e, num_heads, ff, pre=normalize_before)
+    _load(layer.m, params)
+    t, _ = _flat(tgt)
+    m, _ = _flat(memory)
+    p = None if pos is None else _flat(np.broadcast_to(pos, np.shape(memory)))[0]
+    qp = None if query_pos is None else _flat(np.broadcast_to(query_pos, np.shape(tgt)))[0]
+    with torch.no_grad():
+        out = layer(t, m, p, qp)
+    return _n(out.transpose(0, 1)).reshape(np.shape(tgt))
+
+
+transformer = types.SimpleNamespace(encoder_layer=encoder_layer, decoder_layer=decoder_layer)
+
+
+# ------------------------------------------------------------------------ posenc, heatmap (float32 as the official)
+def sine_2d(height, width, num_pos_feats=128, temperature=10000.0, normalize=True, scale=2 * np.pi, eps=1e-6):
+    ones = torch.ones(1, height, width, dtype=DT)
+    y, x = ones.cumsum(1), ones.cumsum(2)
+    y = y / (y[:, -1:, :] + eps) * scale
+    x = x / (x[:, :, -1:] + eps) * scale
+    d = torch.arange(num_pos_feats, dtype=DT)
+    d = temperature ** (2 * torch.div(d, 2, rounding_mode="floor") / num_pos_feats)
+    px, py = x[..., None] / d, y[..., None] / d
+    px = torch.stack((px[..., 0::2].sin(), px[..., 1::2].cos()), dim=4).flatten(3)
+    py = torch.stack((py[..., 0::2].sin(), py[..., 1::2].cos()), dim=4).flatten(3)
+    return _n(torch.cat((py, px), dim=3)[0])
+
+
+posenc = types.SimpleNamespace(sine_2d=sine_2d,
+                               sine_1d=lambda length, num_pos_feats=256, **kw: sine_2d(length, 1, num_pos_feats, **kw)[:, 0, :num_pos_feats])
+
+
+def spatial_soft_argmax(logits, betas):
+    lg = _t(logits)
+    J, H, W = lg.shape[-3:]
+    heat = torch.softmax(lg.reshape(*lg.shape[:-2], H * W) * _t(betas).reshape(J, 1), dim=-1).reshape(lg.shape)
+    vv, uu = torch.meshgrid(torch.arange(H, dtype=DT), torch.arange(W, dtype=DT), indexing="ij")
+    coords = torch.stack(((heat * (uu + 0.5) / W).sum((-1, -2)), (heat * (vv + 0.5) / H).sum((-1, -2))), dim=-1)
+    return _n(coords), _n(heat)
+
+
+heatmap = types.SimpleNamespace(spatial_soft_argmax=spatial_soft_argmax)
+
+
+# ------------------------------------------------------------------------------------ rotation
+def _rot6d(x):
+    x = _t(x)
+    return _n(rot6d2mat(x.reshape(-1, 6)).reshape(*x.shape[:-1], 3, 3))
+
+
+def _mat2aa(R, compat=None):
+    R = _t(R)
+    return _n(mat2aa(R.reshape(-1, 3, 3)).reshape(*R.shape[:-2], 3))
+
+
+rotation = types.SimpleNamespace(rot6d_to_matrix=_rot6d, matrix_to_axis_angle=_mat2aa,
+                                 matrix_to_rot6d=lambda R: np.concatenate([np.asarray(R)[..., :, 0], np.asarray(R)[..., :, 1]], -1).astype(np.float32))
+
+
+# ------------------------------------------------------------------------------- discriminator
+def gru(x, params, num_layers, *, bidirectional=False, h0=None):
+    xs = _t(x)
+    H = np.shape(params["weight_hh_l0"])[1]
+    g = _load(torch.nn.GRU(xs.shape[-1], H, num_layers=num_layers, bidirectional=bidirectional), params)
+    with torch.no_grad():
+        o, h = g(xs.transpose(0, 1), None if h0 is None else _t(h0))
+    return _n(o.transpose(0, 1)), _n(h)
+
+
+discriminator = types.SimpleNamespace(gru=gru)
+
+
+# --------------------------------------------------------------------------------------- model
+def forward(features, params, config, mano, *, side=None, roots3d=None, mode="eval", return_intermediates=False):
+    models = {mano.side: mano} if hasattr(mano, "side") else dict(mano)
+    if config.fusion != "center" or config.mano_preset != "deformer_dexycb":
+        raise NotImplementedError("torch32 backend: only the official centre fusion with the DexYCB layer")
+    tm = load_numpy(TorchDeformer(config, models, dtype=DT), params)
+    B, T = np.shape(features)[:2]
+    side = np.zeros((B, T), np.int64) if side is None else np.asarray(side)
+    roots = np.zeros((B, T, 3)) if roots3d is None else roots3d
+    with torch.no_grad():
+        out = tm(_t(features), torch.as_tensor(side), _t(roots), train=mode == "train")
+    return {k: _n(v) for k, v in out.items()}
+
+
+model = types.SimpleNamespace(forward=forward)
+BACKEND = types.SimpleNamespace(nn=nn, attention=attention, transformer=transformer, posenc=posenc, heatmap=heatmap,
+                                rotation=rotation, discriminator=discriminator, model=model)
