@@ -1,14 +1,16 @@
-"""The `deformer-ref` command (also `python -m deformer_ref`)."""
+"""The `deformer-ref` command (also `python -m deformer_ref`). Exit codes: 0 pass, 1 failures, 2 usage."""
 from __future__ import annotations
 
 import argparse
 import importlib
 import re
 import sys
+import time
 
 from . import __version__
 
 _ID = re.compile(r"^\s*([A-Z0-9]+-\d+(?:\s*\.\.\s*[A-Z0-9]+-\d+|\.\.\d+|/\d+)*)")
+_SPEC_FILE = {"params": "model"}
 
 
 def spec_ids(obj) -> str:
@@ -17,29 +19,179 @@ def spec_ids(obj) -> str:
     return m.group(1) if m else ""
 
 
+def _progress(quiet):
+    if quiet or not sys.stderr.isatty():
+        return None
+    return lambda msg: print(f"\r\033[K{msg}", end="", file=sys.stderr, flush=True)
+
+
+def _done(progress):
+    if progress:
+        print("\r\033[K", end="", file=sys.stderr, flush=True)
+
+
 def _cmd_list(args) -> int:
     import deformer_ref
     for name in deformer_ref.COMPONENTS:
         mod = importlib.import_module(f"deformer_ref.{name}")
-        print(f"{name}  (spec/{ {'params': 'model'}.get(name, name)}.md)")
+        print(f"{name}  (spec/{_SPEC_FILE.get(name, name)}.md)")
         for fn in getattr(mod, "__all__", []):
-            if not callable(getattr(mod, fn)):
-                continue
-            print(f"  {name + '.' + fn:<44} {spec_ids(getattr(mod, fn))}")
+            if callable(getattr(mod, fn)):
+                print(f"  {name + '.' + fn:<44} {spec_ids(getattr(mod, fn))}")
     return 0
 
 
+def _cmd_regenerate(args) -> int:
+    from .golden import runner
+    t = time.perf_counter()
+    prog = _progress(args.quiet)
+    ids = runner.regenerate(only=args.only, include_large=args.include_large, golden_dir=args.golden_dir, progress=prog)
+    _done(prog)
+    if not ids:
+        print(f"no case matches {args.only!r}", file=sys.stderr)
+        return 2
+    print(f"regenerated {len(ids)} cases in {time.perf_counter() - t:.1f} s into {runner.store.resolve_dir(args.golden_dir)}")
+    return 0
+
+
+def _print_failures(rep):
+    for r in rep.results:
+        if r.status in ("fail", "error"):
+            print(f"FAIL {r.id}: {r.first_failure or ''} {r.message}".rstrip())
+            if r.repro:
+                print(f"     repro: {r.repro}")
+
+
+def _cmd_verify(args) -> int:
+    from .golden import runner
+    t = time.perf_counter()
+    prog = _progress(args.quiet)
+    rep = runner.verify(golden_dir=args.golden_dir, progress=prog)
+    _done(prog)
+    _print_failures(rep)
+    print(f"golden verify: {rep.summary()} in {time.perf_counter() - t:.1f} s")
+    return 0 if rep.ok else 1
+
+
+def _cmd_show(args) -> int:
+    from .golden import runner
+    try:
+        print(runner.show(args.case, golden_dir=args.golden_dir))
+    except KeyError as exc:
+        print(exc.args[0], file=sys.stderr)
+        return 2
+    return 0
+
+
+def _cmd_cases(args) -> int:
+    from .golden import registry
+    for c in registry.select(args.only, include_large=True):
+        print(f"{c.id:<48} {c.function}{'  [large]' if c.large else ''}")
+    return 0
+
+
+def _cmd_calibrate(args) -> int:
+    from .golden import runner
+    backends = ["deformer_ref.golden.float32_backend"] + list(args.backend or [])
+    for b in backends:
+        try:
+            runner.load_backend(b)
+        except (ImportError, AttributeError) as exc:
+            print(f"cannot load backend {b!r}: {exc}", file=sys.stderr)
+            return 2
+    print(runner.calibrate(backends, golden_dir=args.golden_dir, out=args.out), end="")
+    return 0
+
+
+def _cmd_mutants(args) -> int:
+    from .golden import runner
+    rows = runner.mutants(args.dir, golden_dir=args.golden_dir, profile=args.profile)
+    for name, killed, what, evidence, _ in rows:
+        print(f"{'killed  ' if killed else 'SURVIVED'} {name:<32} {what}" + (f"  <- {evidence[0]}" if evidence else ""))
+    k = sum(r[1] for r in rows)
+    print(f"kill rate: {k}/{len(rows)}" + (f" = {100 * k / len(rows):.0f}%" if rows else ""))
+    return 0 if rows and k == len(rows) else 1
+
+
+def _cmd_check(args) -> int:
+    from .golden import runner
+    try:
+        backend = runner.load_backend(args.backend)
+    except (ImportError, AttributeError) as exc:
+        print(f"cannot load backend {args.backend!r}: {exc}", file=sys.stderr)
+        return 2
+    prog = _progress(args.quiet)
+    rep = runner.check(backend, profile=args.profile, only=args.only, golden_dir=args.golden_dir, progress=prog)
+    _done(prog)
+    rep.backend = args.backend
+    for r in rep.results:
+        r.repro = f"deformer-ref check {args.backend} --profile {args.profile} --only {r.id}"
+    _print_failures(rep)
+    if args.report:
+        text = rep.to_json() if args.report.endswith(".json") else rep.to_markdown()
+        with open(args.report, "w") as fh:
+            fh.write(text)
+    print(f"deformer-ref check {args.backend} ({args.profile}): {rep.summary()}")
+    if not rep.results:
+        print(f"no case matches {args.only!r}", file=sys.stderr)
+        return 2
+    return 0 if rep.ok else 1
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="deformer-ref", description=__doc__)
+    p = argparse.ArgumentParser(prog="deformer-ref", description="deformer-ref: the float64 answer key for Deformer")
     p.add_argument("--version", action="version", version=f"deformer-ref {__version__}")
     sub = p.add_subparsers(dest="command")
     sub.add_parser("list", help="print the public components and their spec IDs").set_defaults(func=_cmd_list)
+
+    def common(sp):
+        sp.add_argument("--golden-dir", default=None, help="the golden store (default: the one next to the package)")
+        sp.add_argument("-q", "--quiet", action="store_true", help="no progress output")
+
+    g = sub.add_parser("golden", help="the golden store: regenerate, verify, show, cases, calibrate, mutants")
+    gs = g.add_subparsers(dest="golden_command")
+    r = gs.add_parser("regenerate", help="rebuild cases from the registry with the oracle")
+    r.add_argument("--only", help="fnmatch pattern(s) or substrings of case ids, comma-separated")
+    r.add_argument("--include-large", action="store_true", help="also the paper-scale cases (written to <golden>/large)")
+    common(r)
+    r.set_defaults(func=_cmd_regenerate)
+    v = gs.add_parser("verify", help="recompute every stored case (tight float64 tolerance, hashes, missing/orphans)")
+    common(v)
+    v.set_defaults(func=_cmd_verify)
+    s = gs.add_parser("show", help="shapes, stats, tolerances and the repro line of one case")
+    s.add_argument("case")
+    common(s)
+    s.set_defaults(func=_cmd_show)
+    c = gs.add_parser("cases", help="list the registry's cases")
+    c.add_argument("--only")
+    c.set_defaults(func=_cmd_cases)
+    cal = gs.add_parser("calibrate", help="observed float32 errors next to the chosen tolerances")
+    cal.add_argument("--backend", action="append", help="another float32 backend to measure (repeatable)")
+    cal.add_argument("--out", help="write the table (e.g. spec/tolerances.md)")
+    common(cal)
+    cal.set_defaults(func=_cmd_calibrate)
+    m = gs.add_parser("mutants", help="run every one-bug backend in DIR and print the kill rate")
+    m.add_argument("--dir", default="tests/mutants")
+    m.add_argument("--profile", default="float32")
+    common(m)
+    m.set_defaults(func=_cmd_mutants)
+
+    ch = sub.add_parser("check", help="run BACKEND (pkg.module:attr) against the golden cases")
+    ch.add_argument("backend")
+    ch.add_argument("--profile", default="float32", choices=["float64", "float32", "bfloat16"])
+    ch.add_argument("--only", help="fnmatch pattern(s) or substrings of case ids, comma-separated")
+    ch.add_argument("--report", help="write a report: FILE.md or FILE.json")
+    common(ch)
+    ch.set_defaults(func=_cmd_check)
     return p
 
 
 def main(argv=None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:
+        return int(exc.code or 0)
     if not getattr(args, "func", None):
         parser.print_help()
         return 2

@@ -1,1 +1,82 @@
-"""pytest plugin (entry point pytest11): inactive unless --deformer-backend is given."""
+"""pytest plugin (entry point pytest11). Inactive unless --deformer-backend is given.
+
+  pytest --deformer-backend=pkg.module:attr [--deformer-profile float32] [--deformer-invariants] [-k ...]
+
+adds one test per golden case (id "golden[component/case]") and, with --deformer-invariants,
+the hypothesis invariant suite of deformer_ref.golden.invariants run against the backend.
+"""
+from __future__ import annotations
+
+import pytest
+
+
+def pytest_addoption(parser):
+    g = parser.getgroup("deformer-ref")
+    g.addoption("--deformer-backend", default=None, help="backend (pkg.module:attr) to run against the golden cases")
+    g.addoption("--deformer-profile", default="float32", choices=["float64", "float32", "bfloat16"],
+                help="tolerance profile (default float32)")
+    g.addoption("--deformer-invariants", action="store_true", help="also run the invariant suite on the backend")
+    g.addoption("--deformer-golden-dir", default=None, help="golden store (default: the packaged one)")
+
+
+class GoldenItem(pytest.Item):
+    def __init__(self, *, case_id, backend, profile, golden_dir, **kw):
+        super().__init__(**kw)
+        self.case_id, self.backend, self.profile, self.golden_dir = case_id, backend, profile, golden_dir
+
+    def runtest(self):
+        from .runner import check
+        rep = check(self.backend, profile=self.profile, only=self.case_id, golden_dir=self.golden_dir)
+        res = [r for r in rep.results if r.id == self.case_id][0]
+        if res.status == "skip":
+            pytest.skip(res.message)
+        if res.status != "pass":
+            worst = max(res.outputs, key=lambda o: o.headroom, default=None)
+            detail = "" if worst is None else (f"\n  worst: {worst.name}{list(worst.worst_index)} got {worst.got!r} "
+                                               f"expected {worst.expected!r} (max abs {worst.max_abs:.3g}, "
+                                               f"headroom {worst.headroom:.3g})")
+            raise AssertionError(f"{self.case_id}: {res.first_failure or ''} {res.message}{detail}\n"
+                                 f"  repro: deformer-ref check {self.config.getoption('deformer_backend')} "
+                                 f"--profile {self.profile} --only {self.case_id}")
+
+    def repr_failure(self, excinfo):
+        return str(excinfo.value) if isinstance(excinfo.value, AssertionError) else super().repr_failure(excinfo)
+
+    def reportinfo(self):
+        return "golden", None, f"golden[{self.case_id}]"
+
+
+class InvariantItem(pytest.Item):
+    def __init__(self, *, fn, backend, **kw):
+        super().__init__(**kw)
+        self.fn, self.backend = fn, backend
+
+    def runtest(self):
+        self.fn(self.backend)
+
+    def reportinfo(self):
+        return "invariants", None, self.name
+
+
+def pytest_collection_modifyitems(session, config, items):
+    spec = config.getoption("deformer_backend")
+    if not spec:
+        return
+    from . import registry
+    from .runner import load_backend
+    backend = load_backend(spec)
+    profile = config.getoption("deformer_profile")
+    gdir = config.getoption("deformer_golden_dir")
+    new = [GoldenItem.from_parent(session, name=f"golden[{c.id}]", case_id=c.id, backend=backend, profile=profile,
+                                  golden_dir=gdir) for c in registry.select()]
+    if config.getoption("deformer_invariants"):
+        from . import invariants  # needs hypothesis (the `test` extra)
+        new += [InvariantItem.from_parent(session, name=f"invariant[{name}]", fn=fn, backend=backend)
+                for name, fn in invariants.INVARIANTS.items()]
+    kw = config.getoption("keyword")
+    if kw:
+        from _pytest.mark import KeywordMatcher
+        from _pytest.mark.expression import Expression
+        expr = Expression.compile(kw)
+        new = [it for it in new if expr.evaluate(KeywordMatcher.from_item(it))]
+    items.extend(new)

@@ -55,11 +55,21 @@ def _load_store(d):
 
 
 def _case_arrays(d, entry, cache):
+    """The stored arrays of one case (names relative to the case). A corrupt member raises
+    ValueError naming it, so only that case fails."""
     f = d / entry["file"]
     if f not in cache:
-        cache[f] = store.read_npz(f) if f.exists() else {}
+        cache[f] = np.load(f, allow_pickle=False) if f.exists() else {}
+    z = cache[f]
     prefix = entry["local"] + "/"
-    return {k[len(prefix):]: v for k, v in cache[f].items() if k.startswith(prefix)}
+    out = {}
+    for k in (z.files if hasattr(z, "files") else []):
+        if k.startswith(prefix):
+            try:
+                out[k[len(prefix):]] = z[k]
+            except Exception as exc:  # zip CRC errors, truncated members, bad headers
+                raise ValueError(f"corrupt array {k!r} in {f.name}: {type(exc).__name__}: {exc}") from None
+    return out
 
 
 # ----------------------------------------------------------------------------------- regenerate
@@ -255,7 +265,10 @@ def _iter_entries(golden_dir, include_large, only):
 
 
 def _run_case(fn, d, cid, e, cache, atol, rtol, repro):
-    arrays = _case_arrays(d, e, cache)
+    try:
+        arrays = _case_arrays(d, e, cache)
+    except ValueError as exc:
+        return CaseResult(cid, e["function"], "error", message=str(exc), repro=repro)
     args, kwargs = _decode_inputs(e["inputs"], arrays)
     res = CaseResult(cid, e["function"], "pass", repro=repro, atol=atol, rtol=rtol)
     try:
@@ -313,7 +326,11 @@ def verify(golden_dir=None, include_large=None, progress=None) -> Report:
     for i, (d, cid, e) in enumerate(entries):
         if progress:
             progress(f"[{i + 1}/{len(entries)}] {cid}")
-        arrays = _case_arrays(d, e, cache)
+        try:
+            arrays = _case_arrays(d, e, cache)
+        except ValueError as exc:
+            rep.results.append(CaseResult(cid, e["function"], "error", message=f"sha256 mismatch: {exc}"))
+            continue
         names = set(e["arrays"]) | {f"out/{o['name']}" for o in e["outputs"]}
         hashes = dict({k: v["sha256"] for k, v in e["arrays"].items()},
                       **{f"out/{o['name']}": o["sha256"] for o in e["outputs"]})
@@ -335,6 +352,9 @@ def load_backend(spec):
     """'pkg.module:attr' (attr may be dotted) or 'pkg.module' -> the backend object."""
     if not isinstance(spec, str):
         return spec
+    import os
+    if os.getcwd() not in sys.path:  # as `python -m` would: backends next to the caller are importable
+        sys.path.insert(0, os.getcwd())
     mod, _, attr = spec.partition(":")
     obj = importlib.import_module(mod)
     for part in filter(None, attr.split(".")):

@@ -14,7 +14,7 @@ DT = torch.float32
 
 
 def _t(x):
-    return torch.as_tensor(np.asarray(x), dtype=DT)
+    return torch.tensor(np.array(x), dtype=DT)
 
 
 def _n(x):

@@ -1,0 +1,166 @@
+"""The golden store, the checker, the CLI and the mutation catalogue (spec/golden-format.md)."""
+import json
+import pathlib
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import deformer_ref
+from deformer_ref import cli, golden
+from deformer_ref.golden import registry, runner, store
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+MUTANTS = ROOT / "tests" / "mutants"
+
+
+def test_verify_passes():
+    rep = golden.verify()
+    assert rep.ok and len(rep.passed) == len([c for c in registry.CASES if not c.large]), rep.failed
+
+
+def test_registry_covers_every_public_function():
+    covered = {c.function for c in registry.CASES}
+    exempt = {"nn.scope", "params.param_shapes", "params.init_params", "params.load_params", "params.save_params",
+              "params.from_state_dict", "mano.load", "mano.save_npz", "mano.synthetic"}  # no numeric backend contract
+    for comp in deformer_ref.COMPONENTS:
+        mod = getattr(deformer_ref, comp)
+        for name in mod.__all__:
+            obj = getattr(mod, name)
+            if callable(obj) and not isinstance(obj, type) and f"{comp}.{name}" not in exempt:
+                assert f"{comp}.{name}" in covered, f"no golden case calls {comp}.{name}"
+
+
+def test_regenerate_is_byte_reproducible(tmp_path):
+    a, b = tmp_path / "a", tmp_path / "b"
+    runner.regenerate(golden_dir=a)
+    runner.regenerate(golden_dir=b)
+    files = sorted(p.name for p in a.iterdir())
+    assert files == sorted(p.name for p in b.iterdir())
+    for f in files:
+        assert (a / f).read_bytes() == (b / f).read_bytes(), f
+    for f in files:  # and equal to the committed store (same machine, same versions)
+        if f.endswith(".npz"):
+            assert (a / f).read_bytes() == (store.default_dir() / f).read_bytes(), f
+    assert sum(p.stat().st_size for p in store.default_dir().iterdir() if p.is_file()) <= 8 * 2 ** 20
+
+
+def _copy_store(tmp_path):
+    d = tmp_path / "golden"
+    shutil.copytree(store.default_dir(), d, ignore=shutil.ignore_patterns("large"))
+    return d
+
+
+def test_flipped_byte_names_the_case(tmp_path):
+    d = _copy_store(tmp_path)
+    raw = bytearray((d / "nn.npz").read_bytes())
+    arrays = store.read_npz(d / "nn.npz")
+    target = next(k for k in sorted(arrays) if k.startswith("layer_norm/out/"))
+    pos = raw.rfind(np.asarray(arrays[target]).tobytes()[:64])
+    raw[pos + 10] ^= 0x01
+    (d / "nn.npz").write_bytes(bytes(raw))
+    rep = golden.verify(golden_dir=d)
+    assert rep.failed == ["nn/layer_norm"]
+    assert "sha256 mismatch" in [r for r in rep.results if r.id == "nn/layer_norm"][0].message
+    assert cli.main(["golden", "verify", "--golden-dir", str(d), "-q"]) == 1
+
+
+def test_missing_and_orphan_cases(tmp_path):
+    d = _copy_store(tmp_path)
+    m = json.loads((d / "manifest.json").read_text())
+    m["cases"]["nn/not_in_registry"] = m["cases"].pop("nn/relu")
+    (d / "manifest.json").write_text(json.dumps(m))
+    rep = golden.verify(golden_dir=d)
+    msgs = {r.id: r.message for r in rep.results if r.status == "error"}
+    assert "missing" in msgs["nn/relu"] and "orphan" in msgs["nn/not_in_registry"]
+
+
+def test_self_backends_pass():
+    assert golden.check(deformer_ref, profile="float64").ok
+    rep = golden.check("deformer_ref.golden.float32_backend", profile="float32")
+    assert rep.ok, rep.failed
+    worst = max(o.headroom for r in rep.results for o in r.outputs)
+    assert 1e-3 < worst <= 0.5  # tolerances are tight enough to mean something, with margin
+
+
+def test_float32_backend_fails_float64_profile():
+    rep = golden.check("deformer_ref.golden.float32_backend", profile="float64", only="nn/*")
+    assert rep.failed
+
+
+@pytest.mark.parametrize("name", sorted(p.stem[len("mutant_"):] for p in MUTANTS.glob("mutant_*.py")))
+def test_every_mutant_is_caught(name):
+    backend = dict((n, be) for n, be, _ in runner.load_mutants(MUTANTS))[name]
+    rep = golden.check(backend, profile="float32")
+    assert rep.failed, f"mutant {name} survived the float32 profile"
+
+
+def test_mutant_catalogue_size_and_cli_kill_rate(capsys):
+    assert len(list(MUTANTS.glob("mutant_*.py"))) >= 20
+    assert cli.main(["golden", "mutants", "--dir", str(MUTANTS)]) == 0
+    assert "kill rate: " in capsys.readouterr().out
+
+
+def test_report_contents_and_skips():
+    import types
+    be = types.SimpleNamespace(nn=types.SimpleNamespace(relu=lambda x: np.maximum(x, 0) + 1e-3))
+    rep = golden.check(be, profile="float32")
+    assert rep.failed == ["nn/relu"] and len(rep.skipped) == len(rep.results) - 1
+    r = rep.results[[x.id for x in rep.results].index("nn/relu")]
+    o = r.outputs[0]
+    assert o.max_abs == pytest.approx(1e-3, rel=1e-6) and o.headroom > 1 and len(o.worst_index) == 2
+    md = rep.to_markdown()
+    assert "nn/relu" in md and "--only nn/relu" in md and "Skipped" in md
+    js = json.loads(rep.to_json())
+    assert js["failed"] == ["nn/relu"] and js["results"][0]["outputs"] is not None
+
+
+def test_model_case_names_first_failing_intermediate():
+    import types
+    from tests.mutants.mutant_leaky_slope_02 import BACKEND as leaky
+
+    def fwd(*a, **k):  # a model whose pose features go wrong: LeakyReLU 0.2 inside the MANO head
+        from deformer_ref.nn import leaky_relu
+        import deformer_ref.model as M
+        orig = M.leaky_relu
+        M.leaky_relu = lambda x, s=0.2: leaky_relu(x, 0.2)
+        try:
+            return deformer_ref.model.forward(*a, **k)
+        finally:
+            M.leaky_relu = orig
+    be = types.SimpleNamespace(model=types.SimpleNamespace(forward=fwd))
+    rep = golden.check(be, profile="float32", only="model/tiny_eval_intermediates")
+    assert rep.failed and "first failing intermediate: pose_features" in rep.results[0].first_failure
+    assert leaky is not None
+
+
+def test_cli_exit_codes(tmp_path, capsys):
+    assert cli.main(["check", "deformer_ref", "--profile", "float64", "--only", "nn/*", "-q",
+                     "--report", str(tmp_path / "r.json")]) == 0
+    assert json.loads((tmp_path / "r.json").read_text())["failed"] == []
+    assert cli.main(["check", "tests.mutants.mutant_layer_norm_unbiased:BACKEND", "--only", "nn/layer_norm", "-q"]) == 1
+    assert cli.main(["check", "no_such_module"]) == 2
+    assert cli.main(["check", "deformer_ref", "--only", "zzz_no_case"]) == 2
+    assert cli.main(["golden", "show", "nn/zzz"]) == 2
+    assert cli.main(["golden", "show", "nn/relu"]) == 0
+    assert cli.main(["--bogus"]) == 2
+    assert "repro" in capsys.readouterr().out
+
+
+def test_python_m_and_plugin(tmp_path):
+    out = subprocess.run([sys.executable, "-m", "deformer_ref", "--version"], capture_output=True, text=True)
+    assert out.returncode == 0 and deformer_ref.__version__ in out.stdout
+    (tmp_path / "test_empty.py").write_text("def test_nothing():\n    assert True\n")
+    run = subprocess.run([sys.executable, "-m", "pytest", "-p", "no:cacheprovider", str(tmp_path / "test_empty.py"),
+                          "--deformer-backend=tests.mutants.mutant_quaternion_xyzw:BACKEND", "-k", "quaternion",
+                          "--rootdir", str(tmp_path)], capture_output=True, text=True, cwd=ROOT)
+    assert run.returncode == 1 and "golden[rotation/matrix_to_quaternion]" in run.stdout, run.stdout[-2000:]
+    run = subprocess.run([sys.executable, "-m", "pytest", "-p", "no:cacheprovider", str(tmp_path / "test_empty.py"),
+                          "--deformer-backend=deformer_ref.golden.float32_backend", "--deformer-invariants",
+                          "--rootdir", str(tmp_path)], capture_output=True, text=True, cwd=ROOT)
+    assert run.returncode == 0, run.stdout[-2000:]
+    plain = subprocess.run([sys.executable, "-m", "pytest", "-p", "no:cacheprovider", str(tmp_path / "test_empty.py"),
+                            "--rootdir", str(tmp_path)], capture_output=True, text=True, cwd=ROOT)
+    assert plain.returncode == 0 and "golden[" not in plain.stdout
