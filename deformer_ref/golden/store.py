@@ -21,8 +21,7 @@ def default_dir() -> pathlib.Path:
     src = pathlib.Path(deformer_ref.__file__).resolve().parent.parent
     if (src / "pyproject.toml").exists() and (src / "golden").is_dir():
         return src / "golden"
-    from importlib import resources
-    return pathlib.Path(str(resources.files("deformer_ref._golden_store")))
+    return pathlib.Path(deformer_ref.__file__).resolve().parent / "_golden_store"  # inside an installed wheel
 
 
 def resolve_dir(golden_dir=None) -> pathlib.Path:
