@@ -7,12 +7,13 @@ time and peak memory grow with T and with batch. Run: python benchmarks/forward.
 import argparse
 import os
 import sys
-import time
 import tracemalloc
 
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from _timing import best  # noqa: E402
 from deformer_ref import mano, model, params  # noqa: E402
 
 
@@ -27,14 +28,6 @@ def flops(cfg, B, T):
     head = 2 * ((C + 42) * 1024 + 1024 * 512 + 512 * (96 * 3 + 1))
     return B * T * (frame + head) + B * Lt * (tenc + 2 * T * C * 2 * C)
 
-
-def best(fn, reps):
-    ts = []
-    for _ in range(reps):
-        t = time.perf_counter()
-        fn()
-        ts.append(time.perf_counter() - t)
-    return min(ts)
 
 
 def peak_mb(fn):
