@@ -112,6 +112,11 @@ def _(rng):
     return [_n(rng, 2, 4, 16, scale=3.0) + 5.0, 1 + _n(rng, 16, scale=0.2), _n(rng, 16, scale=0.2)], {}
 
 
+@case("nn/layer_norm_small_variance", "nn.layer_norm", note="NN-2: std ~1e-2, so eps = 1e-5 matters")
+def _(rng):
+    return [_n(rng, 3, 16, scale=0.01), 1 + _n(rng, 16, scale=0.2), _n(rng, 16, scale=0.2)], {}
+
+
 @case("nn/relu", "nn.relu")
 def _(rng):
     return [_n(rng, 3, 9)], {}
@@ -413,6 +418,14 @@ def _(rng):
     return [synth("right"), _pose(rng, 2), _n(rng, 2, 10), _n(rng, 3, scale=0.1)], {"config": cfg}
 
 
+@case("mano/centring_skipped_for_nonzero_batch_trans", "mano.forward",
+      note="MANO-10: manopth tests the whole batch's trans: one non-zero row switches centring off for all")
+def _(rng):
+    tr = np.zeros((3, 3))
+    tr[1] = [0.05, -0.02, 0.3]
+    return [synth("right"), _pose(rng, 3), _n(rng, 3, 10), tr], {"config": PRESETS["deformer_ho3d"]}
+
+
 @case("mano/pca_coefficients", "mano.pca_coefficients")
 def _(rng):
     return [synth("right"), _n(rng, 3, 45, scale=0.4), 12], {}
@@ -454,6 +467,11 @@ def _(rng):
     return _motions(rng, 2, 7) + [_n(rng, 2, 7, scale=2.0)], {}
 
 
+@case("fusion/fuse_center_T4", "fusion.fuse_center", note="FUSION-5: even T, the centre is T // 2 = 2")
+def _(rng):
+    return _motions(rng, 2, 4) + [_n(rng, 2, 4, scale=2.0)], {}
+
+
 @case("fusion/fuse_center_T1", "fusion.fuse_center")
 def _(rng):
     return _motions(rng, 3, 1) + [_n(rng, 3, 1)], {}
@@ -483,9 +501,11 @@ def _(rng):
     return [_n(rng, 4, 16, 3, 3), _n(rng, 4, 16, 3, 3)], {}
 
 
-@case("losses/joint2d_loss", "losses.joint2d_loss")
+@case("losses/joint2d_loss", "losses.joint2d_loss", note="LOSS-4: exact zeros in gt are invalid (gt > 0)")
 def _(rng):
-    return [rng.uniform(0, 1, (4, 21, 2)), rng.uniform(-0.3, 1, (4, 21, 2))], {"weight": 100.0}
+    gt = rng.uniform(-0.3, 1, (4, 21, 2))
+    gt[:, ::3] = 0.0
+    return [rng.uniform(0, 1, (4, 21, 2)), gt], {"weight": 100.0}
 
 
 @case("losses/lsgan_generator", "losses.lsgan_generator_loss")
@@ -496,6 +516,17 @@ def _(rng):
 @case("losses/lsgan_discriminator", "losses.lsgan_discriminator_loss")
 def _(rng):
     return [_n(rng, 6, 1), _n(rng, 4, 1)], {}
+
+
+@case("losses/lsgan_generator_per_batch_not_mean", "losses.lsgan_generator_loss",
+      note="LOSS-5: the sum is divided by the batch (first dim), not by the number of elements")
+def _(rng):
+    return [_n(rng, 5, 3)], {}
+
+
+@case("losses/lsgan_discriminator_per_batch", "losses.lsgan_discriminator_loss")
+def _(rng):
+    return [_n(rng, 3, 2), _n(rng, 5, 2)], {}
 
 
 @case("losses/smooth_loss", "losses.smooth_loss")
@@ -617,6 +648,16 @@ def _(rng):
     d = rng.choice(np.concatenate([[0.0], (th[:-1] + th[1:]) / 2, [0.07]]), size=(20, 21))
     pred = gt + _axes(rng, 420).reshape(20, 21, 3) * d[..., None]
     return [pred, gt], {"thresholds": th}
+
+
+@case("metrics/pck_auc_visibility", "metrics.pck_auc",
+      note="MET-3: per-keypoint averaging over visible samples differs from a global average")
+def _(rng):
+    gt = _n(rng, 30, 21, 3, scale=0.05)
+    pred = gt + _n(rng, 30, 21, 3, scale=0.01) * np.linspace(0.2, 3, 21)[None, :, None]
+    vis = rng.random((30, 21)) < np.linspace(0.2, 1.0, 21)[None]
+    vis[0] = True
+    return [pred, gt], {"visible": vis}
 
 
 @case("metrics/f_score_5mm", "metrics.f_score")
