@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import _checks as C
-from .nn import linear, softmax_
+from .nn import exp_shifted_, linear
 
 __all__ = ["scaled_dot_product_attention", "multi_head_attention"]
 
@@ -43,10 +43,11 @@ def _attention(q, k, v, mask, keep_weights):
             scores = qf[i, r] @ kt[i]
             if mf is not None:
                 scores += mf[i, r]
-            w = softmax_(scores, axis=-1)  # scores is ours: normalised in place
-            np.matmul(w, vf[i], out=out[i, r])
+            e, inv = exp_shifted_(scores, axis=-1)  # scores is ours: exponentiated in place
+            np.matmul(e, vf[i], out=out[i, r])
+            out[i, r] *= inv                         # softmax(S) V = (exp(S - max) V) / sum
             if keep_weights:
-                weights[i, r] = w
+                np.multiply(e, inv, out=weights[i, r])
     out = out.reshape(lead + out.shape[1:])
     return out, (weights.reshape(lead + (lq, lk)) if keep_weights else None)
 

@@ -64,12 +64,21 @@ def softmax(x, axis=-1):
 
 def softmax_(x, axis=-1):
     """NN-4 in place on a float64 array the caller owns (no temporaries); returns x."""
+    x, inv = exp_shifted_(x, axis)
+    np.multiply(x, inv, out=x)  # within 1.5 ulp of x / sum
+    return x
+
+
+def exp_shifted_(x, axis=-1):
+    """NN-4's numerator and normaliser in place: x <- exp(x - max), returns (x, 1 / sum).
+
+    softmax = x * (1 / sum); attention applies the normaliser after the product with V.
+    """
     m = np.max(x, axis=axis, keepdims=True)
-    with np.errstate(invalid="ignore"):
+    with np.errstate(invalid="ignore", divide="ignore"):
         np.subtract(x, m, out=x)
         np.exp(x, out=x)
-        np.multiply(x, 1.0 / np.sum(x, axis=axis, keepdims=True), out=x)  # within 1.5 ulp of x / sum
-    return x
+        return x, 1.0 / np.sum(x, axis=axis, keepdims=True)
 
 
 _ACTIVATIONS = {"relu": relu, "leaky_relu": leaky_relu, "none": lambda x: x}
