@@ -41,9 +41,11 @@ def test_regenerate_is_byte_reproducible(tmp_path):
     assert files == sorted(p.name for p in b.iterdir())
     for f in files:
         assert (a / f).read_bytes() == (b / f).read_bytes(), f
-    for f in files:  # and equal to the committed store (same machine, same versions)
-        if f.endswith(".npz"):
-            assert (a / f).read_bytes() == (store.default_dir() / f).read_bytes(), f
+    committed = store.read_manifest(store.default_dir() / "manifest.json")["provenance"]
+    if committed == store.provenance():  # same versions and platform: the committed bytes too
+        for f in files:
+            if f.endswith(".npz"):
+                assert (a / f).read_bytes() == (store.default_dir() / f).read_bytes(), f
     assert sum(p.stat().st_size for p in store.default_dir().iterdir() if p.is_file()) <= 8 * 2 ** 20
 
 
