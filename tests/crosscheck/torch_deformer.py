@@ -100,7 +100,6 @@ class TorchDeformer(nn.Module):
         return R, mat2aa(R.reshape(-1, 3, 3)).reshape(-1, 48)
 
     def forward(self, feats, side, roots3d=None, train=False):
-        cfg = self.cfg
         B, T, C, H, W = feats.shape
         x = feats.flatten(0, 1)
         src = x.flatten(2).permute(2, 0, 1)                                   # HW x BT x C
