@@ -36,7 +36,7 @@ def main():
         rng = np.random.default_rng(B)
         pose, betas = rng.normal(scale=0.5, size=(B, 48)), rng.normal(size=(B, 10))
         tp, tb = torch.tensor(pose), torch.tensor(betas)
-        reps = 20 if B < 1024 else 5
+        reps = 30 if B < 1024 else 12
         t_o = best(lambda: mano.forward(model, pose, betas, config=cfg), reps)
         with torch.no_grad():
             t_s = best(lambda: layer(global_orient=tp[:, :3], hand_pose=tp[:, 3:], betas=tb), reps)

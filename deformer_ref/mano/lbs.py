@@ -124,8 +124,8 @@ def _rotations(model, pose, config):
 _CHUNK = 32  # samples per LBS block
 
 
-def _lbs(model, shapedirs, rots, betas):
-    """MANO-7/8 for a block. rots (n, 16, 3, 3), betas (n, 10) -> verts (n, 778, 3), Rg, tg (global frames)."""
+def _blend_and_kinematics(model, shapedirs, rots, betas):
+    """MANO-7/8. rots (n, 16, 3, 3), betas (n, 10) -> v_posed (n, 778, 3), joints, Rg, tg (global frames)."""
     n = rots.shape[0]
     # MANO-7: shape blend, joints from the shaped unposed mesh, pose blend
     v_shaped = model.v_template + (betas @ shapedirs.reshape(-1, 10).T).reshape(n, NUM_VERTS, 3)
@@ -140,12 +140,16 @@ def _lbs(model, shapedirs, rots, betas):
         p = model.parents[k]
         rg[:, k] = rg[:, p] @ rots[:, k]
         tg[:, k] = np.einsum("nij,nj->ni", rg[:, p], joints[:, k] - joints[:, p]) + tg[:, p]
-    # skinning: A_k = [Rg_k | tg_k - Rg_k J_k], T_v = sum_k w_vk A_k, v = T_v [v_posed; 1]
-    a = np.concatenate([rg, (tg - np.einsum("nkij,nkj->nki", rg, joints))[..., None]], axis=-1)
-    tv = (model.weights @ a.transpose(1, 0, 2, 3).reshape(NUM_JOINTS, n * 12)).reshape(NUM_VERTS, n, 3, 4)
+    return v_posed, joints, rg, tg
+
+
+def _skin(weights, a, v_posed):
+    """MANO-8 skinning for a block: A (n, 16, 3, 4), v_posed (n, 778, 3) -> T_v [v_posed; 1] (n, 778, 3)."""
+    n = a.shape[0]
+    tv = (weights @ a.transpose(1, 0, 2, 3).reshape(NUM_JOINTS, n * 12)).reshape(NUM_VERTS, n, 3, 4)
     vp = v_posed.transpose(1, 0, 2)  # (778, n, 3), the layout of tv
     verts = tv[..., 3] + tv[..., 0] * vp[..., 0:1] + tv[..., 1] * vp[..., 1:2] + tv[..., 2] * vp[..., 2:3]
-    return verts.transpose(1, 0, 2), rg, tg
+    return verts.transpose(1, 0, 2)
 
 
 def forward(model: MANOModel, pose, betas=None, trans=None, config: MANOConfig = MANOConfig()) -> MANOOutput:
@@ -185,12 +189,13 @@ def forward(model: MANOModel, pose, betas=None, trans=None, config: MANOConfig =
     if config.fix_left_shapedirs and model.side == "left":  # MANO-9
         shapedirs = shapedirs.copy()
         shapedirs[:, 0, :] *= -1
+    v_posed, joints, rg, tg = _blend_and_kinematics(model, shapedirs, rots, betas)
+    # skinning: A_k = [Rg_k | tg_k - Rg_k J_k], T_v = sum_k w_vk A_k, v = T_v [v_posed; 1]
+    a = np.concatenate([rg, (tg - np.einsum("nkij,nkj->nki", rg, joints))[..., None]], axis=-1)
     verts = np.empty((n, NUM_VERTS, 3))
-    rg = np.empty_like(rots)
-    tg = np.empty((n, NUM_JOINTS, 3))
-    for s0 in range(0, n, _CHUNK):  # per-sample math; chunks keep temporaries cache-sized
+    for s0 in range(0, n, _CHUNK):  # per-sample math; chunks keep the skinning temporaries cache-sized
         sl = slice(s0, s0 + _CHUNK)
-        verts[sl], rg[sl], tg[sl] = _lbs(model, shapedirs, rots[sl], betas[sl])
+        verts[sl] = _skin(model.weights, a[sl], v_posed[sl])
     transforms = np.zeros((n, NUM_JOINTS, 4, 4))
     transforms[..., :3, :3], transforms[..., :3, 3], transforms[..., 3, 3] = rg, tg, 1.0
     j16 = tg
