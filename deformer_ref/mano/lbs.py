@@ -128,10 +128,12 @@ def _blend_and_kinematics(model, shapedirs, rots, betas):
     """MANO-7/8. rots (n, 16, 3, 3), betas (n, 10) -> v_posed (n, 778, 3), joints, Rg, tg (global frames)."""
     n = rots.shape[0]
     # MANO-7: shape blend, joints from the shaped unposed mesh, pose blend
-    v_shaped = model.v_template + (betas @ shapedirs.reshape(-1, 10).T).reshape(n, NUM_VERTS, 3)
+    v_shaped = (betas @ shapedirs.reshape(-1, 10).T).reshape(n, NUM_VERTS, 3)
+    v_shaped += model.v_template
     joints = np.matmul(model.J_regressor, v_shaped)  # (n, 16, 3)
     pose_feature = (rots[:, 1:] - np.eye(3)).reshape(n, -1)
-    v_posed = v_shaped + (pose_feature @ model.posedirs.reshape(-1, 135).T).reshape(n, NUM_VERTS, 3)
+    v_posed = (pose_feature @ model.posedirs.reshape(-1, 135).T).reshape(n, NUM_VERTS, 3)
+    v_posed += v_shaped
     # MANO-8: forward kinematics G_k = G_parent [R_k | J_k - J_parent]
     rg = np.empty_like(rots)
     tg = np.empty_like(joints)
