@@ -175,3 +175,39 @@ def forward(features, params, config, mano, *, side=None, roots3d=None, mode="ev
 model = types.SimpleNamespace(forward=forward)
 BACKEND = types.SimpleNamespace(nn=nn, attention=attention, transformer=transformer, posenc=posenc, heatmap=heatmap,
                                 rotation=rotation, discriminator=discriminator, model=model)
+
+
+# ---------------------------------------------------------------------------------------- mano
+def mano_forward(model_, pose, betas=None, trans=None, config=None):
+    """manopth-semantics layer in torch float32 (quaternion Rodrigues, PCA, tips, manopth21,
+    batch-level trans/centring, mm); other conventions raise NotImplementedError."""
+
+    from deformer_ref import mano as M
+    from tests.crosscheck.test_smplx_mano import _torch_manopth_layer
+    config = config or M.MANOConfig()
+    if (config.pose_space == "rotmat" or config.tips is None or config.joint_order != "manopth21"
+            or config.coord_change is not None or config.fix_left_shapedirs
+            or (config.center_idx is not None and config.center_mode == "always")):
+        raise NotImplementedError("torch32 mano: manopth semantics only")
+    pose = np.asarray(pose)
+    lead = pose.shape[:-1]
+    pose = pose.reshape(-1, pose.shape[-1])
+    n = pose.shape[0]
+    if config.pose_space == "axis_angle":
+        model_ = M.MANOModel(**{**model_.arrays(), "hands_components": np.eye(45)}, side=model_.side)
+        ncomps = 45
+    else:
+        ncomps = config.ncomps
+    b = np.zeros((n, 10)) if betas is None else np.broadcast_to(np.asarray(betas), (n, 10))
+    tr = None if trans is None else _t(np.broadcast_to(np.asarray(trans), (n, 3)).copy())
+    with torch.no_grad():
+        v, j, j16, G = _torch_manopth_layer(model_, _t(pose), _t(b.copy()), tr, ncomps, config.flat_hand_mean,
+                                            M.TIPS[config.tips][model_.side], config.units == "mm", config.center_idx,
+                                            return_frames=True)
+    return M.MANOOutput(_n(v).reshape(lead + (778, 3)), _n(j).reshape(lead + (21, 3)), _n(j16).reshape(lead + (16, 3)),
+                        _n(G).reshape(lead + (16, 4, 4)))
+
+
+
+mano = types.SimpleNamespace(forward=mano_forward)
+BACKEND.mano = mano

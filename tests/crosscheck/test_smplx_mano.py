@@ -70,7 +70,7 @@ def _torch_quat_rodrigues(aa):
                         2 * (x * z - w * y), 2 * (w * x + y * z), w * w - x * x - y * y + z * z], 1).view(-1, 3, 3)
 
 
-def _torch_manopth_layer(model, coeffs, betas, trans, ncomps, flat, tips, units_mm, center_idx):
+def _torch_manopth_layer(model, coeffs, betas, trans, ncomps, flat, tips, units_mm, center_idx, return_frames=False):
     """manopth-semantics layer written with torch ops (batch-level trans test, tips, reorder, x1000)."""
     T = lambda a: torch.tensor(np.asarray(a), dtype=coeffs.dtype)  # noqa: E731
     B = coeffs.shape[0]
@@ -100,6 +100,9 @@ def _torch_manopth_layer(model, coeffs, betas, trans, ncomps, flat, tips, units_
     else:
         jt, v = jt + trans.unsqueeze(1), v + trans.unsqueeze(1)
     s = 1000.0 if units_mm else 1.0
+    if return_frames:
+        j16 = jt[:, list(np.argsort(mano.MANOPTH21_FROM_MANO))[:16]]
+        return v * s, jt * s, j16 * s, G
     return v * s, jt * s
 
 
