@@ -1,6 +1,6 @@
 """Evaluation metrics as the HO3D / DexYCB / VIBE evaluation code computes them.
 
-Spec: spec/metrics.md (MET-1 .. MET-9).
+Spec: spec/metrics.md (MET-1 .. MET-6).
 """
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """Elementary layers: linear, layer_norm, activations, softmax, DETR's MLP, param scoping.
 
-Spec: spec/nn.md (NN-1 .. NN-7).
+Spec: spec/nn.md (NN-1 .. NN-6).
 """
 from __future__ import annotations
 
