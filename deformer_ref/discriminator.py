@@ -5,12 +5,16 @@ Spec: spec/discriminator.md (DISC-1 .. DISC-5).
 from __future__ import annotations
 
 import numpy as np
-from scipy.special import expit
 
 from . import _checks as C
 from .nn import linear, relu, scope, softmax
 
 __all__ = ["gru", "attention_pool", "motion_discriminator"]
+
+
+def _sigmoid(x):  # 1 / (1 + exp(-x)), evaluated so that neither branch overflows
+    e = np.exp(-np.abs(x))
+    return np.where(x >= 0, 1.0 / (1.0 + e), e / (1.0 + e))
 
 
 def _gru_direction(xw, w_hh, b_hh, h, reverse):
@@ -20,8 +24,8 @@ def _gru_direction(xw, w_hh, b_hh, h, reverse):
     out = np.empty(xw.shape[:2] + (H,))
     for t in (range(T - 1, -1, -1) if reverse else range(T)):
         hw = h @ w_hh.T + b_hh
-        r = expit(xw[:, t, :H] + hw[:, :H])
-        z = expit(xw[:, t, H:2 * H] + hw[:, H:2 * H])
+        r = _sigmoid(xw[:, t, :H] + hw[:, :H])
+        z = _sigmoid(xw[:, t, H:2 * H] + hw[:, H:2 * H])
         n = np.tanh(xw[:, t, 2 * H:] + r * hw[:, 2 * H:])  # b_hn inside the r product
         h = (1.0 - z) * n + z * h
         out[:, t] = h
