@@ -30,12 +30,13 @@ def _attention(q, k, v, mask, keep_weights):
                                () if mask is None else mask.shape[:-2])
     lq, lk = q.shape[-2], k.shape[-2]
     n = int(np.prod(lead))
-    qf = np.broadcast_to(q, lead + q.shape[-2:]).reshape((n,) + q.shape[-2:]) * np.sqrt(1.0 / q.shape[-1])
+    qf = np.broadcast_to(q, lead + q.shape[-2:]).reshape((n,) + q.shape[-2:]) * (1.0 / q.shape[-1]) ** 0.5
     kt = np.swapaxes(np.broadcast_to(k, lead + k.shape[-2:]).reshape((n,) + k.shape[-2:]), -1, -2)
     vf = np.broadcast_to(v, lead + v.shape[-2:]).reshape((n,) + v.shape[-2:])
     mf = None if mask is None else np.broadcast_to(mask, lead + (lq, lk)).reshape(n, lq, lk)
-    out = np.empty((n, lq, v.shape[-1]))
-    weights = np.empty((n, lq, lk)) if keep_weights else None
+    dt = np.result_type(qf, kt, vf)  # float64, or the working dtype of golden.float32_backend
+    out = np.empty((n, lq, v.shape[-1]), dtype=dt)
+    weights = np.empty((n, lq, lk), dtype=dt) if keep_weights else None
     rows = max(1, _BLOCK // max(1, lk))
     for i in range(n):
         for r0 in range(0, lq, rows):

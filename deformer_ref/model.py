@@ -156,7 +156,7 @@ def forward(features, params, config: DeformerConfig, mano, *, side=None, roots3
             if return_intermediates:
                 layers[i].append(m)
         mem.append(m)
-        hs.append(decoder(np.zeros((m.shape[0], 1, c)), m, scope(p, "hand_transformer.decoder"),
+        hs.append(decoder(np.zeros((m.shape[0], 1, c), dtype=m.dtype), m, scope(p, "hand_transformer.decoder"),
                           config.spatial_layers, config.num_heads, pos=pos,
                           query_pos=C.param(p, "hand_query_embed.weight", (1, c)), return_intermediate=True))
     for i in range(config.spatial_layers if return_intermediates else 0):
@@ -180,7 +180,7 @@ def forward(features, params, config: DeformerConfig, mano, *, side=None, roots3
         tmem = encoder_layer(tmem, scope(p, f"temporal_hand_transformer_encoder.layers.{i}"), config.temporal_heads,
                              pos=tpos)
         inter[f"temporal_encoder.{i}"] = tmem
-    shape_feat = decoder(np.zeros((B, 1, c)), tmem, scope(p, "temporal_hand_transformer_decoder"),
+    shape_feat = decoder(np.zeros((B, 1, c), dtype=tmem.dtype), tmem, scope(p, "temporal_hand_transformer_decoder"),
                          config.temporal_layers, config.num_heads, pos=tpos,
                          query_pos=C.param(p, "temporal_hand_query_embed.weight", (1, c)))[0, :, 0]
     inter["shape_feature"] = shape_feat
