@@ -26,7 +26,7 @@ TOLERANCES = {
         "losses": (1e-6, 2e-6, "ratios of sums over up to 778 points (relative)"),
         "discriminator": (5e-7, 5e-6, "GRU recurrences over T steps with sigmoid/tanh"),
         "metrics": (5e-7, 5e-6, "SVD-based Procrustes in float32; distances in metres"),
-        "model": (5e-5, 5e-4, "the whole network: errors of every stage compound (intermediates are compared too)"),
+        "model": (2e-5, 2e-4, "the whole network: errors of every stage compound (intermediates are compared too)"),
     },
 }
 TOLERANCES["bfloat16"] = {
