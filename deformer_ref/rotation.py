@@ -87,25 +87,31 @@ def quaternion_to_matrix(q):
     return np.stack([np.stack(r, -1) for r in rows], -2)
 
 
+def _quaternion_candidates(R):
+    """The four classic matrix -> quaternion formulas. R (..., 3, 3) -> (t (..., 4), cand (..., 4, 4)).
+
+    Row c of cand is 4 q_c q (w, x, y, z order) computed around component c = w, x, y, z, whose own
+    entry is t_c = 4 q_c^2 (1 + trace, 1 + R00 - R11 - R22, ...); q = cand[c] / (2 sqrt(t_c)).
+    """
+    r00, r11, r22 = R[..., 0, 0], R[..., 1, 1], R[..., 2, 2]
+    a21, a02, a10 = R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]
+    s01, s02, s12 = R[..., 0, 1] + R[..., 1, 0], R[..., 0, 2] + R[..., 2, 0], R[..., 1, 2] + R[..., 2, 1]
+    tw, tx = 1 + r00 + r11 + r22, 1 + r00 - r11 - r22
+    ty, tz = 1 - r00 + r11 - r22, 1 - r00 - r11 + r22
+    cand = np.stack([np.stack([tw, a21, a02, a10], -1), np.stack([a21, tx, s01, s02], -1),
+                     np.stack([a02, s01, ty, s12], -1), np.stack([a10, s02, s12, tz], -1)], -2)
+    return np.stack([tw, tx, ty, tz], -1), cand
+
+
 def matrix_to_quaternion(R):
     """ROT-6. R (..., 3, 3) -> unit q (..., 4), w >= 0, by Shepperd's largest-component rule.
 
     At exactly pi (w = 0) the sign is the one that makes the largest axis component positive.
     """
     R = C.tail(C.as_float(R, "R"), "R", (3, 3))
-    r00, r11, r22 = R[..., 0, 0], R[..., 1, 1], R[..., 2, 2]
-    d = [r00 + r11 + r22, r00, r11, r22]
-    k = np.argmax(np.stack(d, -1), axis=-1)
-    a21, a02, a10 = R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]
-    s01, s02, s12 = R[..., 0, 1] + R[..., 1, 0], R[..., 0, 2] + R[..., 2, 0], R[..., 1, 2] + R[..., 2, 1]
-    t = np.stack([1 + d[0], 1 + r00 - r11 - r22, 1 - r00 + r11 - r22, 1 - r00 - r11 + r22], -1)
-    t = np.take_along_axis(t, k[..., None], -1)[..., 0]
-    cand = np.stack([
-        np.stack([t, a21, a02, a10], -1),
-        np.stack([a21, t, s01, s02], -1),
-        np.stack([a02, s01, t, s12], -1),
-        np.stack([a10, s02, s12, t], -1),
-    ], -2)  # (..., case, 4): each row is 4 * (the largest component) * q
+    t, cand = _quaternion_candidates(R)
+    k = np.argmax(np.stack([R[..., 0, 0] + R[..., 1, 1] + R[..., 2, 2], R[..., 0, 0], R[..., 1, 1], R[..., 2, 2]], -1),
+                  axis=-1)
     q = np.take_along_axis(cand, k[..., None, None], -2)[..., 0, :]
     q = q / np.linalg.norm(q, axis=-1, keepdims=True)
     return np.where(q[..., :1] < 0, -q, q)
@@ -128,17 +134,12 @@ def quaternion_to_axis_angle(q):
 def _kornia_matrix_to_axis_angle(R, eps=1e-6):
     """ROT-9. The official Deformer mat2aa (torchgeometry route): masked quaternion, quat2aa, NaN -> 0."""
     r00, r11, r22 = R[..., 0, 0], R[..., 1, 1], R[..., 2, 2]
-    a21, a02, a10 = R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]
-    s01, s02, s12 = R[..., 0, 1] + R[..., 1, 0], R[..., 0, 2] + R[..., 2, 0], R[..., 1, 2] + R[..., 2, 1]
-    t0, t1 = 1 + r00 - r11 - r22, 1 - r00 + r11 - r22
-    t2, t3 = 1 - r00 - r11 + r22, 1 + r00 + r11 + r22
+    tc, cand = _quaternion_candidates(R)
     d2, d0d1, d0nd1 = r22 < eps, r00 > r11, r00 < -r11
-    case = np.where(d2, np.where(d0d1, 0, 1), np.where(d0nd1, 2, 3))
-    cand = np.stack([
-        np.stack([a21, t0, s01, s02], -1), np.stack([a02, s01, t1, s12], -1),
-        np.stack([a10, s02, s12, t2], -1), np.stack([t3, a21, a02, a10], -1)], -2)
+    # the official masks pick x (c0), y (c1), z (c2) or w (c3)
+    case = np.where(d2, np.where(d0d1, 1, 2), np.where(d0nd1, 3, 0))
     q = np.take_along_axis(cand, case[..., None, None], -2)[..., 0, :]
-    t = np.take_along_axis(np.stack([t0, t1, t2, t3], -1), case[..., None], -1)
+    t = np.take_along_axis(tc, case[..., None], -1)
     with np.errstate(divide="ignore", invalid="ignore"):
         q = q * 0.5 / np.sqrt(t)
         c, v = q[..., :1], q[..., 1:]
