@@ -116,16 +116,13 @@ def _cmd_mutants(args) -> int:
 def _cmd_check(args) -> int:
     from .golden import runner
     try:
-        backend = runner.load_backend(args.backend)
+        runner.load_backend(args.backend)
     except (ImportError, AttributeError) as exc:
         print(f"cannot load backend {args.backend!r}: {exc}", file=sys.stderr)
         return 2
-    prog = _progress(args.quiet)
-    rep = runner.check(backend, profile=args.profile, only=args.only, golden_dir=args.golden_dir, progress=prog)
+    prog = _progress(args.quiet)  # check() names the backend by its spec string in every repro line
+    rep = runner.check(args.backend, profile=args.profile, only=args.only, golden_dir=args.golden_dir, progress=prog)
     _done(prog)
-    rep.backend = args.backend
-    for r in rep.results:
-        r.repro = f"deformer-ref check {args.backend} --profile {args.profile} --only {r.id}"
     _print_failures(rep)
     if args.report:
         text = rep.to_json() if args.report.endswith(".json") else rep.to_markdown()

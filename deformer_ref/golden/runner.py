@@ -47,11 +47,19 @@ def _dirs(golden_dir):
     return base, base / "large"
 
 
+_MANIFESTS: dict = {}  # path -> ((mtime_ns, size), manifest): one parse per file version
+
+
 def _load_store(d):
     mpath = d / "manifest.json"
     if not mpath.exists():
         return None
-    return store.read_manifest(mpath)
+    st = mpath.stat()
+    key = (st.st_mtime_ns, st.st_size)
+    hit = _MANIFESTS.get(mpath)
+    if hit is None or hit[0] != key:  # the pytest plugin calls check() once per case
+        hit = _MANIFESTS[mpath] = (key, store.read_manifest(mpath))
+    return hit[1]
 
 
 def _case_arrays(d, entry, cache):
