@@ -1,4 +1,4 @@
-"""Shared timing helper for the benchmark scripts."""
+"""Shared timing helpers for the benchmark scripts."""
 import time
 
 
@@ -10,3 +10,16 @@ def best(fn, reps):
         fn()
         ts.append(time.perf_counter() - t)
     return min(ts)
+
+
+def best_pair(fa, fb, reps, block=3):
+    """The fastest run of fa and of fb, in seconds, timed in alternating blocks of `block` warm runs.
+
+    Alternating blocks give both functions the same share of the machine's slow and fast spells
+    (on a shared VM these last seconds), so the ratio is not skewed by when each was timed.
+    """
+    ta, tb = [], []
+    for _ in range(max(1, reps // block)):
+        ta.append(best(fa, block))
+        tb.append(best(fb, block))
+    return min(ta), min(tb)

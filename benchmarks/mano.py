@@ -1,5 +1,6 @@
 """Time mano.forward (float64) against smplx.MANO (torch float64) on the synthetic model, same
-process and thread count, for batch 1, 64 and 1024. Prints oracle / smplx time ratios.
+process and thread count, for batch 1, 64 and 1024. Prints oracle / smplx time ratios (best run of
+each, timed in alternating blocks so both see the same share of the VM's slow spells).
 Run: python benchmarks/mano.py
 """
 import dataclasses
@@ -12,7 +13,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from _timing import best  # noqa: E402
+from _timing import best_pair  # noqa: E402
 from deformer_ref import mano  # noqa: E402
 
 
@@ -36,10 +37,10 @@ def main():
         rng = np.random.default_rng(B)
         pose, betas = rng.normal(scale=0.5, size=(B, 48)), rng.normal(size=(B, 10))
         tp, tb = torch.tensor(pose), torch.tensor(betas)
-        reps = 30 if B < 1024 else 12
-        t_o = best(lambda: mano.forward(model, pose, betas, config=cfg), reps)
+        reps = 60 if B < 1024 else 24
         with torch.no_grad():
-            t_s = best(lambda: layer(global_orient=tp[:, :3], hand_pose=tp[:, 3:], betas=tb), reps)
+            t_o, t_s = best_pair(lambda: mano.forward(model, pose, betas, config=cfg),
+                                 lambda: layer(global_orient=tp[:, :3], hand_pose=tp[:, 3:], betas=tb), reps)
         print(f"batch {B:5d}: oracle / smplx = {t_o / t_s:.2f}")
 
 

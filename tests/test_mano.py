@@ -49,6 +49,19 @@ def test_forward_matches_loop_route(rng):  # MANO-7/8, exact to 1e-12 m
     np.testing.assert_allclose(out.transforms[:, :3, 3], j, atol=1e-12)
 
 
+def test_blocks_agree_with_single_samples(rng):  # MANO-7/8 evaluated in blocks of lbs._CHUNK samples
+    from deformer_ref.mano import lbs
+    n = 2 * lbs._CHUNK + 5  # two full blocks and a partial one
+    aa, b = rng.normal(scale=0.7, size=(n, 48)), rng.normal(size=(n, 10))
+    cfg = dataclasses.replace(EXACT, tips=None, joint_order="mano16")
+    out = mano.forward(MODEL, aa, b, config=cfg)
+    for i in (0, lbs._CHUNK - 1, lbs._CHUNK, n - 1):
+        v, j = _loop_forward(MODEL, aa[i], b[i])
+        assert np.abs(out.vertices[i] - v).max() <= 1e-12 and np.abs(out.joints[i] - j).max() <= 1e-12
+    single = np.stack([mano.forward(MODEL, aa[i], b[i], config=cfg).vertices for i in range(n)])
+    np.testing.assert_allclose(out.vertices, single, rtol=0, atol=1e-14)
+
+
 def test_zero_pose_zero_shape_gives_template():  # MANO-7 special case
     out = mano.forward(MODEL, np.zeros(48))
     np.testing.assert_allclose(out.vertices, MODEL.v_template, atol=1e-15)

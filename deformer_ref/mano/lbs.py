@@ -9,7 +9,7 @@ import numpy as np
 
 from .. import _checks as C
 from ..rotation import axis_angle_to_matrix
-from .model import NUM_JOINTS, NUM_VERTS, MANOModel
+from .model import NUM_JOINTS, NUM_VERTS, MANOModel, lbs_bases_of
 
 __all__ = ["MANOConfig", "MANOOutput", "PRESETS", "forward", "TIPS", "MANOPTH21_FROM_MANO",
            "pca_coefficients", "mirror_pose"]
@@ -121,37 +121,50 @@ def _rotations(model, pose, config):
     return pose.shape[:-1], axis_angle_to_matrix(aa, compat=_RODRIGUES[config.rodrigues])
 
 
-_CHUNK = 32  # samples per LBS block
+_CHUNK = 32  # samples per blend + skinning block: the block's temporaries stay cache-sized and are reused
 
 
-def _blend_and_kinematics(model, shapedirs, rots, betas):
-    """MANO-7/8. rots (n, 16, 3, 3), betas (n, 10) -> v_posed (n, 778, 3), joints, Rg, tg (global frames)."""
+def _kinematics(j_basis, parents, rots, betas):
+    """MANO-7/8 joints and forward kinematics. rots (n, 16, 3, 3), betas (n, 10) -> J (n, 16, 3), Rg, tg.
+
+    J_regressor is applied to the bases, not to the shaped mesh: J (T + S beta) = J T + (J S) beta.
+    """
     n = rots.shape[0]
-    # MANO-7: shape blend, joints from the shaped unposed mesh, pose blend
-    v_shaped = (betas @ shapedirs.reshape(-1, 10).T).reshape(n, NUM_VERTS, 3)
-    v_shaped += model.v_template
-    joints = np.matmul(model.J_regressor, v_shaped)  # (n, 16, 3)
-    pose_feature = (rots[:, 1:] - np.eye(3)).reshape(n, -1)
-    v_posed = (pose_feature @ model.posedirs.reshape(-1, 135).T).reshape(n, NUM_VERTS, 3)
-    v_posed += v_shaped
-    # MANO-8: forward kinematics G_k = G_parent [R_k | J_k - J_parent]
+    joints = (np.concatenate([betas, np.ones((n, 1))], axis=1) @ j_basis).reshape(n, NUM_JOINTS, 3)
+    # G_k = G_parent [R_k | J_k - J_parent]
     rg = np.empty_like(rots)
     tg = np.empty_like(joints)
     rg[:, 0], tg[:, 0] = rots[:, 0], joints[:, 0]
     for k in range(1, NUM_JOINTS):
-        p = model.parents[k]
+        p = parents[k]
         rg[:, k] = rg[:, p] @ rots[:, k]
         tg[:, k] = np.einsum("nij,nj->ni", rg[:, p], joints[:, k] - joints[:, p]) + tg[:, p]
-    return v_posed, joints, rg, tg
+    return joints, rg, tg
 
 
-def _skin(weights, a, v_posed):
-    """MANO-8 skinning for a block: A (n, 16, 3, 4), v_posed (n, 778, 3) -> T_v [v_posed; 1] (n, 778, 3)."""
-    n = a.shape[0]
-    tv = (weights @ a.transpose(1, 0, 2, 3).reshape(NUM_JOINTS, n * 12)).reshape(NUM_VERTS, n, 3, 4)
-    vp = v_posed.transpose(1, 0, 2)  # (778, n, 3), the layout of tv
-    verts = tv[..., 3] + tv[..., 0] * vp[..., 0:1] + tv[..., 1] * vp[..., 1:2] + tv[..., 2] * vp[..., 2:3]
-    return verts.transpose(1, 0, 2)
+def _blend_and_skin(bases, rots, betas, a, out):
+    """MANO-7/8 vertices, block by block. rots (n, 16, 3, 3), betas (n, 10), A (n, 16, 3, 4) -> out (n, 778, 3).
+
+    v_posed = P (R_1..15 - I) + S beta + T as one GEMM over [pose feature | beta | 1], kept planar
+    (coordinate, then vertex); T_v = sum_k w_vk A_k as one GEMM; v = T_v [v_posed; 1].
+    """
+    n = rots.shape[0]
+    blend, _, w_t = bases
+    rows = a.transpose(0, 2, 3, 1).reshape(n * 12, NUM_JOINTS)  # (sample, i, j) x joint
+    m = min(_CHUNK, n)
+    coeff = np.empty((m, 146))
+    coeff[:, 145] = 1.0
+    vp_buf, tv_buf, v_buf = np.empty((m, 3 * NUM_VERTS)), np.empty((m * 12, NUM_VERTS)), np.empty((m, 3, NUM_VERTS))
+    for s0 in range(0, n, _CHUNK):
+        m = min(_CHUNK, n - s0)
+        np.subtract(rots[s0:s0 + m, 1:].reshape(m, 15, 9), np.eye(3).reshape(9), out=coeff[:m, :135].reshape(m, 15, 9))
+        coeff[:m, 135:145] = betas[s0:s0 + m]
+        v_posed = np.matmul(coeff[:m], blend, out=vp_buf[:m]).reshape(m, 3, NUM_VERTS)
+        tv = np.matmul(rows[s0 * 12:(s0 + m) * 12], w_t, out=tv_buf[:m * 12]).reshape(m, 3, 4, NUM_VERTS)
+        v = np.einsum("nijv,njv->niv", tv[:, :, :3], v_posed, out=v_buf[:m])
+        for i in range(3):  # + translation, written per coordinate (a (m, 3, 778) -> (m, 778, 3) copy is 3x slower)
+            np.add(v[:, i], tv[:, i, 3], out=out[s0:s0 + m, :, i])
+    return out
 
 
 def forward(model: MANOModel, pose, betas=None, trans=None, config: MANOConfig = MANOConfig()) -> MANOOutput:
@@ -187,17 +200,15 @@ def forward(model: MANOModel, pose, betas=None, trans=None, config: MANOConfig =
     rots = np.broadcast_to(rots, batch + (NUM_JOINTS, 3, 3)).reshape(n, NUM_JOINTS, 3, 3)
     betas = np.broadcast_to(betas, batch + (10,)).reshape(n, 10)
 
-    shapedirs = model.shapedirs
+    bases = model._lbs_bases
     if config.fix_left_shapedirs and model.side == "left":  # MANO-9
-        shapedirs = shapedirs.copy()
+        shapedirs = model.shapedirs.copy()
         shapedirs[:, 0, :] *= -1
-    v_posed, joints, rg, tg = _blend_and_kinematics(model, shapedirs, rots, betas)
+        bases = lbs_bases_of(shapedirs, model.posedirs, model.v_template, model.J_regressor, model.weights)
+    joints, rg, tg = _kinematics(bases[1], model.parents, rots, betas)
     # skinning: A_k = [Rg_k | tg_k - Rg_k J_k], T_v = sum_k w_vk A_k, v = T_v [v_posed; 1]
     a = np.concatenate([rg, (tg - np.einsum("nkij,nkj->nki", rg, joints))[..., None]], axis=-1)
-    verts = np.empty((n, NUM_VERTS, 3))
-    for s0 in range(0, n, _CHUNK):  # per-sample math; chunks keep the skinning temporaries cache-sized
-        sl = slice(s0, s0 + _CHUNK)
-        verts[sl] = _skin(model.weights, a[sl], v_posed[sl])
+    verts = _blend_and_skin(bases, rots, betas, a, np.empty((n, NUM_VERTS, 3)))
     transforms = np.zeros((n, NUM_JOINTS, 4, 4))
     transforms[..., :3, :3], transforms[..., :3, 3], transforms[..., 3, 3] = rg, tg, 1.0
     j16 = tg

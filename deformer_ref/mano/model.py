@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, fields
+from functools import cached_property
 
 import numpy as np
 
@@ -24,6 +25,14 @@ def _frozen(a):
     a = np.array(a, copy=True)
     a.setflags(write=False)
     return a
+
+
+def lbs_bases_of(shapedirs, posedirs, v_template, j_regressor, weights):
+    """See MANOModel._lbs_bases (also used uncached for a modified shapedirs)."""
+    shape_rows = np.concatenate([shapedirs.transpose(2, 1, 0), v_template.T[None]])  # (11, 3, 778)
+    blend = np.concatenate([posedirs.transpose(2, 1, 0).reshape(135, -1), shape_rows.reshape(11, -1)])
+    joints = (shape_rows @ j_regressor.T).transpose(0, 2, 1).reshape(11, -1)
+    return blend, joints, np.ascontiguousarray(weights.T)
 
 
 @dataclass(frozen=True, eq=False)
@@ -85,6 +94,18 @@ class MANOModel:
         object.__setattr__(self, "faces", _frozen(faces))
         if self.side not in ("right", "left"):
             raise ValueError(f"MANOModel.side: expected 'right' or 'left', got {self.side!r}")
+
+    @cached_property
+    def _lbs_bases(self) -> tuple:
+        """MANO-7 bases in the planar layout lbs.forward uses, derived once per (immutable) model.
+
+
+        (blend (146, 3 * 778): rows posedirs (135), shapedirs (10), v_template (1), columns
+        coordinate-major then vertex; joints (11, 48) = J_regressor applied to the shape rows and
+        the template, columns joint-major then coordinate; weights.T (16, 778)). Read-only.
+        """
+        return tuple(_frozen(a) for a in lbs_bases_of(self.shapedirs, self.posedirs, self.v_template,
+                                                     self.J_regressor, self.weights))
 
     def arrays(self) -> dict:
         """The model's arrays by field name (side excluded)."""
