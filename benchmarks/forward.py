@@ -13,7 +13,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from _timing import best  # noqa: E402
+from _timing import best, best_pair  # noqa: E402
 from deformer_ref import mano, model, params  # noqa: E402
 
 
@@ -63,7 +63,6 @@ def main():
         side, roots = np.zeros((B, T), np.int64), np.zeros((B, T, 3))
         oracle = lambda: model.forward(x, p, cfg, models, side=side, roots3d=roots)  # noqa: E731
         oracle()
-        t_o = best(oracle, args.reps if T <= 32 else 1)
         mem = peak_mb(oracle)
         t_t = None
         if T <= 32 and B * T <= 32:
@@ -71,7 +70,9 @@ def main():
             with torch.no_grad():
                 run = lambda: tm(xt, st, rt)  # noqa: E731
                 run()
-                t_t = best(run, args.reps)
+                t_o, t_t = best_pair(oracle, run, args.reps, block=1)  # alternating runs, best of each
+        else:
+            t_o = best(oracle, 1)
         g = flops(cfg, B, T) / t_o / 1e9
         rows.append((B, T, t_o, t_t, g, mem))
         ratio = f"{t_o / t_t:.2f}x torch" if t_t else "torch skipped (memory)"

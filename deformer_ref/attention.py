@@ -20,7 +20,7 @@ def _additive_mask(mask, name):
     return C.as_float(m, name)
 
 
-_BLOCK = 1 << 16  # score elements per block (512 KB): cache-sized, and no page faults per call
+_BLOCK = 1 << 17  # score elements per block (1 MB, one core's L2): cache-sized, and no page faults per call
 
 
 def _attention(q, k, v, mask, keep_weights):

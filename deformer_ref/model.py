@@ -20,7 +20,8 @@ from .transformer import decoder, encoder_layer
 __all__ = ["DeformerConfig", "forward", "decode_pose6d"]
 
 COORD_CHANGE = np.diag([1.0, -1.0, -1.0])  # utils.get_model: always this matrix
-_FRAME_CHUNK = 8  # frames per spatial-transformer call (memory bound only; results are per frame)
+_FRAME_CHUNK = 1  # frames per spatial-transformer call (results are per frame; one frame keeps every
+# temporary L3-sized: 8 frames per call were 10-25% slower at T=7)
 
 
 @dataclass(frozen=True)
@@ -144,30 +145,29 @@ def forward(features, params, config: DeformerConfig, mano, *, side=None, roots3
     p = params
 
     # MODEL-3: spatial transformer over the H*W cells (row-major), sine 2D pos on keys; frames are
-    # independent here, so they go through in chunks of _FRAME_CHUNK to bound the attention memory
+    # independent here, so they go through _FRAME_CHUNK at a time (bounds the temporaries)
     tokens = x.reshape(B * T, c, r * r).transpose(0, 2, 1)                       # (BT, HW, C)
     pos = sine_2d(r, r, c // 2).reshape(r * r, c)
     inter["spatial_pos"] = pos
-    layers, hs, mem = [[] for _ in range(config.spatial_layers)], [], []
+    layers, hs, logits = [[] for _ in range(config.spatial_layers)], [], []
     for s0 in range(0, B * T, _FRAME_CHUNK):
         m = tokens[s0:s0 + _FRAME_CHUNK]
         for i in range(config.spatial_layers):
             m = encoder_layer(m, scope(p, f"hand_transformer.encoder.layers.{i}"), config.num_heads, pos=pos)
             if return_intermediates:
                 layers[i].append(m)
-        mem.append(m)
+        logits.append(mlp(m, scope(p, "hand_hm_embed"), 3))  # MODEL-4's heatmap MLP on this memory
         hs.append(decoder(np.zeros((m.shape[0], 1, c), dtype=m.dtype), m, scope(p, "hand_transformer.decoder"),
                           config.spatial_layers, config.num_heads, pos=pos,
                           query_pos=C.param(p, "hand_query_embed.weight", (1, c)), return_intermediate=True))
     for i in range(config.spatial_layers if return_intermediates else 0):
         inter[f"spatial_encoder.{i}"] = np.concatenate(layers[i]).reshape(B, T, r * r, c)
-    mem = np.concatenate(mem)                                                     # (BT, HW, C)
     hs = np.concatenate(hs, axis=1)                                               # (L, BT, 1, C)
     inter["spatial_decoder"] = hs[:, :, 0].reshape(config.spatial_layers, B, T, c)
     frame_feat = hs[-1, :, 0]                                                     # F_t^+ (BT, C)
 
-    # MODEL-4: heatmap branch on the encoder memory
-    logits = mlp(mem, scope(p, "hand_hm_embed"), 3).transpose(0, 2, 1).reshape(B * T, J, r, r)
+    # MODEL-4: heatmap branch on the encoder memory (its MLP ran per frame chunk above)
+    logits = np.concatenate(logits).transpose(0, 2, 1).reshape(B * T, J, r, r)
     joints2d, heat = spatial_soft_argmax(logits, C.param(p, "hand_hm_layer.betas", (J, 1)))
     inter["heatmap_logits"] = logits.reshape(B, T, J, r, r)
     inter["heatmaps"] = heat.reshape(B, T, J, r, r)
