@@ -69,14 +69,21 @@ def softmax_(x, axis=-1):
     return x
 
 
-def exp_shifted_(x, axis=-1):
-    """NN-4's numerator and normaliser in place: x <- exp(x - max), returns (x, 1 / sum).
+_EXP_SAFE = 600.0  # |max| <= this: exp(x) neither overflows (sum <= n e^600) nor loses the max term
 
-    softmax = x * (1 / sum); attention applies the normaliser after the product with V.
+
+def exp_shifted_(x, axis=-1):
+    """NN-4's numerator and normaliser in place: x <- exp(x - c), returns (x, 1 / sum).
+
+    c = max along `axis`, or c = 0 when every slice's max lies in [-600, 600]: then exp(x) cannot
+    overflow and the largest term is a normal number, so the shift (one pass over x) is skipped;
+    exp of the unshifted input is as accurate (no rounding of x - max). softmax = x * (1 / sum);
+    attention applies the normaliser after the product with V.
     """
     m = np.max(x, axis=axis, keepdims=True)
     with np.errstate(invalid="ignore", divide="ignore"):
-        np.subtract(x, m, out=x)
+        if not (np.all(m <= _EXP_SAFE) and np.all(m >= -_EXP_SAFE)):  # also NaN / inf maxima
+            np.subtract(x, m, out=x)
         np.exp(x, out=x)
         return x, 1.0 / np.sum(x, axis=axis, keepdims=True)
 

@@ -68,6 +68,26 @@ def test_softmax_shift_invariant_and_masked_row(rng):
     assert np.all(np.isnan(nn.softmax(np.full(4, -np.inf))))
 
 
+def test_softmax_shift_only_when_needed(rng):  # NN-4 special cases: both sides of |max| = 600
+    import mpmath as mp
+    mp.mp.dps = 40
+
+    def exact(row):
+        e = [mp.e ** (mp.mpf(float(v)) - mp.mpf(float(row.max()))) for v in row]
+        s = mp.fsum(e)
+        return np.array([float(v / s) for v in e])
+
+    base = rng.normal(scale=3.0, size=64)
+    for top in (0.0, 599.0, 600.0, 600.5, -600.0, -601.0, 705.0, -1e300, 1e300):
+        x = base - base.max() + top  # the row's max is `top`
+        got = nn.softmax(x)
+        assert np.all(np.isfinite(got)), top
+        np.testing.assert_allclose(got, exact(x), rtol=2e-14, atol=1e-300, err_msg=str(top))
+    # one out-of-range row shifts the whole call; the in-range rows keep their value
+    two = np.stack([base, base + 650.0])
+    np.testing.assert_allclose(nn.softmax(two), np.stack([nn.softmax(base)] * 2), rtol=1e-13)
+
+
 def test_mlp_and_scope(rng):  # NN-5, NN-6
     p = {"head.layers.0.weight": rng.normal(size=(4, 3)), "head.layers.0.bias": rng.normal(size=4),
          "head.layers.1.weight": rng.normal(size=(2, 4)), "head.layers.1.bias": rng.normal(size=2),
