@@ -69,20 +69,23 @@ def softmax_(x, axis=-1):
     return x
 
 
-_EXP_SAFE = 600.0  # |max| <= this: exp(x) neither overflows (sum <= n e^600) nor loses the max term
+# |max| <= bound: exp(x) neither overflows (sum <= n e^bound) nor makes the largest term subnormal
+_EXP_SAFE = {np.dtype(np.float64): 600.0, np.dtype(np.float32): 75.0}  # float32: golden.float32_backend
 
 
 def exp_shifted_(x, axis=-1):
     """NN-4's numerator and normaliser in place: x <- exp(x - c), returns (x, 1 / sum).
 
-    c = max along `axis`, or c = 0 when every slice's max lies in [-600, 600]: then exp(x) cannot
-    overflow and the largest term is a normal number, so the shift (one pass over x) is skipped;
-    exp of the unshifted input is as accurate (no rounding of x - max). softmax = x * (1 / sum);
-    attention applies the normaliser after the product with V.
+    c = max along `axis`, or c = 0 when every slice's max lies in [-600, 600] (float64; [-75, 75]
+    for float32; other dtypes always shift): then exp(x) cannot overflow and the largest term is
+    a normal number, so the shift (one pass over x) is skipped, and exp of the unshifted input is
+    more accurate (no rounding of x - max). softmax = x * (1 / sum); attention applies the
+    normaliser after the product with V.
     """
     m = np.max(x, axis=axis, keepdims=True)
+    bound = _EXP_SAFE.get(x.dtype)
     with np.errstate(invalid="ignore", divide="ignore"):
-        if not (np.all(m <= _EXP_SAFE) and np.all(m >= -_EXP_SAFE)):  # also NaN / inf maxima
+        if bound is None or not (np.all(m <= bound) and np.all(m >= -bound)):  # also NaN / inf maxima
             np.subtract(x, m, out=x)
         np.exp(x, out=x)
         return x, 1.0 / np.sum(x, axis=axis, keepdims=True)

@@ -78,11 +78,16 @@ def test_softmax_shift_only_when_needed(rng):  # NN-4 special cases: both sides 
         return np.array([float(v / s) for v in e])
 
     base = rng.normal(scale=3.0, size=64)
-    for top in (0.0, 599.0, 600.0, 600.5, -600.0, -601.0, 705.0, -1e300, 1e300):
+    for top in (0.0, 599.0, 600.0, 600.5, -600.0, -601.0, 710.0, -750.0, -1e300, 1e300):
         x = base - base.max() + top  # the row's max is `top`
         got = nn.softmax(x)
         assert np.all(np.isfinite(got)), top
         np.testing.assert_allclose(got, exact(x), rtol=2e-14, atol=1e-300, err_msg=str(top))
+    for dt, top in ((np.float32, 75.0), (np.float32, 89.0), (np.float16, 12.0)):  # the bound follows the dtype
+        x = (base - base.max() + top).astype(dt)
+        e, inv = nn.exp_shifted_(x.copy())
+        assert np.all(np.isfinite(e * inv)), (dt, top)
+        np.testing.assert_allclose((e * inv).astype(np.float64), exact(x.astype(np.float64)), rtol=1e-2, atol=1e-6)
     # one out-of-range row shifts the whole call; the in-range rows keep their value
     two = np.stack([base, base + 650.0])
     np.testing.assert_allclose(nn.softmax(two), np.stack([nn.softmax(base)] * 2), rtol=1e-13)
