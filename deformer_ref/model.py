@@ -20,8 +20,9 @@ from .transformer import decoder, encoder_layer
 __all__ = ["DeformerConfig", "forward", "decode_pose6d"]
 
 COORD_CHANGE = np.diag([1.0, -1.0, -1.0])  # utils.get_model: always this matrix
-_FRAME_CHUNK = 1  # frames per spatial-transformer call (results are per frame; one frame keeps every
-# temporary L3-sized: 8 frames per call were 10-25% slower at T=7)
+# frames per spatial-transformer call; results are per frame. One frame keeps every temporary
+# L3-sized (8 frames per call were 10-25% slower at T=7).
+_FRAME_CHUNK = 1
 
 
 @dataclass(frozen=True)
@@ -149,17 +150,19 @@ def forward(features, params, config: DeformerConfig, mano, *, side=None, roots3
     tokens = x.reshape(B * T, c, r * r).transpose(0, 2, 1)                       # (BT, HW, C)
     pos = sine_2d(r, r, c // 2).reshape(r * r, c)
     inter["spatial_pos"] = pos
+    enc_p = [scope(p, f"hand_transformer.encoder.layers.{i}") for i in range(config.spatial_layers)]
+    dec_p, hm_p = scope(p, "hand_transformer.decoder"), scope(p, "hand_hm_embed")
+    query_pos = C.param(p, "hand_query_embed.weight", (1, c))
     layers, hs, logits = [[] for _ in range(config.spatial_layers)], [], []
     for s0 in range(0, B * T, _FRAME_CHUNK):
         m = tokens[s0:s0 + _FRAME_CHUNK]
         for i in range(config.spatial_layers):
-            m = encoder_layer(m, scope(p, f"hand_transformer.encoder.layers.{i}"), config.num_heads, pos=pos)
+            m = encoder_layer(m, enc_p[i], config.num_heads, pos=pos)
             if return_intermediates:
                 layers[i].append(m)
-        logits.append(mlp(m, scope(p, "hand_hm_embed"), 3))  # MODEL-4's heatmap MLP on this memory
-        hs.append(decoder(np.zeros((m.shape[0], 1, c), dtype=m.dtype), m, scope(p, "hand_transformer.decoder"),
-                          config.spatial_layers, config.num_heads, pos=pos,
-                          query_pos=C.param(p, "hand_query_embed.weight", (1, c)), return_intermediate=True))
+        logits.append(mlp(m, hm_p, 3))  # MODEL-4's heatmap MLP on this memory
+        hs.append(decoder(np.zeros((m.shape[0], 1, c), dtype=m.dtype), m, dec_p, config.spatial_layers,
+                          config.num_heads, pos=pos, query_pos=query_pos, return_intermediate=True))
     for i in range(config.spatial_layers if return_intermediates else 0):
         inter[f"spatial_encoder.{i}"] = np.concatenate(layers[i]).reshape(B, T, r * r, c)
     hs = np.concatenate(hs, axis=1)                                               # (L, BT, 1, C)
