@@ -5,7 +5,7 @@ from hypothesis import given, strategies as st
 
 from deformer_ref import attention as A
 from deformer_ref.nn import softmax
-from tests.helpers import mha_params
+from deformer_ref.golden.builders import mha_params
 
 
 def _loop_mha(q, k, v, p, h):

@@ -3,30 +3,8 @@ import numpy as np
 import pytest
 
 from deformer_ref import discriminator as D
-
-
-def gru_params(rng, I, H, L, bi, scale=0.3):
-    p = {}
-    for k in range(L):
-        for sfx in ([""] + (["_reverse"] if bi else [])):
-            ins = I if k == 0 else H * (2 if bi else 1)
-            p[f"weight_ih_l{k}{sfx}"] = rng.normal(scale=scale, size=(3 * H, ins))
-            p[f"weight_hh_l{k}{sfx}"] = rng.normal(scale=scale, size=(3 * H, H))
-            p[f"bias_ih_l{k}{sfx}"] = rng.normal(scale=0.1, size=3 * H)
-            p[f"bias_hh_l{k}{sfx}"] = rng.normal(scale=0.1, size=3 * H)
-    return p
-
-
-def disc_params(rng, I=46, H=16, L=2, bi=False, layers=3, pool="attention"):
-    p = {f"gru.{k}": v for k, v in gru_params(rng, I, H, L, bi).items()}
-    F = H * (2 if bi else 1)
-    for i in range(layers):
-        out = 1 if i == layers - 1 else F
-        p[f"attention.attention.{3 * i}.weight"] = rng.normal(scale=0.3, size=(out, F))
-        p[f"attention.attention.{3 * i}.bias"] = rng.normal(scale=0.1, size=out)
-    fin = 2 * F if pool == "concat" else F
-    p["fc.weight"], p["fc.bias"] = rng.normal(scale=0.3, size=(1, fin)), rng.normal(scale=0.1, size=1)
-    return p
+from deformer_ref.golden.builders import discriminator_params as disc_params
+from deformer_ref.golden.builders import gru_params
 
 
 def _sig(x):

@@ -36,9 +36,11 @@ def encode(value, name, arrays):
         arrays[name] = value
         return {"kind": "array"}
     if isinstance(value, MANOModel):
-        if id(value) not in _ORIGIN:
-            raise ValueError(f"{name}: golden cases may only use MANO models made by golden.codec.synth()")
-        side, seed = _ORIGIN[id(value)]
+        from .builders import synthetic_model
+        origin = [(s, 0) for s in ("right", "left") if value is synthetic_model(s)]
+        if not origin:
+            raise ValueError(f"{name}: golden cases may only use MANO models made by golden.builders.synthetic_model()")
+        side, seed = origin[0]
         return {"kind": "mano_model", "side": side, "seed": seed, "sha256": model_digest(value)}
     if isinstance(value, MANOConfig):
         return {"kind": "mano_config", "fields": dataclasses.asdict(value)}
@@ -59,7 +61,8 @@ def decode(spec, name, arrays):
     if kind == "array":
         return arrays[name]
     if kind == "mano_model":
-        m = synth(spec["side"], spec["seed"])
+        from .builders import synthetic_model
+        m = synthetic_model(spec["side"], spec["seed"])
         if model_digest(m) != spec["sha256"]:
             raise ValueError(f"{name}: mano.synthetic({spec['side']!r}, {spec['seed']}) no longer matches the "
                              f"model the case was made with (regenerate)")

@@ -75,7 +75,7 @@ def mano_rigid_motion(be):
     """MANO-8: a global rotation and translation move every vertex and joint rigidly."""
     from ..mano import MANOConfig
     from ..rotation import axis_angle_to_matrix
-    from .codec import synth
+    from .builders import synthetic_model as synth
 
     @settings(max_examples=10, deadline=None, derandomize=True)
     @given(seeds)

@@ -6,7 +6,7 @@ torch = pytest.importorskip("torch")
 
 from deformer_ref import attention, heatmap, posenc, transformer  # noqa: E402
 from tests.crosscheck.torch_ref import DecLayer, EncLayer, load, load_torch, make_mha, n, t  # noqa: E402
-from tests.helpers import layer_params, mha_params  # noqa: E402
+from deformer_ref.golden.builders import layer_params, mha_params  # noqa: E402
 
 load_torch()
 TOL = 1e-12
