@@ -1,6 +1,6 @@
 """The full Deformer forward from ROI features to meshes, composed of the public components.
 
-Spec: spec/model.md (MODEL-1 .. MODEL-14).
+Spec: spec/model.md (MODEL-1 .. MODEL-17).
 """
 from __future__ import annotations
 
@@ -14,10 +14,11 @@ from .heatmap import spatial_soft_argmax
 from .mano import MANOModel, PRESETS, forward as mano_forward
 from .nn import leaky_relu, linear, mlp, scope
 from .posenc import sine_1d, sine_2d
+from .roi import roi_align
 from .rotation import matrix_to_axis_angle, rot6d_to_matrix
 from .transformer import decoder, encoder_layer
 
-__all__ = ["DeformerConfig", "forward", "decode_pose6d"]
+__all__ = ["DeformerConfig", "forward", "forward_images", "decode_pose6d"]
 
 COORD_CHANGE = np.diag([1.0, -1.0, -1.0])  # utils.get_model: always this matrix
 # frames per spatial-transformer call; results are per frame. One frame keeps every temporary
@@ -44,6 +45,7 @@ class DeformerConfig:
     mano_preset: str = "deformer_dexycb"
     fusion: str = "center"
     temporal_heads: int = 8
+    backbone_base: int = 64  # MODEL-15: ResNet-50 stem width of the image backbone (forward_images)
 
     def __post_init__(self):
         for f in ("channels", "roi_res", "num_heads", "spatial_layers", "temporal_layers", "dim_feedforward",
@@ -59,12 +61,14 @@ class DeformerConfig:
             raise ValueError("DeformerConfig.mano_neurons: expected at least one hidden size")
         C.choice(self.mano_preset, "DeformerConfig.mano_preset", {"deformer_dexycb", "deformer_ho3d"})
         C.choice(self.fusion, "DeformerConfig.fusion", {"center", "all"})
+        C.positive_int(self.backbone_base, "DeformerConfig.backbone_base")
 
     @classmethod
     def tiny(cls, **overrides):
-        """A small configuration for fixtures and fast tests (C=16, 4x4 ROI, 2 + 2 layers)."""
+        """A small configuration for fixtures and fast tests (C=16, 4x4 ROI, 2 + 2 layers, backbone base 2)."""
         base = dict(channels=16, roi_res=4, num_heads=2, spatial_layers=2, temporal_layers=2, dim_feedforward=24,
                     mano_neurons=(32, 16), temporal_heads=4)
+        base["backbone_base"] = 2  # MODEL-15: a narrow ResNet-50 layout (widths 2 .. 64), same names
         base.update(overrides)
         return cls(**base)
 
@@ -238,4 +242,46 @@ def forward(features, params, config: DeformerConfig, mano, *, side=None, roots3
         out.update(t_verts3d=t_verts, t_joints3d=t_joints, t_mano_pose=t_rot)
     if return_intermediates:
         out["intermediates"] = inter
+    return out
+
+
+def forward_images(images, boxes, params, config: DeformerConfig, mano, *, side=None, roots3d=None, mode="eval",
+                   return_intermediates=False) -> dict:
+    """MODEL-16. The official `DeformerNet.net_forward` from pixels: images (B, T, 3, H, W), boxes
+    (B, T, 4) hand boxes x1 y1 x2 y2 in image pixels -> the outputs of `forward` (MODEL-12/13).
+
+    Per frame: P2 = backbone.fpn(image, scope(params, "base_net")) (N, C, ceil(H/4), ceil(W/4)),
+    then roi_align(P2, [frame, box], (roi_res, roi_res), spatial_scale=1/4, sampling_ratio=-1,
+    aligned=False); the ROI features (B, T, C, roi_res, roi_res) then go through `forward`
+    unchanged. return_intermediates: `p2` (B, T, C, h, w) and `rois` come first.
+    """
+    from .backbone import fpn  # local: the backbone is only needed from pixels
+    if not isinstance(config, DeformerConfig):
+        raise TypeError(f"config: expected a DeformerConfig, got {type(config).__name__}")
+    imgs = C.as_float(images, "images")
+    if imgs.ndim != 5 or imgs.shape[2] != 3:
+        raise ValueError(f"images: expected shape (B, T, 3, H, W), got {tuple(imgs.shape)}")
+    B, T = imgs.shape[:2]
+    bx = C.exact(C.as_float(boxes, "boxes"), "boxes", (B, T, 4))
+    if not np.all(np.isfinite(bx)):
+        raise ValueError("boxes: expected finite values")
+    bb = scope(params, "base_net")
+    r = config.roi_res
+    rois = np.empty((B * T, config.channels, r, r), dtype=imgs.dtype)
+    p2s = []
+    frames, fboxes = imgs.reshape((B * T,) + imgs.shape[2:]), bx.reshape(B * T, 4)
+    for f in range(B * T):  # MODEL-17: one frame at a time (bounded memory; frames are independent)
+        p2 = fpn(frames[f:f + 1], bb)
+        if p2.shape[1] != config.channels:
+            raise ValueError(f"params: the backbone gives {p2.shape[1]} channels, the config expects {config.channels}")
+        rois[f] = roi_align(p2, np.concatenate([[0.0], fboxes[f]])[None], (r, r), spatial_scale=0.25,
+                            sampling_ratio=-1, aligned=False)[0]
+        if return_intermediates:
+            p2s.append(p2[0])
+    rois = rois.reshape(B, T, config.channels, r, r)
+    out = forward(rois, params, config, mano, side=side, roots3d=roots3d, mode=mode,
+                  return_intermediates=return_intermediates)
+    if return_intermediates:
+        out["intermediates"] = {"p2": np.stack(p2s).reshape((B, T) + p2s[0].shape), "rois": rois,
+                                **out["intermediates"]}
     return out

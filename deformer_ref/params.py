@@ -1,6 +1,6 @@
 """Deformer parameters keyed by the official state_dict names: shapes, init, I/O, checkpoint import.
 
-Spec: spec/model.md (PARAM-1 .. PARAM-5).
+Spec: spec/model.md (PARAM-1 .. PARAM-7).
 """
 from __future__ import annotations
 
@@ -11,13 +11,19 @@ import numpy as np
 from . import _checks as C
 
 __all__ = ["param_shapes", "init_params", "load_params", "save_params", "from_state_dict", "IGNORED_PREFIXES"]
+# also public, outside the golden contract: backbone_shapes, init_backbone (PARAM-6)
 
 POSE6D = 16 * 6
 
-# PARAM-4: names in official checkpoints that are not parameters of the oracle
-IGNORED_PREFIXES = ("base_net.", "hand_hm_layer.uu", "hand_hm_layer.vv", "mano_branch.coord_change_mat",
+# PARAM-4: names in official checkpoints that are not parameters of the oracle (the backbone's
+# BN counters and the smooth1/smooth2 convs of FPN variants that P2 never reads: PARAM-7)
+IGNORED_PREFIXES = ("hand_hm_layer.uu", "hand_hm_layer.vv", "mano_branch.coord_change_mat",
                     "mano_branch.mano_layer_right.", "mano_branch.mano_layer_left.")
 _STRIP = ("honet.module.", "honet.", "module.")
+BACKBONE = "base_net."
+_IGNORED_BACKBONE = ("base_net.smooth1.", "base_net.smooth2.")
+_BN = ("weight", "bias", "running_mean", "running_var")
+RESNET50_BLOCKS = (3, 4, 6, 3)
 
 
 def _mha(prefix, c):
@@ -45,10 +51,41 @@ def _stack(prefix, n, c, ff, decoder, norm):
     return s
 
 
-def param_shapes(config) -> dict:
-    """PARAM-1. Every official DeformerNet parameter name (no backbone, no buffers) -> shape, in a
-    fixed order. Paper scale: 207 tensors, 7,451,733 values (official state_dicts add the buffers
-    hand_hm_layer.uu/vv: 209 tensors, 7,453,781 values)."""
+def backbone_shapes(base=64, out_channels=256, blocks=RESNET50_BLOCKS) -> dict:
+    """PARAM-6. The official FPN state_dict names (without `base_net.`, no num_batches_tracked) ->
+    shape, in the official order: toplayer, layer0 (conv1, bn1), layer1..4 (`layer{i}.0.{b}.*`,
+    planes base * 2^(i-1), expansion 4, downsample on block 0), smooth3, latlayer1..3.
+    ResNet-50 widths: base 64; Deformer: out_channels 256."""
+    base, out = C.positive_int(base, "base"), C.positive_int(out_channels, "out_channels")
+    bn = lambda name, c: {f"{name}.{k}": (c,) for k in _BN}  # noqa: E731
+    s = {"toplayer.weight": (out, 32 * base, 1, 1), "toplayer.bias": (out,), "layer0.0.weight": (base, 3, 7, 7)}
+    s.update(bn("layer0.1", base))
+    cin = base
+    for i, n in enumerate(blocks, start=1):
+        planes = base * 2 ** (i - 1)
+        for b in range(C.positive_int(n, "blocks")):
+            pre = f"layer{i}.0.{b}"
+            s[f"{pre}.conv1.weight"] = (planes, cin, 1, 1)
+            s.update(bn(f"{pre}.bn1", planes))
+            s[f"{pre}.conv2.weight"] = (planes, planes, 3, 3)
+            s.update(bn(f"{pre}.bn2", planes))
+            s[f"{pre}.conv3.weight"] = (4 * planes, planes, 1, 1)
+            s.update(bn(f"{pre}.bn3", 4 * planes))
+            if b == 0:
+                s[f"{pre}.downsample.0.weight"] = (4 * planes, cin, 1, 1)
+                s.update(bn(f"{pre}.downsample.1", 4 * planes))
+            cin = 4 * planes
+    s.update({"smooth3.weight": (out, out, 3, 3), "smooth3.bias": (out,)})
+    for k, c in ((1, 16 * base), (2, 8 * base), (3, 4 * base)):
+        s[f"latlayer{k}.weight"], s[f"latlayer{k}.bias"] = (out, c, 1, 1), (out,)
+    return s
+
+
+def param_shapes(config, backbone=False) -> dict:
+    """PARAM-1. Every official DeformerNet parameter name (no buffers) -> shape, in a fixed order.
+    Paper scale: 207 tensors, 7,451,733 values (official state_dicts add the buffers
+    hand_hm_layer.uu/vv: 209 tensors, 7,453,781 values). backbone=True appends the `base_net.*`
+    names of PARAM-6 (config.backbone_base wide, config.channels out)."""
     c, ff, j = config.channels, config.dim_feedforward, config.num_joints
     s = {"hand_query_embed.weight": (1, c)}
     s.update(_stack("hand_transformer.encoder", config.spatial_layers, c, ff, False, False))
@@ -68,15 +105,46 @@ def param_shapes(config) -> dict:
                       ("bw_dynamic_pose_reg", POSE6D), ("confidence_reg", 1)):
         fan_in = c if head == "shape_reg" else last
         s[f"mano_branch.{head}.weight"], s[f"mano_branch.{head}.bias"] = (out, fan_in), (out,)
+    if backbone:
+        s.update({BACKBONE + k: v for k, v in
+                  backbone_shapes(getattr(config, "backbone_base", 64), config.channels).items()})
     return s
 
 
-def init_params(config, seed=0) -> dict:
+def init_backbone(rng, shapes) -> dict:
+    """PARAM-6. Random FPN params for `shapes` (backbone_shapes order), drawn from `rng` in order:
+    conv weights N(0, 2 / fan_in) (He), conv biases U(+-1/sqrt(fan_in)); BatchNorm weight
+    1 + 0.1 N, bias 0.1 N, running_mean 0.1 N, running_var U(0.5, 1.5) (positive); the last BN
+    of each residual branch (bn3) has its weight scaled by 0.2 so 16 residual additions keep
+    activations O(1) (in eval mode BN does not renormalise)."""
+    out = {}
+    for name, shape in shapes.items():
+        if len(shape) == 4:
+            v = rng.normal(size=shape) * np.sqrt(2.0 / np.prod(shape[1:]))
+        elif name.endswith("running_mean"):
+            v = 0.1 * rng.normal(size=shape)
+        elif name.endswith("running_var"):
+            v = rng.uniform(0.5, 1.5, size=shape)
+        elif name.endswith(".bias") and name[:-len("bias")] + "weight" in shapes \
+                and len(shapes[name[:-len("bias")] + "weight"]) == 4:
+            fan_in = np.prod(shapes[name[:-len("bias")] + "weight"][1:])
+            v = rng.uniform(-1, 1, size=shape) / np.sqrt(fan_in)
+        elif name.endswith(".weight"):
+            v = (1.0 + 0.1 * rng.normal(size=shape)) * (0.2 if ".bn3." in name else 1.0)
+        else:
+            v = 0.1 * rng.normal(size=shape)
+        out[name] = v
+    return out
+
+
+def init_params(config, seed=0, backbone=False) -> dict:
     """PARAM-2. Deterministic random params (one numpy Generator(seed), names in param_shapes order).
 
     2-D weights: Xavier uniform U(+-sqrt(6 / (fan_in + fan_out))); biases U(+-1/sqrt(fan_in)) of
     their layer; LayerNorm weight 1 + 0.1 N(0, 1), bias 0.1 N(0, 1); query embeddings N(0, 1);
-    heatmap betas 1 + 0.1 N(0, 1). Post-norm layers keep activations O(1).
+    heatmap betas 1 + 0.1 N(0, 1). Post-norm layers keep activations O(1). backbone=True then
+    draws the `base_net.*` tensors from the same generator (PARAM-6), after the head, so the head
+    is the same with or without them.
     """
     rng = np.random.default_rng(seed)
     shapes = param_shapes(config)
@@ -96,12 +164,18 @@ def init_params(config, seed=0) -> dict:
                 else shapes[name.replace("_bias", "_weight")][1]
             v = rng.uniform(-1, 1, size=shape) / np.sqrt(fan_in)
         out[name] = v
+    if backbone:
+        bb = {k[len(BACKBONE):]: v for k, v in param_shapes(config, backbone=True).items() if k.startswith(BACKBONE)}
+        out.update({BACKBONE + k: v for k, v in init_backbone(rng, bb).items()})
     return out
 
 
-def _checked(params, config, where):
-    """PARAM-5. Every expected name present with its shape, finite; one error listing every problem."""
-    shapes = param_shapes(config)
+def _checked(params, config, where, backbone=None):
+    """PARAM-5. Every expected name present with its shape, finite; one error listing every problem.
+    backbone None: the `base_net.*` names are expected iff params holds any (PARAM-7)."""
+    if backbone is None:
+        backbone = any(k.startswith(BACKBONE) for k in params)
+    shapes = param_shapes(config, backbone=bool(backbone))
     missing = [k for k in shapes if k not in params]
     unexpected = [k for k in params if k not in shapes]
     out, bad, nonfinite = {}, [], []
@@ -139,14 +213,17 @@ def load_params(path, config=None) -> dict:
     return params if config is None else _checked(params, config, f"params file {path}")
 
 
-def from_state_dict(state_dict, config) -> dict:
-    """PARAM-4. Official checkpoint dict (arrays or anything np.asarray takes, e.g. CPU tensors) -> params.
+def from_state_dict(state_dict, config, backbone=None) -> dict:
+    """PARAM-4/7. Official checkpoint dict (arrays or anything np.asarray takes, e.g. CPU tensors) -> params.
 
-    Strips `honet.module.`, `honet.`, `module.` prefixes; ignores the backbone (`base_net.*`) and the
-    buffers `hand_hm_layer.uu/vv`, `mano_branch.coord_change_mat`, `mano_branch.mano_layer_*`;
-    a nested {"state_dict": {...}} is unwrapped. One ValueError lists every missing, unexpected,
-    mis-shaped or non-finite name.
+    Strips `honet.module.`, `honet.`, `module.` prefixes; ignores the buffers `hand_hm_layer.uu/vv`,
+    `mano_branch.coord_change_mat`, `mano_branch.mano_layer_*` and every `num_batches_tracked`;
+    a nested {"state_dict": {...}} is unwrapped. The backbone (`base_net.*`, PARAM-6) is kept and
+    checked when present (backbone=None), required (True) or dropped (False). One ValueError
+    lists every missing, unexpected, mis-shaped or non-finite name.
     """
+    if backbone not in (None, True, False):
+        raise TypeError(f"backbone: expected None, True or False, got {backbone!r}")
     if hasattr(state_dict, "keys") and "state_dict" in state_dict and hasattr(state_dict["state_dict"], "keys"):
         state_dict = state_dict["state_dict"]
     if not hasattr(state_dict, "items"):
@@ -158,9 +235,10 @@ def from_state_dict(state_dict, config) -> dict:
             if name.startswith(p):
                 name = name[len(p):]
                 break
-        if name.startswith(IGNORED_PREFIXES):
+        if name.startswith(IGNORED_PREFIXES) or name.endswith(".num_batches_tracked") \
+                or name.startswith(_IGNORED_BACKBONE) or (backbone is False and name.startswith(BACKBONE)):
             continue
         if hasattr(v, "detach"):
             v = v.detach().cpu().numpy()
         params[name] = np.asarray(v, dtype=np.float64)
-    return _checked(params, config, "state_dict")
+    return _checked(params, config, "state_dict", backbone)

@@ -1,4 +1,4 @@
-"""params: PARAM-1..PARAM-5."""
+"""params: PARAM-1..PARAM-7."""
 import numpy as np
 import pytest
 
@@ -37,7 +37,7 @@ def test_round_trip_and_state_dict_prefixes(tmp_path):  # PARAM-3/4
         sd[prefix + "base_net.layer1.0.conv1.weight"] = np.zeros(3)
         sd[prefix + "hand_hm_layer.uu"] = np.zeros((4, 4))
         sd[prefix + "mano_branch.mano_layer_right.th_betas"] = np.zeros((1, 10))
-        got = P.from_state_dict({"state_dict": sd}, TINY)
+        got = P.from_state_dict({"state_dict": sd}, TINY, backbone=False)  # PARAM-7: backbone dropped
         assert set(got) == set(p) and all(np.array_equal(got[k], p[k]) for k in p)
 
 
@@ -53,3 +53,40 @@ def test_one_error_lists_everything():  # PARAM-5
     for part in ("missing 1: hand_query_embed.weight", "unexpected 1: extra.weight",
                  "mano_branch.pose_reg.weight: expected (96, 16), got (95, 16)", "non-finite 1: hand_hm_layer.betas"):
         assert part in msg
+
+
+def test_backbone_shapes_paper_count():  # PARAM-6: ResNet-50 (no fc) + the FPN's five convs
+    bb = P.backbone_shapes()
+    learn = sum(int(np.prod(v)) for k, v in bb.items() if not k.endswith(("running_mean", "running_var")))
+    # torchvision's ResNet-50 has 25,557,032 parameters, 2,049,000 of them in fc; FPN convs (with
+    # biases): toplayer 2048x256, latlayers 1024/512/256 x 256, smooth3 256x256x3x3
+    fpn = (2048 + 1024 + 512 + 256) * 256 + 256 * 256 * 9 + 5 * 256
+    assert learn == 25_557_032 - 2_049_000 + fpn
+    assert sum(1 for k in bb if k.endswith(".conv1.weight")) == 16 and len(P.param_shapes(DeformerConfig())) == 207
+    assert P.param_shapes(DeformerConfig(), backbone=True)["base_net.smooth3.weight"] == (256, 256, 3, 3)
+    narrow = P.backbone_shapes(2, 16)
+    assert narrow["layer4.0.2.conv3.weight"] == (64, 16, 1, 1) and narrow["toplayer.weight"] == (16, 64, 1, 1)
+
+
+def test_init_backbone_keeps_head_and_positive_variances():  # PARAM-2/6
+    head, full = P.init_params(TINY, 3), P.init_params(TINY, 3, backbone=True)
+    assert all(np.array_equal(head[k], full[k]) for k in head)
+    assert list(full) == list(P.param_shapes(TINY, backbone=True))
+    var = [v for k, v in full.items() if k.endswith("running_var")]
+    assert len(var) == 53 and all(np.all(v > 0) for v in var)
+
+
+def test_from_state_dict_keeps_backbone():  # PARAM-7
+    p = P.init_params(TINY, 5, backbone=True)
+    sd = {"honet.module." + k: v for k, v in p.items()}
+    sd["honet.module.base_net.layer0.1.num_batches_tracked"] = np.array(7)
+    sd["honet.module.base_net.smooth1.weight"] = np.zeros((16, 16, 3, 3))
+    got = P.from_state_dict(sd, TINY)
+    assert set(got) == set(p) and all(np.array_equal(got[k], p[k]) for k in p)
+    head_only = P.from_state_dict({k: v for k, v in sd.items() if ".base_net." not in k}, TINY)
+    assert not any(k.startswith("base_net.") for k in head_only)
+    with pytest.raises(ValueError, match="missing 275: base_net.toplayer.weight"):
+        P.from_state_dict({k: v for k, v in sd.items() if ".base_net." not in k}, TINY, backbone=True)
+    del sd["honet.module.base_net.layer2.0.1.conv2.weight"]
+    with pytest.raises(ValueError, match="missing 1: base_net.layer2.0.1.conv2.weight"):
+        P.from_state_dict(sd, TINY)

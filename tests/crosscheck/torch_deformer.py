@@ -169,7 +169,7 @@ class TorchDeformer(nn.Module):
 def state_dict_numpy(module, prefix="honet.module."):
     sd = {prefix + k: v.detach().numpy().copy() for k, v in module.state_dict().items()}
     sd[prefix + "hand_hm_layer.uu"] = np.zeros((4, 4))  # buffers of a real checkpoint: ignored
-    sd[prefix + "base_net.conv1.weight"] = np.zeros((2, 2))
+    sd[prefix + "base_net.layer0.1.num_batches_tracked"] = np.array(3)  # a backbone BN counter: dropped
     sd[prefix + "mano_branch.coord_change_mat"] = np.diag([1.0, -1, -1])
     return sd
 
