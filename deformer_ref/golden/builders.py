@@ -13,7 +13,7 @@ from ..mano import MANOModel, synthetic
 from ..rotation import axis_angle_to_matrix
 
 __all__ = ["normal", "mha_params", "layer_params", "stack_params", "gru_params", "discriminator_params",
-           "unit_axes", "rotmats", "synthetic_model"]
+           "unit_axes", "rotmats", "synthetic_model", "roi_boxes", "bottleneck_params", "backbone_params"]
 
 
 def normal(rng, *shape, scale=1.0):  # -> shape
@@ -92,3 +92,28 @@ def rotmats(rng, n):  # -> (n, 3, 3) rotations with angles in [0.1, 3]
 def synthetic_model(side="right", seed=0) -> MANOModel:
     """mano.synthetic(side, seed), built once per process (the cases only read it)."""
     return synthetic(side, seed)
+
+
+def roi_boxes(rng, n, batch, height, width, scale=1.0, spread=0.5):
+    """(n, 5) ROIAlign rows [batch index, x1, y1, x2, y2] in input coordinates, on a 1/8 grid (exact
+    in float32, so a float32 backend sees the same boxes): corners up to `spread` of the map
+    outside it, sizes from -10% to 110% of the map (negative = x2 < x1)."""
+    size = np.array([width, height]) / scale
+    a = rng.uniform(-spread * size, (1 + spread) * size, size=(n, 2))
+    b = a + rng.uniform(-0.1, 1.1, size=(n, 2)) * size
+    return np.c_[rng.integers(0, batch, n), np.round(np.c_[a, b] * 8) / 8].astype(np.float64)
+
+
+def bottleneck_params(rng, cin, planes, downsample):
+    """One official Bottleneck's state_dict (conv1..3, bn1..3, optional downsample.0/.1), PARAM-6 init."""
+    from ..params import backbone_shapes, init_backbone
+    names = {k[len("layer1.0.0."):]: v for k, v in backbone_shapes(planes, 1, (1,)).items() if k.startswith("layer1.0.0.")}
+    names = {k: ((v[0], cin) + v[2:] if k in ("conv1.weight", "downsample.0.weight") else v) for k, v in names.items()
+             if downsample or not k.startswith("downsample.")}
+    return init_backbone(rng, names)
+
+
+def backbone_params(rng, base=2, out_channels=16):
+    """The official FPN state_dict (ResNet-50 layout, widths from `base`), PARAM-6 init."""
+    from ..params import backbone_shapes, init_backbone
+    return init_backbone(rng, backbone_shapes(base, out_channels))

@@ -13,7 +13,7 @@ _F64 = (1e-10, 1e-9, "float64 backends differ from the oracle by summation order
 
 TOLERANCES = {
     "float64": {c: _F64 for c in ("nn", "attention", "transformer", "posenc", "heatmap", "rotation", "mano",
-                                  "fusion", "losses", "discriminator", "metrics", "model")},
+                                  "fusion", "losses", "discriminator", "metrics", "model", "roi", "backbone")},
     "float32": {
         "nn": (1e-6, 1e-5, "single ops and short MLPs: a few float32 ulps (eps 6e-8) of O(1) values"),
         "attention": (1e-6, 1e-5, "softmax over the keys and two contractions of width E"),
@@ -27,6 +27,10 @@ TOLERANCES = {
         "discriminator": (5e-7, 5e-6, "GRU recurrences over T steps with sigmoid/tanh"),
         "metrics": (5e-7, 5e-6, "SVD-based Procrustes in float32; distances in metres"),
         "model": (2e-5, 2e-4, "the whole network: errors of every stage compound (intermediates are compared too)"),
+        "roi": (2e-6, 1e-5, "bilinear weights and a mean over at most a few dozen samples of O(1) features; "
+                            "float32 sample coordinates move by ~1e-7 pixel"),
+        "backbone": (5e-5, 5e-5, "convs sum up to 4608 products per output and the FPN stacks 53 of them; "
+                                 "relative to O(10) activations"),
     },
 }
 TOLERANCES["bfloat16"] = {
@@ -38,6 +42,8 @@ TOLERANCES["bfloat16"] = {
 OVERRIDES = {
     "mano/mm_centred": {"float32": (1e-3, 1e-5, "millimetres: the metre tolerance x 1000")},
     "mano/preset_manopth": {"float32": (1e-3, 1e-5, "manopth outputs millimetres: the metre tolerance x 1000")},
+    "model/forward_images": {"float32": (5e-5, 5e-4, "from pixels: the backbone's 53 float32 convs (P2 abs error "
+                                                     "~1e-5 of O(10) values) feed the whole head")},
 }
 
 
