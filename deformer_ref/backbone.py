@@ -13,7 +13,7 @@ from . import _checks as C
 
 __all__ = ["conv2d", "batch_norm", "max_pool2d", "resize_bilinear", "bottleneck", "fpn"]
 
-_COLS_BUDGET = 1 << 21   # im2col values per GEMM (16 MB in float64): output rows are chunked to fit
+_COLS_BUDGET = 1 << 23   # im2col values per GEMM (64 MB in float64): output rows are chunked to fit
 
 
 def _pair(v, name, minimum):  # int or (a, b) -> (a, b), each an int >= minimum
@@ -205,8 +205,20 @@ def _conv_bn(x, p, conv, bn, stride=1, padding=0):
     return conv2d(x, w * scale[:, None, None, None], shift, stride, padding)
 
 
-def _leaky_(x, slope):  # LeakyReLU in place: slope * x where x < 0 (NaN propagates)
-    np.multiply(x, slope, out=x, where=x < 0)
+def _leaky_(x, slope, residual=None):
+    """In place: x = LeakyReLU(x (+ residual)) = max(x, slope x) for 0 <= slope <= 1 (NaN propagates).
+    Runs over cache-sized pieces of the (contiguous) array: one pass instead of three."""
+    if not x.flags.c_contiguous:  # (never in the network: conv outputs are fresh arrays)
+        if residual is not None:
+            x += residual
+        return np.maximum(x, x * slope, out=x)
+    f, r = x.reshape(-1), None if residual is None else np.ascontiguousarray(residual).reshape(-1)
+    step = 1 << 15
+    for i in range(0, f.size, step):
+        piece = f[i:i + step]
+        if r is not None:
+            piece += r[i:i + step]
+        np.maximum(piece, piece * slope, out=piece)
     return x
 
 
@@ -234,8 +246,7 @@ def bottleneck(x, params, stride, negative_slope=0.01):
     if r.shape != h.shape:
         raise ValueError(f"params: the residual {tuple(r.shape)} does not match the block output {tuple(h.shape)}; "
                          "a block that changes width or stride needs downsample.0.weight and downsample.1.*")
-    h += r
-    return _leaky_(h, negative_slope)
+    return _leaky_(h, negative_slope, residual=r)
 
 
 def _blocks(params, layer):  # number of Bottlenecks under layer{N}.0.{b} (contiguous from 0)

@@ -1,0 +1,92 @@
+"""Time the paper-scale Deformer forward from 512x512 images: oracle (NumPy float64) vs the same
+graph in torch float64 (FPN-ResNet50 in the official module layout, ROI crops, the head).
+
+Same process, same thread count; oracle and torch timed in alternating runs, best of each.
+torch runs the official way (all B*T frames through the backbone as one batch); the oracle
+runs one frame at a time (MODEL-17). torchvision is not importable next to the CPU torch here,
+so torch's ROI step is the grid_sample route of tests/crosscheck/torch_fpn.py (a few ms).
+Prints the ratio, the backbone's share, and how time and the oracle's peak traced memory grow
+with T. Run: python benchmarks/forward_images.py [--quick] [--size 512] [--reps 2]
+"""
+import argparse
+import os
+import sys
+import tracemalloc
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from _timing import best, best_pair  # noqa: E402
+from deformer_ref import backbone, mano, model, params  # noqa: E402
+from deformer_ref.nn import scope  # noqa: E402
+
+
+def peak_mb(fn):
+    tracemalloc.start()
+    fn()
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    return peak / 2 ** 20
+
+
+def boxes_for(T, size):
+    s = size / 512
+    b = np.array([[96.0 + 8 * t, 80.0, 352.0 + 8 * t, 330.0] for t in range(T)]) * s
+    b[-1] = np.array([-40.0, 300.0, 200.0, 560.0]) * s   # one box partly outside the image
+    return b[None]
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--quick", action="store_true", help="T=7 only, no growth table")
+    ap.add_argument("--size", type=int, default=512, help="input image side (paper: 512)")
+    ap.add_argument("--reps", type=int, default=2)
+    args = ap.parse_args()
+    import torch
+    threads = int(os.environ.get("OMP_NUM_THREADS", os.cpu_count()))
+    torch.set_num_threads(threads)
+    from tests.crosscheck.torch_deformer import TorchDeformer, load_numpy
+    from tests.crosscheck.torch_fpn import FPN, roi_align_grid_sample
+
+    cfg = model.DeformerConfig()
+    p = params.init_params(cfg, seed=0, backbone=True)
+    models = {"right": mano.synthetic("right"), "left": mano.synthetic("left")}
+    head = load_numpy(TorchDeformer(cfg, models), {k: v for k, v in p.items() if not k.startswith("base_net.")})
+    fpn = FPN().double().eval()
+    fpn.load_state_dict({k: torch.tensor(v) for k, v in scope(p, "base_net").items()}, strict=False)
+    size = args.size
+    print(f"threads: {threads}; images {size}x{size}; paper-scale head (C=256, 32x32 ROI, 3+3 layers)")
+
+    def torch_run(imgs_t, boxes_t, side_t, roots_t):
+        B, T = imgs_t.shape[:2]
+        p2 = fpn(imgs_t.flatten(0, 1))
+        rois = roi_align_grid_sample(p2, torch.cat([torch.arange(B * T, dtype=torch.float64)[:, None],
+                                                    boxes_t.flatten(0, 1)], 1), (32, 32), 0.25)
+        return head(rois.view(B, T, 256, 32, 32), side_t, roots_t)
+
+    rows = []
+    for T in ([7] if args.quick else [1, 2, 7]):
+        imgs = np.random.default_rng(T).normal(size=(1, T, 3, size, size))
+        boxes, side, roots = boxes_for(T, size), np.zeros((1, T), np.int64), np.zeros((1, T, 3))
+        oracle = lambda: model.forward_images(imgs, boxes, p, cfg, models, side=side, roots3d=roots)  # noqa: E731
+        tt = [torch.tensor(a) for a in (imgs, boxes, side, roots)]
+        with torch.no_grad():
+            ref = torch_run(*tt)
+            got = oracle()
+            err = max(np.abs(got[k] - ref[k].numpy()).max() for k in ("joints2d", "verts3d", "joints3d"))
+            t_o, t_t = best_pair(oracle, lambda: torch_run(*tt), args.reps, block=1)
+        mem = peak_mb(oracle)
+        t_bb = best(lambda: backbone.fpn(imgs[0, :1], scope(p, "base_net")), 1)
+        rows.append((T, t_o, t_t, mem))
+        print(f"T={T:<3} oracle {t_o:6.1f} s, torch {t_t:6.1f} s: oracle/torch = {t_o / t_t:.2f}x; "
+              f"backbone {t_bb:.1f} s per frame; oracle peak memory {mem:6.0f} MB "
+              f"({mem / T:5.0f} MB per frame); max |oracle - torch| = {err:.1e}")
+    if len(rows) > 1:
+        T0, t0, _, m0 = rows[0]
+        for T, t, _, m in rows[1:]:
+            print(f"T={T}: time {t / t0:.1f}x and peak memory {m / m0:.2f}x those of T={T0}")
+
+
+if __name__ == "__main__":
+    main()
