@@ -1,6 +1,6 @@
 """ROIAlign (Mask R-CNN) with torchvision's semantics: the crop of each hand box out of P2.
 
-Spec: spec/roi.md (ROI-1 .. ROI-9). The arithmetic follows torchvision's roi_align kernels
+Spec: spec/roi.md (ROI-1 .. ROI-10). The arithmetic follows torchvision's roi_align kernels
 (CPU and CUDA share it): sample coordinates, the out-of-range rule, the clamps, the adaptive
 sampling grid and the mean over the grid, evaluated in the same order.
 """
@@ -28,20 +28,23 @@ def _pair(output_size):  # int or (h, w) -> (oh, ow)
     return C.positive_int(oh, "output_size[0]"), C.positive_int(ow, "output_size[1]")
 
 
-def _sample_coords(start, bin_size, bins, grid, dtype):
-    """ROI-3 along one axis: (bins, grid) sample coordinates
-    start + p * bin + (i + 0.5) * bin / grid, evaluated left to right as the kernel does."""
+def _sample_coords(start, bin_size, bins, grid, dtype, taken, pure):
+    """ROI-3 along one axis: (bins, taken) sample coordinates start + p * bin + (i + 0.5) * bin / grid,
+    evaluated left to right as the kernel does (ROI-10: pure-torch order (i + 0.5) * (bin / grid))."""
     p = np.arange(bins, dtype=dtype)[:, None]
-    i = np.arange(grid, dtype=dtype)[None, :]
+    i = np.arange(taken, dtype=dtype)[None, :]
+    if pure:
+        return start + p * bin_size + (i + 0.5) * (bin_size / dtype.type(grid))
     return start + p * bin_size + (i + 0.5) * bin_size / dtype.type(grid)
 
 
-def _axis_stencil(coord, size):
+def _axis_stencil(coord, size, pure):
     """ROI-4 along one axis: coord (...) -> (in_range, low, high, w_low, w_high).
 
-    in_range = -1 <= coord <= size; the coordinate is clamped below at 0; at or past size - 1 it
-    snaps to size - 1 (both taps there); weights 1 - l and l with l = coord - low."""
-    in_range = (coord >= -1.0) & (coord <= size)
+    in_range = -1 <= coord <= size (always true for ROI-10's pure-torch route); the coordinate is
+    clamped below at 0; at or past size - 1 it snaps to size - 1 (both taps there); weights
+    1 - l and l with l = coord - low."""
+    in_range = np.ones(coord.shape, bool) if pure else (coord >= -1.0) & (coord <= size)
     c = np.maximum(coord, 0.0)
     low = np.floor(c).astype(np.int64)
     end = low >= size - 1
@@ -51,7 +54,7 @@ def _axis_stencil(coord, size):
     return in_range, low, high, (1.0 - frac).astype(coord.dtype), frac
 
 
-def _one_box(fmap, box, oh, ow, spatial_scale, sampling_ratio, aligned):
+def _one_box(fmap, box, oh, ow, spatial_scale, sampling_ratio, aligned, pure):
     """ROI-2..6 for one box: fmap (C, H, W), box (4,) x1 y1 x2 y2 -> (C, oh, ow)."""
     dt = fmap.dtype
     Cn, H, W = fmap.shape
@@ -70,8 +73,10 @@ def _one_box(fmap, box, oh, ow, spatial_scale, sampling_ratio, aligned):
     if gh <= 0 or gw <= 0:                                                   # ROI-6: empty grid
         return out
     count = dt.type(gh * gw)
-    vy, y0, y1_, hy, ly = _axis_stencil(_sample_coords(y1, bin_h, oh, gh, dt), H)    # (oh, gh)
-    vx, x0, x1_, hx, lx = _axis_stencil(_sample_coords(x1, bin_w, ow, gw, dt), W)    # (ow, gw)
+    # ROI-10: the pure-torch route takes at most H (W) of an adaptive grid's samples per bin axis
+    th, tw = (min(gh, H), min(gw, W)) if pure and sampling_ratio <= 0 else (gh, gw)
+    vy, y0, y1_, hy, ly = _axis_stencil(_sample_coords(y1, bin_h, oh, gh, dt, th, pure), H, pure)  # (oh, th)
+    vx, x0, x1_, hx, lx = _axis_stencil(_sample_coords(x1, bin_w, ow, gw, dt, tw, pure), W, pure)  # (ow, tw)
     # ROI-4/5 on the (oh, gh, ow, gw) sample grid; an out-of-range sample has weights 0 and
     # reads cell (0, 0), as the kernel does (so it counts in the mean and contributes 0)
     ok = vy[:, :, None, None] & vx[None, None, :, :]
@@ -91,7 +96,7 @@ def _one_box(fmap, box, oh, ow, spatial_scale, sampling_ratio, aligned):
     return out
 
 
-def roi_align(features, boxes, output_size, spatial_scale=1.0, sampling_ratio=-1, aligned=False):
+def roi_align(features, boxes, output_size, spatial_scale=1.0, sampling_ratio=-1, aligned=False, *, compat=None):
     """ROI-1..8. torchvision.ops.roi_align: features (N, C, H, W), boxes (K, 5) rows
     [batch index, x1, y1, x2, y2] in input coordinates -> (K, C, oh, ow).
 
@@ -101,7 +106,10 @@ def roi_align(features, boxes, output_size, spatial_scale=1.0, sampling_ratio=-1
     x < -1 or x > W gives 0, else it is clamped to [0, H - 1] x [0, W - 1] and bilinearly
     interpolated (ROI-4); each bin is the mean of its grid (ROI-5; an empty grid gives 0, ROI-6).
     Each box is computed on its own: results do not depend on the other boxes (ROI-8).
+    compat="pure_torch" reproduces torchvision's pure-PyTorch `_roi_align` instead (ROI-10: no
+    out-of-range rule, adaptive grids truncated to H x W samples); None = the kernels.
     """
+    C.choice(compat, "compat", {None, "pure_torch"})
     x = C.as_float(features, "features")
     if x.ndim != 4 or x.shape[2] < 1 or x.shape[3] < 1:
         raise ValueError(f"features: expected shape (N, C, H, W) with H, W >= 1, got {tuple(x.shape)}")
@@ -129,5 +137,6 @@ def roi_align(features, boxes, output_size, spatial_scale=1.0, sampling_ratio=-1
                          f"got {idx[k]!r} at row {k}")
     out = np.empty((b.shape[0], x.shape[1], oh, ow), dtype=x.dtype)
     for k in range(b.shape[0]):
-        out[k] = _one_box(x[int(idx[k])], b[k, 1:], oh, ow, spatial_scale, int(sampling_ratio), bool(aligned))
+        out[k] = _one_box(x[int(idx[k])], b[k, 1:], oh, ow, spatial_scale, int(sampling_ratio), bool(aligned),
+                          compat == "pure_torch")
     return out

@@ -9,10 +9,11 @@ from hypothesis import given, settings, strategies as st
 from deformer_ref.roi import roi_align
 
 
-def _bilinear(fmap, y, x):
-    """ROI-4 for one sample, scalar Python: 0 outside [-1, H] x [-1, W], else clamp and interpolate."""
+def _bilinear(fmap, y, x, pure=False):
+    """ROI-4 for one sample, scalar Python: 0 outside [-1, H] x [-1, W], else clamp and interpolate
+    (pure: ROI-10, every sample clamped)."""
     C, H, W = fmap.shape
-    if y < -1.0 or y > H or x < -1.0 or x > W:
+    if not pure and (y < -1.0 or y > H or x < -1.0 or x > W):
         return np.zeros(C)
     y, x = max(y, 0.0), max(x, 0.0)
     yl, xl = int(math.floor(y)), int(math.floor(x))
@@ -31,8 +32,8 @@ def _bilinear(fmap, y, x):
             + ly * (1 - lx) * fmap[:, yh, xl] + ly * lx * fmap[:, yh, xh])
 
 
-def loop_roi_align(features, boxes, output_size, spatial_scale=1.0, sampling_ratio=-1, aligned=False):
-    """ROI-1..6 one bin and one sample at a time (independent of deformer_ref.roi)."""
+def loop_roi_align(features, boxes, output_size, spatial_scale=1.0, sampling_ratio=-1, aligned=False, pure=False):
+    """ROI-1..6 one bin and one sample at a time (independent of deformer_ref.roi); pure: ROI-10."""
     oh, ow = (output_size, output_size) if isinstance(output_size, int) else output_size
     out = np.zeros((len(boxes), features.shape[1], oh, ow))
     for k, (bi, x1, y1, x2, y2) in enumerate(np.asarray(boxes, dtype=float)):
@@ -46,11 +47,13 @@ def loop_roi_align(features, boxes, output_size, spatial_scale=1.0, sampling_rat
         for p in range(oh):
             for q in range(ow):
                 acc = np.zeros(features.shape[1])
-                for i in range(max(gh, 0)):
-                    for j in range(max(gw, 0)):
+                H, W = features.shape[2:]
+                th, tw = (min(gh, H), min(gw, W)) if pure and sampling_ratio <= 0 else (gh, gw)
+                for i in range(max(th, 0)):
+                    for j in range(max(tw, 0)):
                         y = sy + p * (h / oh) + (i + 0.5) * (h / oh) / gh
                         x = sx + q * (w / ow) + (j + 0.5) * (w / ow) / gw
-                        acc += _bilinear(features[int(bi)], y, x)
+                        acc += _bilinear(features[int(bi)], y, x, pure)
                 out[k, :, p, q] = acc / max(gh * gw, 1) if gh > 0 and gw > 0 else 0.0
     return out
 
@@ -86,6 +89,22 @@ def test_random_boxes_match_loop(coords, aligned, sr, oh, ow):  # ROI-2..6
     boxes = np.array([[k % 2, *c] for k, c in enumerate(coords)], dtype=float)
     got = roi_align(FEATS, boxes, (oh, ow), 0.75, sr, aligned)
     np.testing.assert_allclose(got, loop_roi_align(FEATS, boxes, (oh, ow), 0.75, sr, aligned), rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("aligned", [False, True])
+@pytest.mark.parametrize("sampling_ratio", [-1, 2])
+def test_pure_torch_compat_matches_loop(aligned, sampling_ratio):  # ROI-10
+    small = FEATS[:, :, :3, :4]  # H = 3, W = 4: the large box's adaptive grid (> 3) gets truncated
+    for feats in (FEATS, small):
+        got = roi_align(feats, BOXES, (2, 3), 0.5, sampling_ratio, aligned, compat="pure_torch")
+        want = loop_roi_align(feats, BOXES, (2, 3), 0.5, sampling_ratio, aligned, pure=True)
+        np.testing.assert_allclose(got, want, rtol=1e-13, atol=1e-13)
+    # the two routes agree where every sample is in range and the grid fits the map
+    inside = np.array([[0, 1.0, 1.5, 6.0, 5.0], [1, 0.5, 0.5, 8.0, 6.0]])
+    np.testing.assert_allclose(roi_align(FEATS, inside, 2, compat="pure_torch"), roi_align(FEATS, inside, 2),
+                               rtol=1e-14, atol=1e-14)
+    far = np.array([[0, 12.0, 10.0, 20.0, 16.0]])   # fully outside: 0 for the kernels, the border for pure torch
+    assert np.all(roi_align(FEATS, far, 2) == 0) and np.all(roi_align(FEATS, far, 2, compat="pure_torch") != 0)
 
 
 def test_batch_invariance_exact():  # ROI-8: one box at a time == all at once, bit for bit
@@ -129,6 +148,7 @@ def test_empty_and_shapes():  # ROI-1/7
     (dict(output_size=(2, 3, 4)), "output_size"),
     (dict(sampling_ratio=1.5), "sampling_ratio"),
     (dict(spatial_scale=float("inf")), "spatial_scale"),
+    (dict(compat="torchvision"), "compat"),
 ])
 def test_errors(kwargs, err):  # ROI-7
     args = dict(features=FEATS, boxes=BOXES[:1], output_size=2)
