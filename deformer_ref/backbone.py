@@ -197,29 +197,31 @@ def resize_bilinear(x, size):
 
 
 def _conv_bn(x, p, conv, bn, stride=1, padding=0):
-    """BB-5: conv (no bias) then eval BatchNorm = one conv with weight W * scale and bias shift
-    (BB-2's affine folded into the GEMM; the same map, rounded differently by ~1 ulp)."""
+    """BB-5: conv (no bias) then eval BatchNorm = the conv with weight W * scale, plus shift per
+    channel (BB-2's affine folded into the GEMM; the same map, rounded differently by ~1 ulp).
+    -> (conv output without the shift (N, Cout, Ho, Wo), shift (Cout,)): `_finish_` adds it."""
     w = C.param(p, f"{conv}.weight")
     scale, shift = _bn_affine(*(C.param(p, f"{bn}.{k}") for k in ("running_mean", "running_var", "weight", "bias")),
                               1e-5, w.shape[0])
-    return conv2d(x, w * scale[:, None, None, None], shift, stride, padding)
+    return conv2d(x, w * scale[:, None, None, None], None, stride, padding), shift
 
 
-def _leaky_(x, slope, residual=None):
-    """In place: x = LeakyReLU(x (+ residual)) = max(x, slope x) for 0 <= slope <= 1 (NaN propagates).
-    Runs over cache-sized pieces of the (contiguous) array: one pass instead of three."""
-    if not x.flags.c_contiguous:  # (never in the network: conv outputs are fresh arrays)
-        if residual is not None:
-            x += residual
-        return np.maximum(x, x * slope, out=x)
-    f, r = x.reshape(-1), None if residual is None else np.ascontiguousarray(residual).reshape(-1)
-    step = 1 << 15
-    for i in range(0, f.size, step):
-        piece = f[i:i + step]
-        if r is not None:
-            piece += r[i:i + step]
-        np.maximum(piece, piece * slope, out=piece)
-    return x
+def _finish_(y, shift, slope=None, residual=None):
+    """In place on a fresh conv output y (N, C, H, W): y = act(y + shift[c] (+ residual)) with
+    act = LeakyReLU(slope) = max(v, slope v) for 0 <= slope <= 1 (none if slope is None; NaN
+    propagates), over cache-sized pieces of channels: one pass instead of three or four."""
+    N, c = y.shape[:2]
+    y2, r2 = y.reshape(N, c, -1), None if residual is None else np.ascontiguousarray(residual).reshape(N, c, -1)
+    step = max(1, (1 << 15) // y2.shape[2])
+    for n in range(N):
+        for c0 in range(0, c, step):
+            piece = y2[n, c0:c0 + step]
+            piece += shift[c0:c0 + step, None]
+            if r2 is not None:
+                piece += r2[n, c0:c0 + step]
+            if slope is not None:
+                np.maximum(piece, piece * slope, out=piece)
+    return y
 
 
 def bottleneck(x, params, stride, negative_slope=0.01):
@@ -236,17 +238,18 @@ def bottleneck(x, params, stride, negative_slope=0.01):
     if not 0.0 <= negative_slope <= 1.0:
         raise ValueError(f"negative_slope: expected a value in [0, 1], got {negative_slope!r}")
     x = _nchw(x, "x")
-    h = _leaky_(_conv_bn(x, params, "conv1", "bn1"), negative_slope)
-    h = _leaky_(_conv_bn(h, params, "conv2", "bn2", stride=s, padding=1), negative_slope)
-    h = _conv_bn(h, params, "conv3", "bn3")
-    if "downsample.0.weight" in params:
-        r = _conv_bn(x, params, "downsample.0", "downsample.1", stride=s)
+    h = _finish_(*_conv_bn(x, params, "conv1", "bn1"), negative_slope)
+    h = _finish_(*_conv_bn(h, params, "conv2", "bn2", stride=s, padding=1), negative_slope)
+    h, shift = _conv_bn(h, params, "conv3", "bn3")
+    if "downsample.0.weight" in params:   # r = conv_d(x) + shift_d: its shift joins bn3's
+        r, shift_d = _conv_bn(x, params, "downsample.0", "downsample.1", stride=s)
+        shift = shift + shift_d
     else:
         r = x
     if r.shape != h.shape:
         raise ValueError(f"params: the residual {tuple(r.shape)} does not match the block output {tuple(h.shape)}; "
                          "a block that changes width or stride needs downsample.0.weight and downsample.1.*")
-    return _leaky_(h, negative_slope, residual=r)
+    return _finish_(h, shift, negative_slope, residual=r)
 
 
 def _blocks(params, layer):  # number of Bottlenecks under layer{N}.0.{b} (contiguous from 0)
@@ -266,8 +269,7 @@ def _scoped(params, prefix):
 
 
 def _fpn_one(x, params, slope):  # (1, 3, H, W) -> P2 (1, C_out, ceil(H/4), ceil(W/4))
-    h = _conv_bn(x, params, "layer0.0", "layer0.1", stride=2, padding=3)               # BB-6 stem
-    h = max_pool2d(_leaky_(h, slope), 3, 2, 1)
+    h = max_pool2d(_finish_(*_conv_bn(x, params, "layer0.0", "layer0.1", stride=2, padding=3), slope), 3, 2, 1)  # BB-6
     c = []
     for i in range(1, 5):                                                               # BB-7 stages
         for b in range(_blocks(params, f"layer{i}")):
