@@ -17,7 +17,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from _timing import best, best_pair  # noqa: E402
+from _timing import best_pair  # noqa: E402
 from deformer_ref import backbone, mano, model, params  # noqa: E402
 from deformer_ref.nn import scope  # noqa: E402
 
@@ -41,7 +41,7 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="T=7 only, no growth table")
     ap.add_argument("--size", type=int, default=512, help="input image side (paper: 512)")
-    ap.add_argument("--reps", type=int, default=2)
+    ap.add_argument("--reps", type=int, default=3)
     args = ap.parse_args()
     import torch
     threads = int(os.environ.get("OMP_NUM_THREADS", os.cpu_count()))
@@ -77,11 +77,14 @@ def main():
             err = max(np.abs(got[k] - ref[k].numpy()).max() for k in ("joints2d", "verts3d", "joints3d"))
             t_o, t_t = best_pair(oracle, lambda: torch_run(*tt), args.reps, block=1)
         mem = peak_mb(oracle)
-        t_bb = best(lambda: backbone.fpn(imgs[0, :1], scope(p, "base_net")), 1)
         rows.append((T, t_o, t_t, mem))
         print(f"T={T:<3} oracle {t_o:6.1f} s, torch {t_t:6.1f} s: oracle/torch = {t_o / t_t:.2f}x; "
-              f"backbone {t_bb:.1f} s per frame; oracle peak memory {mem:6.0f} MB "
-              f"({mem / T:5.0f} MB per frame); max |oracle - torch| = {err:.1e}")
+              f"oracle peak memory {mem:6.0f} MB ({mem / T:5.0f} MB per frame); max |oracle - torch| = {err:.1e}")
+    bb, frame = scope(p, "base_net"), np.random.default_rng(0).normal(size=(1, 3, size, size))
+    with torch.no_grad():
+        tf = torch.tensor(frame)
+        t_o, t_t = best_pair(lambda: backbone.fpn(frame, bb), lambda: fpn(tf), max(3, args.reps), block=1)
+    print(f"backbone alone, one frame: oracle {t_o:.2f} s, torch {t_t:.2f} s: oracle/torch = {t_o / t_t:.2f}x")
     if len(rows) > 1:
         T0, t0, _, m0 = rows[0]
         for T, t, _, m in rows[1:]:

@@ -295,10 +295,10 @@ def fpn(images, params, negative_slope=0.01):
     params: the FPN state_dict names (module docstring); C_out = smooth3.weight.shape[0].
     """
     x = _nchw(images, "images")
-    if x.shape[1] != 3:
-        raise ValueError(f"images: expected shape (N, 3, H, W), got {tuple(x.shape)}")
+    if x.shape[1] != 3 or x.shape[0] < 1:
+        raise ValueError(f"images: expected shape (N, 3, H, W) with N >= 1, got {tuple(x.shape)}")
     if not hasattr(params, "keys"):
         raise TypeError(f"params: expected a dict of arrays, got {type(params).__name__}")
-    return np.concatenate([_fpn_one(x[n:n + 1], params, negative_slope) for n in range(x.shape[0])]) \
-        if x.shape[0] else np.zeros((0, C.param(params, "smooth3.weight").shape[0], -(-x.shape[2] // 4),
-                                     -(-x.shape[3] // 4)), dtype=x.dtype)
+    if not 0.0 <= negative_slope <= 1.0:
+        raise ValueError(f"negative_slope: expected a value in [0, 1], got {negative_slope!r}")
+    return np.concatenate([_fpn_one(x[n:n + 1], params, negative_slope) for n in range(x.shape[0])])
