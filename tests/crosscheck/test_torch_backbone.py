@@ -91,3 +91,15 @@ def test_forward_images_vs_torch_deformer():  # MODEL-16: backbone -> ROIAlign -
     assert set(ours) == set(ref)
     for k, v in ref.items():
         assert np.abs(ours[k] - v.numpy()).max() <= 1e-9, k
+
+
+@pytest.mark.slow
+def test_paper_width_fpn_vs_torch():  # BB-6..11 at ResNet-50 widths (B = 64, 256 out) on a small image
+    bb = scope(P.init_params(model.DeformerConfig(), 0, backbone=True), "base_net")
+    imgs = RNG.normal(size=(1, 3, 72, 60))
+    m = _torch_fpn(64, 256, bb)
+    with torch.no_grad():
+        ref = m(T(imgs)).numpy()
+    # the module's own state_dict (BN counters included), as a user would pass it
+    sd = {k: v.numpy() for k, v in m.state_dict().items()}
+    assert _rel(B.fpn(imgs, sd), ref) <= 1e-10
