@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import re
 import sys
 import time
@@ -42,7 +43,7 @@ def _cmd_list(args) -> int:
 
 
 def _cmd_regenerate(args) -> int:
-    from .golden import runner
+    from .golden import commands as runner
     t = time.perf_counter()
     prog = _progress(args.quiet)
     ids = runner.regenerate(only=args.only, include_large=args.include_large, golden_dir=args.golden_dir, progress=prog)
@@ -56,14 +57,15 @@ def _cmd_regenerate(args) -> int:
 
 def _print_failures(rep):
     for r in rep.results:
-        if r.status in ("fail", "error"):
-            print(f"FAIL {r.id}: {r.first_failure or ''} {r.message}".rstrip())
+        if r.status in ("fail", "error", "known"):
+            head = "KNOWN" if r.status == "known" else "FAIL"
+            print(f"{head} {r.id}: " + "; ".join(x for x in (r.first_failure, r.message) if x))
             if r.repro:
                 print(f"     repro: {r.repro}")
 
 
 def _cmd_verify(args) -> int:
-    from .golden import runner
+    from .golden import commands as runner
     t = time.perf_counter()
     prog = _progress(args.quiet)
     rep = runner.verify(golden_dir=args.golden_dir, progress=prog)
@@ -74,7 +76,7 @@ def _cmd_verify(args) -> int:
 
 
 def _cmd_show(args) -> int:
-    from .golden import runner
+    from .golden import commands as runner
     try:
         print(runner.show(args.case, golden_dir=args.golden_dir))
     except KeyError as exc:
@@ -91,21 +93,22 @@ def _cmd_cases(args) -> int:
 
 
 def _cmd_calibrate(args) -> int:
-    from .golden import runner
+    from .golden import backends
+    from .golden.calibrate import calibrate
     backends = ["deformer_ref.golden.float32_backend"] + list(args.backend or [])
     for b in backends:
         try:
-            runner.load_backend(b)
-        except (ImportError, AttributeError) as exc:
-            print(f"cannot load backend {b!r}: {exc}", file=sys.stderr)
+            backends.load_backend(b)
+        except backends.BackendLoadError as exc:
+            print(exc, file=sys.stderr)
             return 2
-    print(runner.calibrate(backends, golden_dir=args.golden_dir, out=args.out), end="")
+    print(calibrate(backends, golden_dir=args.golden_dir, out=args.out), end="")
     return 0
 
 
 def _cmd_mutants(args) -> int:
-    from .golden import runner
-    rows = runner.mutants(args.dir, golden_dir=args.golden_dir, profile=args.profile)
+    from .golden.mutants import mutants
+    rows = mutants(args.dir, golden_dir=args.golden_dir, profile=args.profile)
     for name, killed, what, evidence, _ in rows:
         print(f"{'killed  ' if killed else 'SURVIVED'} {name:<32} {what}" + (f"  <- {evidence[0]}" if evidence else ""))
     k = sum(r[1] for r in rows)
@@ -114,23 +117,30 @@ def _cmd_mutants(args) -> int:
 
 
 def _cmd_check(args) -> int:
-    from .golden import runner
+    from .golden import backends, commands
     try:
-        runner.load_backend(args.backend)
-    except (ImportError, AttributeError) as exc:
-        print(f"cannot load backend {args.backend!r}: {exc}", file=sys.stderr)
+        be = backends.load_backend(args.backend)
+    except backends.BackendLoadError as exc:
+        print(exc, file=sys.stderr)
         return 2
-    prog = _progress(args.quiet)  # check() names the backend by its spec string in every repro line
-    rep = runner.check(args.backend, profile=args.profile, only=args.only, golden_dir=args.golden_dir, progress=prog)
+    if args.report and not args.report.endswith((".md", ".json", ".html")):
+        print(f"--report: expected FILE.md, FILE.json or FILE.html, got {args.report!r}", file=sys.stderr)
+        return 2
+    prog = _progress(args.quiet)  # repro lines carry the spec as typed and --golden-dir
+    rep = commands.check(be, profile=args.profile, only=args.only, golden_dir=args.golden_dir, progress=prog,
+                         timeout=args.timeout, allow_errata=args.allow_errata, name=args.backend)
     _done(prog)
     _print_failures(rep)
     if args.report:
-        text = rep.to_json() if args.report.endswith(".json") else rep.to_markdown()
-        with open(args.report, "w") as fh:
+        text = (rep.to_json() if args.report.endswith(".json") else
+                rep.to_html() if args.report.endswith(".html") else rep.to_markdown())
+        with open(args.report, "w", encoding="utf-8") as fh:
             fh.write(text)
+    for n in rep.notes:
+        print(f"note: {n}")
     print(f"deformer-ref check {args.backend} ({args.profile}): {rep.summary()}")
     if not rep.results:
-        print(f"no case matches {args.only!r}", file=sys.stderr)
+        print(f"no case matches {args.only!r} (deformer-ref golden cases lists them)", file=sys.stderr)
         return 2
     return 0 if rep.ok else 1
 
@@ -177,7 +187,11 @@ def build_parser() -> argparse.ArgumentParser:
     ch.add_argument("backend")
     ch.add_argument("--profile", default="float32", choices=["float64", "float32", "bfloat16"])
     ch.add_argument("--only", help="fnmatch pattern(s) or substrings of case ids, comma-separated")
-    ch.add_argument("--report", help="write a report: FILE.md or FILE.json")
+    ch.add_argument("--report", help="write a report: FILE.md, FILE.json or FILE.html")
+    ch.add_argument("--timeout", type=float, default=None, metavar="SECONDS",
+                    help="abandon a case whose backend call takes longer (reported as that case's error)")
+    ch.add_argument("--allow-errata", action="store_true",
+                    help="failures on cases that pin a documented erratum (spec/errata.md) do not fail the run")
     common(ch)
     ch.set_defaults(func=_cmd_check)
     return p
@@ -192,7 +206,21 @@ def main(argv=None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
-    return args.func(args)
+    from .golden.commands import RefusedWrite
+    from .golden.store import StoreDamaged
+    try:
+        return args.func(args)
+    except BrokenPipeError:  # e.g. `deformer-ref golden cases | head`
+        try:
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        except OSError:
+            pass
+        return 0
+    except (StoreDamaged, RefusedWrite, KeyError, ValueError, OSError) as exc:
+        if os.environ.get("DEFORMER_REF_DEBUG"):
+            raise
+        print(f"deformer-ref: {exc.args[0] if isinstance(exc, KeyError) and exc.args else exc}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

@@ -6,16 +6,13 @@ import pytest
 
 from deformer_ref import attention, fusion, losses, nn, rotation
 from deformer_ref.discriminator import gru
-from deformer_ref.golden import runner, store
+from deformer_ref.golden.commands import stored_inputs
 
 mp.mp.dps = 50
 
 
 def _inputs(case_id):
-    m = store.read_manifest(store.default_dir() / "manifest.json")
-    e = m["cases"][case_id]
-    arrays = runner._case_arrays(store.default_dir(), e, {})
-    return runner._decode_inputs(e["inputs"], arrays)
+    return stored_inputs(case_id)
 
 
 def _rel(ours, exact):

@@ -10,7 +10,8 @@ import pytest
 
 import deformer_ref
 from deformer_ref import cli, golden
-from deformer_ref.golden import registry, runner, store
+from deformer_ref.golden import commands, registry, store
+from deformer_ref.golden import mutants as runner
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 MUTANTS = ROOT / "tests" / "mutants"
@@ -35,18 +36,18 @@ def test_registry_covers_every_public_function():
 
 def test_regenerate_is_byte_reproducible(tmp_path):
     a, b = tmp_path / "a", tmp_path / "b"
-    runner.regenerate(golden_dir=a)
-    runner.regenerate(golden_dir=b)
+    commands.regenerate(golden_dir=a)
+    commands.regenerate(golden_dir=b)
     files = sorted(p.name for p in a.iterdir())
     assert files == sorted(p.name for p in b.iterdir())
     for f in files:
         assert (a / f).read_bytes() == (b / f).read_bytes(), f
-    committed = store.read_manifest(store.default_dir() / "manifest.json")["provenance"]
+    committed = store.read_manifest(store.default_dir())["provenance"]
     if committed == store.provenance():  # same versions and platform: the committed bytes too
         for f in files:
             if f.endswith(".npz"):
                 assert (a / f).read_bytes() == (store.default_dir() / f).read_bytes(), f
-    assert sum(p.stat().st_size for p in store.default_dir().iterdir() if p.is_file()) <= 8 * 2 ** 20
+    assert sum(p.stat().st_size for p in store.default_dir().iterdir() if p.is_file()) <= 12 * 2 ** 20
 
 
 def _copy_store(tmp_path):
@@ -58,14 +59,16 @@ def _copy_store(tmp_path):
 def test_flipped_byte_names_the_case(tmp_path):
     d = _copy_store(tmp_path)
     raw = bytearray((d / "nn.npz").read_bytes())
-    arrays = store.read_npz(d / "nn.npz")
+    with np.load(d / "nn.npz") as z:
+        arrays = {k: z[k] for k in z.files}
     target = next(k for k in sorted(arrays) if k.startswith("layer_norm/out/"))
     pos = raw.rfind(np.asarray(arrays[target]).tobytes()[:64])
     raw[pos + 10] ^= 0x01
     (d / "nn.npz").write_bytes(bytes(raw))
     rep = golden.verify(golden_dir=d)
     assert rep.failed == ["nn/layer_norm"]
-    assert "sha256 mismatch" in [r for r in rep.results if r.id == "nn/layer_norm"][0].message
+    msg = [r for r in rep.results if r.id == "nn/layer_norm"][0].message
+    assert msg.startswith("store damaged: nn.npz: ") and "layer_norm/out/out" in msg
     assert cli.main(["golden", "verify", "--golden-dir", str(d), "-q"]) == 1
 
 

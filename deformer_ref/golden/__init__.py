@@ -1,6 +1,11 @@
-"""Golden cases: one registry, a byte-reproducible store, verify / check / calibrate / mutants,
-tolerance profiles, and a pytest plugin. Spec: spec/golden-format.md, spec/tolerances.md."""
+"""Golden cases: one registry (cases/ per component), a self-contained store, verify / check /
+regenerate / show, tolerance profiles, reports and a pytest plugin.
+Spec: spec/golden-format.md, spec/tolerances.md."""
+from .backends import BackendLoadError, load_backend
+from .commands import RefusedWrite, check, regenerate, show, verify
 from .registry import CASES, Case
-from .runner import Report, calibrate, check, load_backend, regenerate, show, verify
+from .report import NOT_PROVIDED, CaseResult, OutputResult, Report
+from .store import StoreDamaged
 
-__all__ = ["CASES", "Case", "Report", "check", "verify", "regenerate", "show", "calibrate", "load_backend"]
+__all__ = ["CASES", "Case", "Report", "CaseResult", "OutputResult", "NOT_PROVIDED", "check", "verify", "regenerate",
+           "show", "load_backend", "BackendLoadError", "StoreDamaged", "RefusedWrite"]

@@ -1,4 +1,13 @@
-"""Encoding golden-case inputs into arrays + JSON, and flattening outputs into named arrays."""
+"""Golden-case values <-> (JSON spec, named arrays) (spec/golden-format.md GOLD-2, GOLD-10).
+
+Inputs are stored whole: arrays as arrays, configs as their fields, MANO models as arrays in the
+shared `models.npz` (float arrays rounded to float32, so the stored model is exact in a float32
+backend too; integer arrays as int32), referenced by the digest of their stored bytes. Nothing is
+rebuilt from a seed or a builder when a case is read back.
+
+Decoding treats the spec as untrusted data: every node is type-checked and an unknown kind,
+field or a malformed value raises CaseDamaged naming the input, never another exception.
+"""
 from __future__ import annotations
 
 import dataclasses
@@ -6,81 +15,147 @@ import hashlib
 
 import numpy as np
 
-from ..mano import MANOConfig, MANOModel, synthetic
+from ..mano import MANOConfig, MANOModel
 
-_CACHE: dict = {}   # (side, seed) -> model
-_ORIGIN: dict = {}  # id(model) -> (side, seed)
-
-
-def synth(side="right", seed=0) -> MANOModel:
-    """mano.synthetic(side, seed), remembered so a case stores a reference instead of 2.5 MB."""
-    if (side, seed) not in _CACHE:
-        m = synthetic(side, seed)
-        _CACHE[(side, seed)] = m
-        _ORIGIN[id(m)] = (side, seed)
-    return _CACHE[(side, seed)]
+MODEL_FLOATS = ("v_template", "shapedirs", "posedirs", "J_regressor", "weights", "hands_components", "hands_mean")
+MODEL_INTS = ("parents", "faces")
 
 
-def model_digest(m: MANOModel) -> str:
-    h = hashlib.sha256()
-    for k, v in m.arrays().items():
-        h.update(k.encode())
-        h.update(np.ascontiguousarray(v).tobytes())
-    return h.hexdigest()
+class CaseDamaged(Exception):
+    """A case's stored description cannot be decoded (the message names the input and why)."""
 
 
-def encode(value, name, arrays):
-    """value -> JSON-able spec; arrays (name -> ndarray) filled in place."""
+def _configs():
     from ..model import DeformerConfig
+    return {"mano_config": MANOConfig, "deformer_config": DeformerConfig}
+
+
+# ------------------------------------------------------------------------------------------ encode
+def model_arrays(m: MANOModel) -> dict:
+    """The arrays a MANO model is stored as: floats rounded to float32, integers as int32."""
+    out = {k: np.asarray(getattr(m, k), dtype=np.float32) for k in MODEL_FLOATS}
+    out.update({k: np.asarray(getattr(m, k), dtype=np.int32) for k in MODEL_INTS})
+    return out
+
+
+def model_digest(arrays: dict, side: str) -> str:
+    h = hashlib.sha256(side.encode())
+    for k in sorted(arrays):
+        a = np.ascontiguousarray(arrays[k])
+        h.update(f"|{k}|{a.dtype.str}|{a.shape}|".encode())
+        h.update(a.tobytes())
+    return h.hexdigest()[:32]
+
+
+def encode(value, name, arrays, models):
+    """value -> JSON-able spec; `arrays` (name -> ndarray) and `models` (digest -> (side, arrays)) filled in."""
     if isinstance(value, np.ndarray):
+        if value.dtype.kind not in "biuf":
+            raise TypeError(f"{name}: golden cases store bool, int and float arrays only, got {value.dtype}")
         arrays[name] = value
         return {"kind": "array"}
     if isinstance(value, MANOModel):
-        from .builders import synthetic_model
-        origin = [(s, 0) for s in ("right", "left") if value is synthetic_model(s)]
-        if not origin:
-            raise ValueError(f"{name}: golden cases may only use MANO models made by golden.builders.synthetic_model()")
-        side, seed = origin[0]
-        return {"kind": "mano_model", "side": side, "seed": seed, "sha256": model_digest(value)}
-    if isinstance(value, MANOConfig):
-        return {"kind": "mano_config", "fields": dataclasses.asdict(value)}
-    if isinstance(value, DeformerConfig):
-        return {"kind": "deformer_config", "fields": dataclasses.asdict(value)}
+        a = model_arrays(value)
+        digest = model_digest(a, value.side)
+        models[digest] = (value.side, a)
+        return {"kind": "mano_model", "model": digest}
+    for kind, cls in _configs().items():
+        if isinstance(value, cls):
+            return {"kind": kind, "fields": dataclasses.asdict(value)}
     if isinstance(value, dict):
-        return {"kind": "dict", "items": {k: encode(v, f"{name}/{k}", arrays) for k, v in value.items()}}
-    if isinstance(value, list) and any(isinstance(v, (dict, np.ndarray)) for v in value):
-        return {"kind": "list", "items": [encode(v, f"{name}/{i}", arrays) for i, v in enumerate(value)]}
+        if not all(isinstance(k, str) for k in value):
+            raise TypeError(f"{name}: dict keys must be strings")
+        return {"kind": "dict", "items": {k: encode(v, f"{name}/{k}", arrays, models) for k, v in value.items()}}
+    if isinstance(value, list) and any(isinstance(v, (dict, np.ndarray, MANOModel)) for v in value):
+        return {"kind": "list", "items": [encode(v, f"{name}/{i}", arrays, models) for i, v in enumerate(value)]}
     if value is None or isinstance(value, (bool, int, float, str, list, tuple)):
         return {"kind": "json", "value": value}
     raise TypeError(f"{name}: cannot store a {type(value).__name__} in a golden case")
 
 
-def decode(spec, name, arrays):
-    from ..model import DeformerConfig
+# ------------------------------------------------------------------------------------------ decode
+def _config(kind, fields, name):
+    cls = _configs()[kind]
+    if not isinstance(fields, dict):
+        raise CaseDamaged(f"{name}: {kind} fields must be an object")
+    known = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(fields) - known)
+    if unknown:
+        raise CaseDamaged(f"{name}: unknown {cls.__name__} field(s) {unknown}")
+    f = dict(fields)
+    if kind == "mano_config" and isinstance(f.get("coord_change"), list):
+        f["coord_change"] = tuple(tuple(r) if isinstance(r, list) else r for r in f["coord_change"])
+    if kind == "deformer_config" and isinstance(f.get("mano_neurons"), list):
+        f["mano_neurons"] = tuple(f["mano_neurons"])
+    try:
+        return cls(**f)
+    except (TypeError, ValueError) as exc:
+        raise CaseDamaged(f"{name}: invalid {cls.__name__}: {exc}") from None
+
+
+def _json_value(v, name, depth=0):
+    if depth > 8:
+        raise CaseDamaged(f"{name}: nested too deeply")
+    if v is None or isinstance(v, (bool, int, float, str)):
+        return v
+    if isinstance(v, list):
+        return [_json_value(x, name, depth + 1) for x in v]
+    raise CaseDamaged(f"{name}: a stored value of type {type(v).__name__}")
+
+
+def decode(spec, name, get_array, get_model, depth=0):
+    """spec -> value. get_array(name) -> ndarray and get_model(digest) -> MANOModel read the store."""
+    if depth > 8 or not isinstance(spec, dict) or not isinstance(spec.get("kind"), str):
+        raise CaseDamaged(f"{name}: malformed input description")
     kind = spec["kind"]
     if kind == "array":
-        return arrays[name]
+        return get_array(name)
     if kind == "mano_model":
-        from .builders import synthetic_model
-        m = synthetic_model(spec["side"], spec["seed"])
-        if model_digest(m) != spec["sha256"]:
-            raise ValueError(f"{name}: mano.synthetic({spec['side']!r}, {spec['seed']}) no longer matches the "
-                             f"model the case was made with (regenerate)")
-        return m
-    if kind == "mano_config":
-        f = dict(spec["fields"])
-        if f.get("coord_change") is not None:
-            f["coord_change"] = tuple(map(tuple, f["coord_change"]))
-        return MANOConfig(**f)
-    if kind == "deformer_config":
-        return DeformerConfig(**spec["fields"])
+        digest = spec.get("model")
+        if not isinstance(digest, str):
+            raise CaseDamaged(f"{name}: malformed MANO model reference")
+        return get_model(digest)
+    if kind in ("mano_config", "deformer_config"):
+        return _config(kind, spec.get("fields"), name)
     if kind == "dict":
-        return {k: decode(v, f"{name}/{k}", arrays) for k, v in spec["items"].items()}
+        items = spec.get("items")
+        if not isinstance(items, dict):
+            raise CaseDamaged(f"{name}: dict items must be an object")
+        return {k: decode(v, f"{name}/{k}", get_array, get_model, depth + 1) for k, v in items.items()}
     if kind == "list":
-        return [decode(v, f"{name}/{i}", arrays) for i, v in enumerate(spec["items"])]
-    return spec["value"]
+        items = spec.get("items")
+        if not isinstance(items, list):
+            raise CaseDamaged(f"{name}: list items must be a list")
+        return [decode(v, f"{name}/{i}", get_array, get_model, depth + 1) for i, v in enumerate(items)]
+    if kind == "json":
+        return _json_value(spec.get("value"), name)
+    raise CaseDamaged(f"{name}: unknown input kind {kind!r}")
 
 
+def decode_inputs(spec, get_array, get_model):
+    """The stored (args, kwargs) of a case."""
+    if not isinstance(spec, dict) or not isinstance(spec.get("args"), list) or not isinstance(spec.get("kwargs"), dict):
+        raise CaseDamaged("inputs: expected {'args': [...], 'kwargs': {...}}")
+    args = [decode(s, f"in/args/{i}", get_array, get_model) for i, s in enumerate(spec["args"])]
+    kwargs = {}
+    for k, s in spec["kwargs"].items():
+        if not k.isidentifier():
+            raise CaseDamaged(f"inputs: keyword {k!r} is not an identifier")
+        kwargs[k] = decode(s, f"in/kwargs/{k}", get_array, get_model)
+    return args, kwargs
+
+
+def model_from_arrays(arrays: dict, side) -> MANOModel:
+    if side not in ("right", "left"):
+        raise CaseDamaged(f"MANO model: side {side!r}")
+    try:
+        return MANOModel(**{k: np.asarray(arrays[k], dtype=np.float64) for k in MODEL_FLOATS},
+                         **{k: np.asarray(arrays[k], dtype=np.int64) for k in MODEL_INTS}, side=side)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise CaseDamaged(f"MANO model: {exc}") from None
+
+
+# ----------------------------------------------------------------------------------------- outputs
 def flatten(value, prefix="out"):
     """Output structure -> [(name, path, ndarray)] in order (dict insertion order, tuple order)."""
     out = []
@@ -107,10 +182,14 @@ def flatten(value, prefix="out"):
 def resolve(value, path):
     """Follow a stored output path into a backend's result (mapping keys, attributes, indices)."""
     for step in path:
-        if isinstance(step, int):
+        if isinstance(step, int) and not isinstance(step, bool):
             value = value[step]
+        elif not isinstance(step, str):
+            raise KeyError(f"bad path step {step!r}")
         elif hasattr(value, "keys"):
             value = value[step]
         else:
+            if step.startswith("_"):
+                raise AttributeError(step)
             value = getattr(value, step)
     return value

@@ -25,19 +25,22 @@ class GoldenItem(pytest.Item):
         self.case_id, self.backend, self.profile, self.golden_dir = case_id, backend, profile, golden_dir
 
     def runtest(self):
-        from .runner import check
-        rep = check(self.backend, profile=self.profile, only=self.case_id, golden_dir=self.golden_dir)
-        res = [r for r in rep.results if r.id == self.case_id][0]
+        from .commands import check
+        rep = check(self.backend, profile=self.profile, only=self.case_id, golden_dir=self.golden_dir,
+                    name=self.config.getoption("deformer_backend"))
+        res = [r for r in rep.results if r.id == self.case_id]
+        if not res:
+            raise AssertionError(f"{self.case_id}: not in the golden store")
+        res = res[0]
         if res.status == "skip":
             pytest.skip(res.message)
-        if res.status != "pass":
+        if res.status not in ("pass", "partial"):
             worst = max(res.outputs, key=lambda o: o.headroom, default=None)
             detail = "" if worst is None else (f"\n  worst: {worst.name}{list(worst.worst_index)} got {worst.got!r} "
                                                f"expected {worst.expected!r} (max abs {worst.max_abs:.3g}, "
                                                f"headroom {worst.headroom:.3g})")
-            raise AssertionError(f"{self.case_id}: {res.first_failure or ''} {res.message}{detail}\n"
-                                 f"  repro: deformer-ref check {self.config.getoption('deformer_backend')} "
-                                 f"--profile {self.profile} --only {self.case_id}")
+            raise AssertionError(f"{self.case_id}: " + "; ".join(x for x in (res.first_failure, res.message) if x)
+                                 + f"{detail}\n  repro: {res.repro}")
 
     def repr_failure(self, excinfo):
         return str(excinfo.value) if isinstance(excinfo.value, AssertionError) else super().repr_failure(excinfo)
@@ -63,7 +66,7 @@ def pytest_collection_modifyitems(session, config, items):
     if not spec:
         return
     from . import registry
-    from .runner import load_backend
+    from .backends import load_backend
     backend = load_backend(spec)
     profile = config.getoption("deformer_profile")
     gdir = config.getoption("deformer_golden_dir")

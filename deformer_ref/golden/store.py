@@ -1,4 +1,13 @@
-"""The golden store: golden/<component>.npz (uncompressed, byte-reproducible) + golden/manifest.json."""
+"""The golden store on disk (spec/golden-format.md GOLD-1..GOLD-4, GOLD-9..GOLD-11).
+
+A store is a directory holding `manifest.json` and `<component>.npz` files (plus `models.npz`,
+the MANO models its cases share); the large cases live in `<store>/large/`, a store of the same
+form. File names come from the registry's component names, never from the manifest. Every read
+is bounded before it allocates: files must be regular files of at most MAX_FILE_BYTES, npz
+members must be uncompressed .npy arrays whose header matches the shape and dtype the manifest
+declares. Every write goes to a temporary file in the same directory and is `os.replace`d, the
+manifest last, so a killed regenerate leaves either the old or the new file, never half of one.
+"""
 from __future__ import annotations
 
 import hashlib
@@ -7,14 +16,30 @@ import json
 import os
 import pathlib
 import platform
+import stat
+import uuid
 import zipfile
 
 import numpy as np
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
+MANIFEST = "manifest.json"
+MODELS = "models"                       # models.npz: the MANO models the cases share
+MAX_FILE_BYTES = 64 << 20               # any store file (the whole store is <= 12 MB)
+MAX_MEMBER_BYTES = 16 << 20             # any single array
+ARRAY_KINDS = "biuf"                    # bool, int, uint, float: nothing else is stored
 _EPOCH = (1980, 1, 1, 0, 0, 0)
 
 
+class StoreDamaged(Exception):
+    """A store file cannot be trusted: `str()` is "store damaged: <file>: <reason>"."""
+
+    def __init__(self, file, reason):
+        super().__init__(f"store damaged: {file}: {reason}")
+        self.file, self.reason = str(file), reason
+
+
+# ------------------------------------------------------------------------------------------ places
 def default_dir() -> pathlib.Path:
     """golden/ next to the package in a source checkout (editable install), else the packaged copy."""
     import deformer_ref
@@ -24,12 +49,21 @@ def default_dir() -> pathlib.Path:
     return pathlib.Path(deformer_ref.__file__).resolve().parent / "_golden_store"  # inside an installed wheel
 
 
-def resolve_dir(golden_dir=None) -> pathlib.Path:
-    return pathlib.Path(golden_dir) if golden_dir is not None else default_dir()
+def resolve_dir(golden_dir=None, large=False) -> pathlib.Path:
+    base = pathlib.Path(golden_dir) if golden_dir is not None else default_dir()
+    return base / "large" if large else base
 
 
+def file_of(component: str) -> str:
+    """The one file name a component's arrays may live in (GOLD-9)."""
+    if not component.isidentifier():
+        raise ValueError(f"component: expected an identifier, got {component!r}")
+    return f"{component}.npz"
+
+
+# --------------------------------------------------------------------------------------- digests
 def sha256(a: np.ndarray) -> str:
-    a = np.asarray(a, order="C")
+    a = np.asarray(a, order="C")  # (ascontiguousarray would make a 0-d array 1-d)
     h = hashlib.sha256()
     h.update(f"{a.dtype.str}|{a.shape}|".encode())
     h.update(a.tobytes())
@@ -37,7 +71,7 @@ def sha256(a: np.ndarray) -> str:
 
 
 def stats(a: np.ndarray) -> dict:
-    if a.size == 0 or not np.issubdtype(a.dtype, np.number):
+    if a.size == 0 or a.dtype.kind not in "iuf":
         return {"size": int(a.size)}
     f = a.astype(np.float64)
     fin = f[np.isfinite(f)]
@@ -45,27 +79,6 @@ def stats(a: np.ndarray) -> dict:
     if fin.size:
         out.update(min=float(fin.min()), max=float(fin.max()), mean=float(fin.mean()), absmax=float(np.abs(fin).max()))
     return out
-
-
-def write_npz(path, arrays: dict) -> None:
-    """np.load-compatible .npz with fixed timestamps and sorted names: identical bytes every time."""
-    buf = io.BytesIO()
-    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_STORED) as zf:
-        for name in sorted(arrays):
-            b = io.BytesIO()
-            np.lib.format.write_array(b, np.asarray(arrays[name], order="C"), allow_pickle=False)
-            info = zipfile.ZipInfo(name + ".npy", date_time=_EPOCH)
-            info.external_attr = 0o644 << 16
-            zf.writestr(info, b.getvalue())
-    data = buf.getvalue()
-    old = pathlib.Path(path).read_bytes() if os.path.exists(path) else None
-    if old != data:
-        pathlib.Path(path).write_bytes(data)
-
-
-def read_npz(path) -> dict:
-    with np.load(path, allow_pickle=False) as z:
-        return {k: z[k] for k in z.files}
 
 
 def provenance() -> dict:
@@ -76,15 +89,143 @@ def provenance() -> dict:
             "python": platform.python_version(), "platform": f"{platform.system()}-{platform.machine()}"}
 
 
-def write_manifest(path, manifest: dict) -> None:
-    text = json.dumps(manifest, indent=1, sort_keys=True) + "\n"
-    old = pathlib.Path(path).read_text() if os.path.exists(path) else None
-    if old != text:
-        pathlib.Path(path).write_text(text)
+# ----------------------------------------------------------------------------------------- reads
+def read_bounded(path, limit=MAX_FILE_BYTES) -> bytes:
+    """The bytes of a regular file of at most `limit` bytes; StoreDamaged otherwise.
+
+    Opened non-blocking and checked with fstat, so a FIFO or a device neither blocks nor is read.
+    """
+    path = pathlib.Path(path)
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_NOCTTY", 0))
+    except OSError as exc:
+        raise StoreDamaged(path, f"cannot open: {exc.strerror or exc}") from None
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            raise StoreDamaged(path, "not a regular file")
+        if st.st_size > limit:
+            raise StoreDamaged(path, f"{st.st_size} bytes, more than the {limit} a store file may have")
+        chunks, left = [], st.st_size
+        while left > 0:
+            b = os.read(fd, min(left, 1 << 20))
+            if not b:
+                break
+            chunks.append(b)
+            left -= len(b)
+        if left:
+            raise StoreDamaged(path, "file shrank while being read")
+        return b"".join(chunks)
+    finally:
+        os.close(fd)
 
 
-def read_manifest(path) -> dict:
-    m = json.loads(pathlib.Path(path).read_text())
+def read_manifest(directory) -> dict | None:
+    """The parsed manifest of a store directory, None when it has none; StoreDamaged if unreadable."""
+    path = pathlib.Path(directory) / MANIFEST
+    if not os.path.lexists(path):
+        return None
+    data = read_bounded(path)
+    try:
+        m = json.loads(data.decode("utf-8"))
+    except (UnicodeDecodeError, ValueError) as exc:
+        raise StoreDamaged(path, f"not valid JSON ({exc})") from None
+    if not isinstance(m, dict):
+        raise StoreDamaged(path, f"expected a JSON object, got {type(m).__name__}")
     if m.get("schema_version") != SCHEMA_VERSION:
-        raise ValueError(f"{path}: schema_version {m.get('schema_version')!r}, this deformer-ref reads {SCHEMA_VERSION}")
+        raise StoreDamaged(path, f"schema_version {m.get('schema_version')!r}, this deformer-ref reads "
+                                 f"{SCHEMA_VERSION} (regenerate the store)")
+    for key in ("cases", "models"):
+        if not isinstance(m.get(key), dict):
+            raise StoreDamaged(path, f"'{key}' must be an object")
     return m
+
+
+class Archive:
+    """The members of one .npz store file, read on demand with the declared shape and dtype checked.
+
+    The file is read whole (it is bounded by MAX_FILE_BYTES); a member is parsed only when asked
+    for, after its zip entry (uncompressed, sizes consistent, <= MAX_MEMBER_BYTES) and its .npy
+    header (C order, declared dtype and shape) have been checked, so nothing allocates more than
+    the manifest declares.
+    """
+
+    def __init__(self, path):
+        self.path = pathlib.Path(path)
+        self.name = self.path.name
+        try:
+            self._zip = zipfile.ZipFile(io.BytesIO(read_bounded(self.path)))
+        except zipfile.BadZipFile as exc:
+            raise StoreDamaged(self.name, f"not a zip archive ({exc})") from None
+        self._infos = {i.filename: i for i in self._zip.infolist()}
+
+    def names(self):
+        return [n[:-4] for n in self._infos if n.endswith(".npy")]
+
+    def read(self, member: str, shape, dtype) -> np.ndarray:
+        """Member `member` (without .npy) as a read-only array of exactly `shape` and `dtype`."""
+        info = self._infos.get(member + ".npy")
+        if info is None:
+            raise StoreDamaged(self.name, f"missing array {member!r}")
+        if info.compress_type != zipfile.ZIP_STORED or info.file_size != info.compress_size:
+            raise StoreDamaged(self.name, f"array {member!r} is compressed (the store is uncompressed)")
+        dt = np.dtype(dtype)
+        want = int(np.prod(shape, dtype=np.int64)) * dt.itemsize
+        if want > MAX_MEMBER_BYTES or info.file_size > want + 65536:
+            raise StoreDamaged(self.name, f"array {member!r}: {info.file_size} bytes for a declared "
+                                          f"{tuple(shape)} {dt.str}")
+        try:
+            raw = self._zip.read(info)
+        except (zipfile.BadZipFile, OSError, ValueError) as exc:  # CRC errors, truncation
+            raise StoreDamaged(self.name, f"array {member!r} unreadable ({exc})") from None
+        buf = io.BytesIO(raw)
+        try:
+            major, _ = np.lib.format.read_magic(buf)
+            header = (np.lib.format.read_array_header_1_0 if major == 1 else np.lib.format.read_array_header_2_0)
+            got_shape, fortran, got_dtype = header(buf)
+        except (ValueError, OSError, SyntaxError) as exc:
+            raise StoreDamaged(self.name, f"array {member!r}: bad .npy header ({exc})") from None
+        if fortran or got_dtype != dt or tuple(got_shape) != tuple(shape) or got_dtype.kind not in ARRAY_KINDS:
+            raise StoreDamaged(self.name, f"array {member!r} is {tuple(got_shape)} {got_dtype.str}"
+                                          f"{' (Fortran order)' if fortran else ''}, the manifest declares "
+                                          f"{tuple(shape)} {dt.str}")
+        body = raw[buf.tell():]
+        if len(body) != want:
+            raise StoreDamaged(self.name, f"array {member!r}: {len(body)} data bytes, expected {want}")
+        arr = np.frombuffer(body, dtype=dt).reshape(shape)
+        return arr  # read-only (a view of immutable bytes)
+
+
+# ----------------------------------------------------------------------------------------- writes
+def npz_bytes(arrays: dict) -> bytes:
+    """np.load-compatible .npz with fixed timestamps and sorted names: identical bytes every time."""
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_STORED) as zf:
+        for name in sorted(arrays):
+            b = io.BytesIO()
+            np.lib.format.write_array(b, np.asarray(arrays[name], order="C"), allow_pickle=False)
+            info = zipfile.ZipInfo(name + ".npy", date_time=_EPOCH)
+            info.external_attr = 0o644 << 16
+            zf.writestr(info, b.getvalue())
+    return buf.getvalue()
+
+
+def manifest_bytes(manifest: dict) -> bytes:
+    return (json.dumps(manifest, indent=1, sort_keys=True, allow_nan=False) + "\n").encode()
+
+
+def write_atomic(path, data: bytes) -> None:
+    """Write `data` to `path` through a temporary file in the same directory and os.replace."""
+    path = pathlib.Path(path)
+    if os.path.lexists(path) and not (path.is_file() and not path.is_symlink()):
+        raise StoreDamaged(path, "exists and is not a regular file; refusing to replace it")
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp")
+    try:
+        with open(tmp, "xb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    finally:
+        if os.path.lexists(tmp):
+            os.unlink(tmp)

@@ -1,0 +1,136 @@
+"""Backends: loading one, finding its functions, and calling them safely (GOLD-6, GOLD-12, GOLD-13).
+
+A backend is any object laid out like deformer_ref: `backend.attention.multi_head_attention`
+by attribute access, or nested mappings `{"attention": {"multi_head_attention": fn}}`.
+Optional hook: a callable `backend.set_profile(profile)` is called once before a run with the
+tolerance profile ("float64" | "float32" | "bfloat16"), so one backend can pick its precision.
+"""
+from __future__ import annotations
+
+import hashlib
+import importlib
+import os
+import sys
+import threading
+
+import numpy as np
+
+from ..mano import MANOModel
+
+
+class BackendLoadError(Exception):
+    """The backend spec could not be imported or resolved."""
+
+
+def load_backend(spec):
+    """'pkg.module:attr' (attr may be dotted) or 'pkg.module' -> the backend object.
+
+    The current directory is importable (as with `python -m`), so a backend next to the caller
+    loads without installing it.
+    """
+    if not isinstance(spec, str):
+        return spec
+    mod, _, attr = spec.partition(":")
+    added = os.getcwd() not in sys.path
+    if added:
+        sys.path.insert(0, os.getcwd())
+    try:
+        obj = importlib.import_module(mod)
+        for part in filter(None, attr.split(".")):
+            obj = getattr(obj, part)
+    except BaseException as exc:  # ImportError, SyntaxError, SystemExit in the module body, ...
+        if isinstance(exc, KeyboardInterrupt):
+            raise
+        raise BackendLoadError(f"cannot load backend {spec!r}: {type(exc).__name__}: {exc}") from None
+    finally:
+        if added and sys.path and sys.path[0] == os.getcwd():
+            sys.path.pop(0)
+    return obj
+
+
+def lookup(backend, path):
+    """The backend's callable for a dotted oracle path, or None if it has none."""
+    obj = backend
+    for part in path.split("."):
+        try:
+            if isinstance(obj, dict):
+                obj = obj.get(part)
+            else:
+                obj = getattr(obj, part, None)
+        except Exception:  # a hostile __getattr__
+            return None
+        if obj is None:
+            return None
+    return obj if callable(obj) else None
+
+
+def set_profile(backend, profile):
+    """Call the backend's optional `set_profile(profile)` hook; '' or the error text."""
+    hook = lookup(backend, "set_profile")
+    if hook is None:
+        return ""
+    outcome = call(hook, (profile,), {}, None)
+    return "" if "value" in outcome else f"set_profile({profile!r}) raised {outcome['error']}"
+
+
+def call(fn, args, kwargs, timeout):
+    """Run fn(*args, **kwargs) -> {'value': v} | {'error': text, 'kind': name} | {'timeout': s}.
+
+    Any exception is captured, SystemExit included; KeyboardInterrupt too, reported with
+    kind 'KeyboardInterrupt' so the caller can stop the run. With a timeout the call runs in a
+    daemon thread that is abandoned (still running) if it does not finish in time.
+    """
+    box = {}
+
+    def target():
+        try:
+            box["value"] = fn(*args, **kwargs)
+        except BaseException as exc:  # noqa: BLE001 - a backend may fail in any way
+            text = str(exc)
+            box["error"] = f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+            box["kind"] = type(exc).__name__
+            box["exc"] = exc
+
+    if timeout is None:
+        target()
+    else:
+        t = threading.Thread(target=target, daemon=True, name="deformer-ref-case")
+        t.start()
+        t.join(timeout)
+        if t.is_alive():
+            return {"timeout": timeout}
+    return box
+
+
+# ---------------------------------------------------------------------------------- input guards
+def fresh_copies(value):
+    """A deep copy of the decoded inputs with writeable arrays (MANO models stay immutable)."""
+    if isinstance(value, np.ndarray):
+        return np.array(value, copy=True)
+    if isinstance(value, dict):
+        return {k: fresh_copies(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [fresh_copies(v) for v in value]
+    return value
+
+
+def fingerprint(value) -> str:
+    """A digest of every array reachable in the inputs (to see whether a backend changed them)."""
+    h = hashlib.sha256()
+
+    def walk(v):
+        if isinstance(v, np.ndarray):
+            h.update(f"{v.dtype.str}{v.shape}".encode())
+            h.update(np.ascontiguousarray(v).tobytes())
+        elif isinstance(v, dict):
+            for k in v:
+                h.update(str(k).encode())
+                walk(v[k])
+        elif isinstance(v, (list, tuple)):
+            for x in v:
+                walk(x)
+        elif isinstance(v, MANOModel):
+            for x in v.arrays().values():
+                walk(x)
+    walk(value)
+    return h.hexdigest()

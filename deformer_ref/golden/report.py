@@ -1,0 +1,256 @@
+"""Comparing one output with its golden value, and the reports of verify / check (GOLD-5..GOLD-8).
+
+A value passes when |got - expected| <= atol + rtol |expected| elementwise; NaN must meet NaN,
++-inf must meet the same infinity, integer and bool outputs must match exactly.
+"""
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+class _NotProvided:
+    """The sentinel a backend returns for an output or intermediate it does not produce (GOLD-12)."""
+    _instance = None
+
+    def __new__(cls):
+        if cls._instance is None:
+            cls._instance = super().__new__(cls)
+        return cls._instance
+
+    def __repr__(self):
+        return "NOT_PROVIDED"
+
+    def __reduce__(self):
+        return (_NotProvided, ())
+
+
+NOT_PROVIDED = _NotProvided()
+
+FAILING = ("fail", "error")
+
+
+@dataclass
+class OutputResult:
+    name: str
+    passed: bool
+    max_abs: float = 0.0
+    max_rel: float = 0.0
+    headroom: float = 0.0
+    worst_index: tuple = ()
+    got: float = float("nan")
+    expected: float = float("nan")
+    message: str = ""
+
+
+@dataclass
+class CaseResult:
+    id: str
+    function: str
+    status: str                      # pass | partial | fail | error | skip | known
+    outputs: list = field(default_factory=list)
+    message: str = ""
+    first_failure: str = ""
+    repro: str = ""
+    atol: float = 0.0
+    rtol: float = 0.0
+    erratum: str = ""
+    not_provided: list = field(default_factory=list)
+
+    @property
+    def component(self):
+        return self.id.split("/", 1)[0]
+
+
+def _num(v):
+    """A float for JSON: non-finite values as the strings 'NaN', 'Infinity', '-Infinity'."""
+    if isinstance(v, (bool, np.bool_)):
+        return bool(v)
+    if isinstance(v, (int, np.integer)):
+        return int(v)
+    if isinstance(v, (float, np.floating)):
+        v = float(v)
+        if math.isnan(v):
+            return "NaN"
+        if math.isinf(v):
+            return "Infinity" if v > 0 else "-Infinity"
+        return v
+    return v
+
+
+def _g(v, fmt=".3g"):
+    return "NaN" if isinstance(v, float) and math.isnan(v) else format(v, fmt)
+
+
+@dataclass
+class Report:
+    backend: str
+    profile: str
+    results: list = field(default_factory=list)
+    allow_errata: bool = False
+    notes: list = field(default_factory=list)   # run-level remarks (e.g. interrupted)
+
+    def _ids(self, *statuses):
+        return [r.id for r in self.results if r.status in statuses]
+
+    @property
+    def passed(self):
+        """Cases that passed, wholly or on what the backend provides (partial)."""
+        return self._ids("pass", "partial")
+
+    @property
+    def partial(self):
+        return self._ids("partial")
+
+    @property
+    def known(self):
+        """Failures on cases that pin a documented erratum (spec/errata.md)."""
+        return self._ids("known")
+
+    @property
+    def failed(self):
+        return self._ids(*FAILING) + ([] if self.allow_errata else self.known)
+
+    @property
+    def skipped(self):
+        return self._ids("skip")
+
+    @property
+    def ok(self):
+        """True when nothing failed and at least one case passed."""
+        return not self.failed and bool(self.passed)
+
+    def summary(self):
+        s = f"{len(self.passed)} passed, {len(self.failed)} failed, {len(self.skipped)} skipped"
+        extra = []
+        if self.partial:
+            extra.append(f"{len(self.partial)} partially")
+        if self.known:
+            extra.append(f"{len(self.known)} known errata{' allowed' if self.allow_errata else ''}")
+        return s + (f" ({', '.join(extra)})" if extra else "")
+
+    def to_dict(self):
+        res = []
+        for r in self.results:
+            d = {k: _num(v) for k, v in r.__dict__.items() if k != "outputs"}
+            d["component"] = r.component
+            d["outputs"] = [{k: ([int(i) for i in v] if k == "worst_index" else _num(v)) for k, v in o.__dict__.items()}
+                            for o in r.outputs]
+            res.append(d)
+        return {"backend": self.backend, "profile": self.profile, "summary": self.summary(), "ok": self.ok,
+                "allow_errata": self.allow_errata, "notes": list(self.notes), "passed": self.passed,
+                "partial": self.partial, "failed": self.failed, "known": self.known, "skipped": self.skipped,
+                "results": res}
+
+    def to_json(self):
+        return json.dumps(self.to_dict(), indent=1, allow_nan=False)
+
+    def to_markdown(self):
+        lines = [f"# deformer-ref check: `{self.backend}` (profile {self.profile})", "", f"**{self.summary()}**", ""]
+        lines += [f"- {n}" for n in self.notes] + ([""] if self.notes else [])
+        lines += ["| case | status | max abs | max rel | headroom | worst index (got / expected) | message |",
+                  "|---|---|---|---|---|---|---|"]
+        for r in self.results:
+            if r.status == "skip":
+                continue
+            worst = max(r.outputs, key=lambda o: (o.headroom if not math.isnan(o.headroom) else math.inf),
+                        default=None)
+            msg = (r.first_failure + "; " if r.first_failure else "") + r.message
+            if r.not_provided:
+                msg += ("; " if msg else "") + f"not provided: {', '.join(r.not_provided)}"
+            msg = msg.replace("|", "\\|")
+            if worst is None:
+                lines.append(f"| {r.id} | {r.status} | | | | | {msg} |")
+                continue
+            lines.append(f"| {r.id} | {r.status} | {_g(worst.max_abs)} | {_g(worst.max_rel)} | {_g(worst.headroom)} | "
+                         f"{worst.name}{list(worst.worst_index)} ({_g(worst.got, '.6g')} / {_g(worst.expected, '.6g')}) "
+                         f"| {msg} |")
+        bad = [r for r in self.results if r.status in FAILING + ("known",)]
+        if bad:
+            lines += ["", "## Reproduce", ""] + [f"- `{r.repro}`" for r in bad if r.repro]
+        skips = [r for r in self.results if r.status == "skip"]
+        if skips:
+            lines += ["", f"## Skipped ({len(skips)})", ""] + [f"- {r.id}: {r.message}" for r in skips]
+        return "\n".join(lines) + "\n"
+
+    def to_html(self):
+        from .html import render
+        return render(self.to_dict())
+
+
+# ----------------------------------------------------------------------------------------- compare
+def _as_array(got):
+    """got -> ndarray, or a one-line reason why it is not an acceptable numeric output."""
+    try:
+        a = np.asarray(got)
+    except Exception as exc:  # e.g. a torch tensor that requires grad
+        return None, f"cannot be converted to a numpy array ({type(exc).__name__}: {exc})"
+    if a.dtype == object:
+        try:
+            a = a.astype(np.float64)
+        except Exception:
+            return None, f"not numeric (an object array of {type(got).__name__})"
+    if a.dtype.kind == "c":
+        return None, f"complex output ({a.dtype}); expected real values"
+    if a.dtype.kind not in "biuf":
+        return None, f"not numeric (dtype {a.dtype})"
+    return a, ""
+
+
+def compare(name, got, expected, atol, rtol):
+    """OutputResult for one array under |got - exp| <= atol + rtol |exp| (NaN must meet NaN)."""
+    got, why = _as_array(got)
+    if got is None:
+        return OutputResult(name, False, math.nan, math.nan, math.inf, message=f"{name}: {why}")
+    if got.shape != expected.shape:
+        return OutputResult(name, False, math.nan, math.nan, math.inf,
+                            message=f"{name}: shape {tuple(got.shape)}, expected {tuple(expected.shape)}")
+    if expected.dtype.kind in "fc" and got.dtype.kind == "b":
+        return OutputResult(name, False, math.nan, math.nan, math.inf, message=f"{name}: bool output, expected {expected.dtype}")
+    if expected.size == 0:
+        return OutputResult(name, True)
+    if expected.dtype.kind in "biu":
+        bad = got != expected
+        if not bad.any():
+            return OutputResult(name, True)
+        idx = tuple(int(i) for i in np.unravel_index(int(np.argmax(bad)), bad.shape))
+        return OutputResult(name, False, float(bad.sum()), 0.0, math.inf, idx, float(got[idx]), float(expected[idx]),
+                            f"{name}: {int(bad.sum())} integer/bool values differ (they must match exactly)")
+    g, e = got.astype(np.float64), expected.astype(np.float64)
+    nan_e, nan_g = np.isnan(e), np.isnan(g)
+    same_inf = np.isinf(e) & (g == e)
+    with np.errstate(invalid="ignore", over="ignore"):
+        err = np.where(nan_e | nan_g | same_inf, 0.0, np.abs(g - e))
+        allowed = atol + rtol * np.abs(np.where(np.isfinite(e), e, 0.0))
+        ratio = np.where(err == 0, 0.0, err / allowed)
+        rel = np.where(err == 0, 0.0, err / np.where(np.isfinite(e) & (e != 0), np.abs(e), np.nan))
+    mismatch = nan_e ^ nan_g
+    ratio = np.where(mismatch | np.isnan(ratio), np.inf, ratio)
+    k = int(np.argmax(ratio))
+    idx = tuple(int(i) for i in np.unravel_index(k, e.shape))
+    head = float(ratio.flat[k])
+    fin = err[~mismatch]
+    max_abs = float(fin.max()) if fin.size else 0.0
+    rel_fin = rel[~mismatch & np.isfinite(rel)]
+    max_rel = float(rel_fin.max()) if rel_fin.size else (math.inf if max_abs > 0 else 0.0)
+    res = OutputResult(name, head <= 1.0, max_abs, max_rel, head, idx, float(g.flat[k]), float(e.flat[k]))
+    if mismatch.any():
+        n = int(mismatch.sum())
+        what = "NaN" if nan_g.flat[k] else f"{g.flat[k]:.6g}"
+        exp = "NaN" if nan_e.flat[k] else f"{e.flat[k]:.6g}"
+        res.message = f"{name}: {n} NaN mismatch(es), first at {list(idx)}: got {what}, expected {exp}"
+    elif not res.passed:
+        res.message = (f"{name}: max abs {_g(max_abs)}, headroom {_g(head)} at {list(idx)} "
+                       f"(got {g.flat[k]:.6g}, expected {e.flat[k]:.6g})")
+    return res
+
+
+def first_failure(outputs):
+    """The first failing intermediate in pipeline order ('' when only final outputs fail)."""
+    for o in outputs:
+        if not o.passed and ".intermediates." in o.name:
+            return f"first failing intermediate: {o.name.split('.intermediates.', 1)[1]}"
+    return ""
