@@ -1,4 +1,4 @@
-"""Backends: loading one, finding its functions, and calling them safely (GOLD-6, GOLD-12, GOLD-13).
+"""Backends: loading one, finding its functions, and calling them safely (GOLD-5, GOLD-12, GOLD-13).
 
 A backend is any object laid out like deformer_ref: `backend.attention.multi_head_attention`
 by attribute access, or nested mappings `{"attention": {"multi_head_attention": fn}}`.

@@ -1,4 +1,4 @@
-"""Golden-case values <-> (JSON spec, named arrays) (spec/golden-format.md GOLD-2, GOLD-10).
+"""Golden-case values <-> (JSON spec, named arrays) (spec/golden-format.md GOLD-2, GOLD-10, GOLD-11).
 
 Inputs are stored whole: arrays as arrays, configs as their fields, MANO models as arrays in the
 shared `models.npz` (float arrays rounded to float32, so the stored model is exact in a float32

@@ -2,7 +2,7 @@
 
 The registry decides what runs: a case's function, component and file come from its declaration;
 the manifest only describes the stored bytes, and an entry that disagrees with the registry is a
-tamper error naming the case (GOLD-9). Every per-case problem becomes that case's result.
+tamper error naming the case (GOLD-11). Every per-case problem becomes that case's result.
 """
 from __future__ import annotations
 

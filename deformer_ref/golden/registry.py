@@ -3,7 +3,7 @@
 Each case: id "component/case", the public function it calls (dotted path inside deformer_ref),
 a seeded input builder, and (through its component) its tolerances. regenerate / verify / check /
 the pytest plugin all read CASES; nothing else lists cases, and nothing read from a store file
-decides which function a case runs (GOLD-9).
+decides which function a case runs (GOLD-11).
 """
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Comparing one output with its golden value, and the reports of verify / check (GOLD-5..GOLD-8).
+"""Comparing one output with its golden value, and the reports of verify / check (GOLD-6, GOLD-13, GOLD-14).
 
 A value passes when |got - expected| <= atol + rtol |expected| elementwise; NaN must meet NaN,
 +-inf must meet the same infinity, integer and bool outputs must match exactly.

@@ -1,4 +1,4 @@
-"""The golden store on disk (spec/golden-format.md GOLD-1..GOLD-4, GOLD-9..GOLD-11).
+"""The golden store on disk (spec/golden-format.md GOLD-1, GOLD-2, GOLD-10, GOLD-11).
 
 A store is a directory holding `manifest.json` and `<component>.npz` files (plus `models.npz`,
 the MANO models its cases share); the large cases live in `<store>/large/`, a store of the same
@@ -55,7 +55,7 @@ def resolve_dir(golden_dir=None, large=False) -> pathlib.Path:
 
 
 def file_of(component: str) -> str:
-    """The one file name a component's arrays may live in (GOLD-9)."""
+    """The one file name a component's arrays may live in (GOLD-1, GOLD-11)."""
     if not component.isidentifier():
         raise ValueError(f"component: expected an identifier, got {component!r}")
     return f"{component}.npz"

@@ -12,7 +12,8 @@ def _(rng):
     return [normal(rng, 2, 3, 50, 3, scale=0.01), normal(rng, 2, 3, 50, 3, scale=0.01)], {}
 
 
-@case("losses/max_mse_none_with_zero_error", "losses.max_mse", note="LOSS-1: a sample with zero error gives 0")
+@case("losses/max_mse_none_with_zero_error", "losses.max_mse", note="LOSS-1: a sample with zero error gives 0",
+      erratum="E-8")
 def _(rng):
     t = normal(rng, 3, 21, 3)
     p = t + normal(rng, 3, 21, 3, scale=0.1)
