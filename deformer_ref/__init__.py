@@ -3,7 +3,7 @@
 Modules: nn, attention, transformer, posenc, heatmap, rotation, mano, fusion, losses,
 discriminator, metrics, params, model, golden. The written spec (spec/) wins over this code.
 """
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 from . import nn, attention, transformer, posenc, heatmap, rotation, mano  # noqa: E402,F401
 from . import fusion, losses, discriminator, metrics, params, model  # noqa: E402,F401

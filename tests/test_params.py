@@ -11,8 +11,15 @@ TINY = DeformerConfig.tiny()
 def test_paper_scale_count():  # PARAM-1, errata E-9
     s = P.param_shapes(DeformerConfig())
     assert len(s) == 207 and sum(int(np.prod(v)) for v in s.values()) == 7_451_733
-    # + the two (32, 32) buffers hand_hm_layer.uu / vv of a real state_dict = 209 tensors, 7,453,781 values
-    assert len(s) + 2 == 209 and sum(int(np.prod(v)) for v in s.values()) + 2 * 32 * 32 == 7_453_781
+    # the same count from the architecture (deformer-official.md sections 1 and 6), term by term
+    C, FF, J = 256, 256, 21
+    mha = 3 * C * C + 3 * C + C * C + C
+    ffn = FF * C + FF + C * FF + C
+    enc, dec = mha + ffn + 2 * 2 * C, 2 * mha + ffn + 3 * 2 * C
+    stacks = 2 * (3 * enc + 3 * dec + 2 * C)                       # spatial and temporal, each with decoder.norm
+    heads = 2 * C + (C * C + C) * 2 + J * C + J + J                 # two queries, hand_hm_embed, betas
+    mano = (C + 2 * J) * 1024 + 1024 + 1024 * 512 + 512 + 3 * (96 * 512 + 96) + 512 + 1 + 10 * C + 10
+    assert sum(int(np.prod(v)) for v in s.values()) == stacks + heads + mano
     assert s["hand_transformer.encoder.layers.0.linear1.weight"] == (256, 256)  # dim_feedforward 256
     assert s["mano_branch.mano_base_layer.0.weight"] == (1024, 298)
     assert s["mano_branch.shape_reg.weight"] == (10, 256)

@@ -25,14 +25,13 @@ class BackendLoadError(Exception):
 def load_backend(spec):
     """'pkg.module:attr' (attr may be dotted) or 'pkg.module' -> the backend object.
 
-    The current directory is importable (as with `python -m`), so a backend next to the caller
-    loads without installing it.
+    The current directory is put first on sys.path (as `python -m` does), so a backend next to
+    the caller loads, and imports its own modules later, without being installed.
     """
     if not isinstance(spec, str):
         return spec
     mod, _, attr = spec.partition(":")
-    added = os.getcwd() not in sys.path
-    if added:
+    if os.getcwd() not in sys.path:
         sys.path.insert(0, os.getcwd())
     try:
         obj = importlib.import_module(mod)
@@ -42,9 +41,6 @@ def load_backend(spec):
         if isinstance(exc, KeyboardInterrupt):
             raise
         raise BackendLoadError(f"cannot load backend {spec!r}: {type(exc).__name__}: {exc}") from None
-    finally:
-        if added and sys.path and sys.path[0] == os.getcwd():
-            sys.path.pop(0)
     return obj
 
 
