@@ -11,7 +11,7 @@ def _motions(rng, B, T, D=96):
     return [normal(rng, B, T, D, scale=0.5), normal(rng, B, T, D, scale=0.1), normal(rng, B, T, D, scale=0.1)]
 
 
-@case("fusion/warp_poses_T7", "fusion.warp_poses")
+@case("fusion/warp_poses_T7", "fusion.warp_poses", erratum="E-1")
 def _(rng):
     return _motions(rng, 2, 7), {}
 
@@ -27,7 +27,7 @@ def _(rng):
     return [np.array([[1e3, -1e3, 0.0, 999.0, 3.0], [0.1, 0.2, 0.3, 0.4, 0.5]])], {}
 
 
-@case("fusion/fuse_all_frames", "fusion.fuse")
+@case("fusion/fuse_all_frames", "fusion.fuse", erratum="E-3")
 def _(rng):
     return [normal(rng, 2, 5, 5, 12), normal(rng, 2, 5, scale=2.0)], {}
 

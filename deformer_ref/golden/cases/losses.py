@@ -59,7 +59,7 @@ def _(rng):
     return [normal(rng, 3, 2), normal(rng, 5, 2)], {}
 
 
-@case("losses/smooth_loss", "losses.smooth_loss")
+@case("losses/smooth_loss", "losses.smooth_loss", erratum="E-6")
 def _(rng):
     return [np.cumsum(normal(rng, 2, 7, 48, scale=0.1), axis=1)], {"lambda_vel": 1.0, "lambda_acc": 10.0}
 
