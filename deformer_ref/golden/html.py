@@ -1,4 +1,4 @@
-"""The HTML report of `deformer-ref check --report FILE.html` (spec/golden-format.md GOLD-10).
+"""The HTML report of `deformer-ref check --report FILE.html` (spec/porting.md PORT-9).
 
 `render(report) -> str`: one self-contained page, well-formed XHTML (parseable as XML after the
 doctype line), inline SVG, no script, no external file, no dependency beyond the standard
