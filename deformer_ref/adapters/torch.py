@@ -27,7 +27,7 @@ except ImportError as exc:  # pragma: no cover - exercised only without torch
 
 from ..mano import MANOModel
 
-__all__ = ["PROFILE_DTYPES", "to_torch", "to_numpy", "load_state_dict", "capture", "Captured",
+__all__ = ["PROFILE_DTYPES", "to_torch", "to_numpy", "load_state_dict", "capture", "Captured", "default_dtype",
            "official_mano_arrays", "ChLike", "model_backend", "ModelBackend", "intermediate_hooks"]
 
 # PORT-3: the torch dtype a backend runs in for each checker profile
@@ -68,12 +68,13 @@ def to_numpy(t) -> np.ndarray:
 
 
 # -------------------------------------------------------------------------------------- loading
-def load_state_dict(module, state, dtype):
+def load_state_dict(module, state, dtype, *, allow_missing=()):
     """PORT-4. Load `state` (name -> numpy array or tensor) into `module` in `dtype`; returns module.
 
     Order: module.to(dtype) FIRST, then copy every value (converted once to dtype). Every module
-    parameter must be in `state` (buffers may be absent: they keep the module's values), every
-    name in `state` must exist in the module with the same shape. Refuses silent rounding: raises
+    parameter must be in `state` except those under an `allow_missing` prefix (e.g. "base_net."
+    for an official DeformerNet that keeps its backbone); buffers may be absent (they keep the
+    module's values); every name in `state` must exist in the module with the same shape. Refuses silent rounding: raises
     ValueError if any floating parameter or buffer is not `dtype` after loading, or if a value
     given in float64 does not arrive bit-exact while `dtype` is float64.
     """
@@ -83,7 +84,7 @@ def load_state_dict(module, state, dtype):
     module.to(dtype)
     own = module.state_dict()
     params = {n for n, _ in module.named_parameters()}
-    missing = sorted(params - set(state))
+    missing = sorted(n for n in params - set(state) if not n.startswith(tuple(allow_missing)))
     unexpected = sorted(set(state) - set(own))
     shapes = [f"{k}: given {tuple(np.shape(v))}, module {tuple(own[k].shape)}" for k, v in state.items()
               if k in own and tuple(np.shape(v)) != tuple(own[k].shape)]
@@ -222,6 +223,20 @@ def official_mano_arrays(model: MANOModel) -> dict:
 
 
 # ------------------------------------------------------------------------------ model backend
+@contextlib.contextmanager
+def default_dtype(dtype):
+    """torch's default dtype set to `dtype` (float32 for dtypes torch cannot make the default,
+    e.g. bfloat16) inside the block: tensors a module builds from Python or numpy values
+    (`torch.Tensor(array)`, `nn.Linear`) are then made in the run's precision instead of being
+    rounded to float32 first (the official MANO layers' `th_*` buffers are made that way)."""
+    old = torch.get_default_dtype()
+    torch.set_default_dtype(dtype if dtype in (torch.float32, torch.float64) else torch.float32)
+    try:
+        yield
+    finally:
+        torch.set_default_dtype(old)
+
+
 def _tokens(B, T):  # (HW, B*T, C) sequence-first -> (B, T, HW, C)
     return lambda a: a.transpose(1, 0, 2).reshape(B, T, a.shape[0], a.shape[2])
 
@@ -279,10 +294,10 @@ class ModelBackend:
     """PORT-8. A checker backend exposing `model.forward` (the oracle's signature) on top of a
     torch DeformerNet built by `build(config, mano_models) -> torch.nn.Module`."""
 
-    def __init__(self, build, dtype):
+    def __init__(self, build, dtype, allow_missing=("base_net.",)):
         if not callable(build):
             raise TypeError(f"build: expected a callable (config, mano) -> torch.nn.Module, got {type(build).__name__}")
-        self.build, self.dtype = build, _check_dtype(dtype)
+        self.build, self.dtype, self.allow_missing = build, _check_dtype(dtype), tuple(allow_missing)
         self.__name__ = f"model_backend({getattr(build, '__qualname__', type(build).__name__)})"
         self.model = types.SimpleNamespace(forward=self.forward)
 
@@ -305,8 +320,9 @@ class ModelBackend:
             roots3d = np.zeros((B, T, 3)) if roots3d is None else roots3d
         else:
             roots3d = None
-        net = self.build(config, models)
-        load_state_dict(net, params, self.dtype)
+        with default_dtype(self.dtype):
+            net = self.build(config, models)
+        load_state_dict(net, params, self.dtype, allow_missing=self.allow_missing)
         net.eval()
         hooks = _mapping(config, B, T)
         with torch.no_grad(), capture(net, list(hooks), inputs=["mano_branch"], strict=False) as got:
@@ -348,7 +364,7 @@ class ModelBackend:
         return dict(sorted(inter.items(), key=order))
 
 
-def model_backend(build, dtype=torch.float32) -> ModelBackend:
+def model_backend(build, dtype=torch.float32, *, allow_missing=("base_net.",)) -> ModelBackend:
     """PORT-8. A backend for the model/* cases: `deformer-ref check mypkg.backend:BACKEND`.
 
     build(config: DeformerConfig, mano: {"right"/"left": MANOModel}) -> torch.nn.Module with the
@@ -356,7 +372,9 @@ def model_backend(build, dtype=torch.float32) -> ModelBackend:
     mano_side (B, T) long, roots3d (B, T, 3) or None)` returning (joints2d (B*T, 21, 2),
     [pred_mano_results dict], gt) like the official net_forward minus the backbone. roots3d None
     selects the official training outputs (mode="train"). `build` may raise NotImplementedError
-    for a variant it lacks (the case is skipped). dtype: the default precision; the checker's
-    profile overrides it through `set_profile`.
+    for a variant it lacks (the case is skipped); it runs with torch's default dtype set to the
+    run's dtype (`default_dtype`). dtype: the default precision; the checker's profile overrides
+    it through `set_profile`. allow_missing: parameter prefixes the golden params do not hold
+    (the backbone).
     """
-    return ModelBackend(build, dtype)
+    return ModelBackend(build, dtype, allow_missing)

@@ -310,10 +310,28 @@ def test_model_backend_passes_the_model_cases(profile, dtype):
     assert res["model/tiny_eval_ho3d_fusion_all"].status == "skip"  # build's NotImplementedError
 
 
-def test_set_profile_picks_the_dtype():
-    be = A.model_backend(build, dtype=torch.float32)
+def test_set_profile_picks_the_dtype_build_sees_it_and_backbone_may_be_absent():
+    seen, nets = [], []
+
+    def with_backbone(cfg, models):
+        seen.append(torch.get_default_dtype())
+        net = build(cfg, models)
+        net.base_net = nn.Linear(2, 2)  # the official backbone: not in the golden params
+        net.register_buffer("tenth", torch.tensor([0.1]))  # made from a Python float, like torch.Tensor(array)
+        nets.append(net)
+        return net
+    be = A.model_backend(with_backbone, dtype=torch.float32)
     be.set_profile("float64")
     assert be.dtype == torch.float64
+    old = torch.get_default_dtype()
+    torch.set_default_dtype(torch.float32)
+    try:
+        rep = golden.check(be, profile="float64", only="model/tiny_eval_T1_left")
+        assert torch.get_default_dtype() == torch.float32  # restored
+    finally:
+        torch.set_default_dtype(old)
+    assert _passes(rep.results[0]), rep.results[0].message
+    assert seen == [torch.float64] and float(nets[0].tenth[0]) == 0.1  # built in float64, not rounded first
     with pytest.raises(ValueError, match="profile"):
         be.set_profile("float16")
 
