@@ -160,8 +160,9 @@ def capture(module, names, *, inputs=(), strict=True):
 
 # ------------------------------------------------------------------------------------------ MANO
 class ChLike:
-    """A read-only stand-in for a chumpy array: `.r` is the value (what the official MANO code
-    reads), `np.asarray(obj)`, `.shape`, `obj[idx]` (another ChLike) and `.dot` work."""
+    """A stand-in for a chumpy array: `.r` is the value (what the official MANO code reads; a
+    fresh writable float64 copy each time, so `torch.Tensor(obj.r)` neither warns nor aliases),
+    `np.asarray(obj)`, `.shape`, `obj[idx]` (another ChLike) and `.dot` work."""
 
     def __init__(self, value):
         self._r = np.array(value, dtype=np.float64)
@@ -169,7 +170,7 @@ class ChLike:
 
     @property
     def r(self):
-        return self._r
+        return self._r.copy()
 
     @property
     def shape(self):
