@@ -48,6 +48,7 @@ def test_chart_has_one_point_per_intermediate_and_marks_the_first_over():
     assert [p.get("data-name") for p in pts] == NAMES
     first = [p for p in pts if "first-over" in p.get("class").split()]
     assert [p.get("data-name") for p in first] == ["spatial_encoder.1"]
+    assert "first failing intermediate (pipeline order): spatial_encoder.1" in "".join(root.itertext())
     over = [p.get("data-name") for p in pts if "over" in p.get("class").split()]
     assert over == ["spatial_decoder", "pose6d"]  # later ones over, but not marked first
     # log scale: y decreases by the same step per decade; the tolerance line sits at headroom 1

@@ -57,13 +57,13 @@ def _num(x) -> float:
     return math.nan
 
 
-def _fmt(x) -> str:
+def _fmt(x, digits=3) -> str:
     v = _num(x)
     if math.isnan(v):
         return "NaN"
     if math.isinf(v):
         return "inf" if v > 0 else "-inf"
-    return f"{v:.3g}"
+    return f"{v:.{digits}g}"
 
 
 def _get(d, key, default=None):
@@ -106,8 +106,8 @@ def _summary(results) -> str:
 
 def _worst_line(o) -> str:
     idx = _get(o, "worst_index") or []
-    return (f"worst: <code>{_text(_get(o, 'name', '?'))}{_text(list(idx))}</code> got {_fmt(_get(o, 'got'))}, "
-            f"expected {_fmt(_get(o, 'expected'))}; max abs {_fmt(_get(o, 'max_abs'))}, max rel "
+    return (f"worst: <code>{_text(_get(o, 'name', '?'))}{_text(list(idx))}</code> got {_fmt(_get(o, 'got'), 8)}, "
+            f"expected {_fmt(_get(o, 'expected'), 8)}; max abs {_fmt(_get(o, 'max_abs'))}, max rel "
             f"{_fmt(_get(o, 'max_rel'))}, headroom {_fmt(_get(o, 'headroom'))}")
 
 
@@ -125,6 +125,10 @@ def _case_block(r, errata) -> str:
     w = _worst(r)
     if w is not None:
         parts.append(_el("p", _worst_line(w)))
+    first = next((str(o["name"]).split(_INTER, 1)[1] for o in _outputs(r)
+                  if not _get(o, "passed", True) and _INTER in str(_get(o, "name", ""))), None)
+    if first:
+        parts.append(_el("p", "first failing intermediate (pipeline order): " + _el("code", _text(first))))
     bad = [o for o in _outputs(r) if not _get(o, "passed", True)]
     if bad:
         rows = [[_el("code", _text(_get(o, "name", "?"))), _fmt(_get(o, "max_abs")), _fmt(_get(o, "max_rel")),
