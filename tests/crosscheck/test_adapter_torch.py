@@ -346,6 +346,13 @@ def test_broken_layer_is_the_first_failing_intermediate():
     assert failing[0] == "out.intermediates.spatial_encoder.1"
     assert all(o.passed for o in r.outputs if o.name.endswith(("spatial_encoder.0", "spatial_pos")))
     assert "spatial_encoder.1" in getattr(r, "first_failure", "spatial_encoder.1")
+    # the HTML report's divergence chart marks that layer as the first point over tolerance
+    import xml.etree.ElementTree as ET
+
+    from deformer_ref.golden import html
+    root = ET.fromstring(html.render(rep).split("\n", 1)[1])
+    first = [c.get("data-name") for c in root.iter() if c.tag.endswith("circle") and "first-over" in c.get("class", "")]
+    assert first == ["spatial_encoder.1"]
 
 
 def test_load_state_dict_refuses_rounding():
