@@ -419,3 +419,13 @@ def test_mano_layer_on_official_arrays_matches_the_oracle():
     ref = M.forward(m, pose, betas, config=M.PRESETS["deformer_dexycb"])
     np.testing.assert_allclose(v.numpy(), ref.vertices, atol=1e-12)
     np.testing.assert_allclose(j.numpy(), ref.joints, atol=1e-12)
+
+
+def test_package_imports_without_torch_and_the_adapter_says_what_to_install():
+    import subprocess
+    import sys
+    code = ("import sys; sys.modules['torch'] = None\n"
+            "import deformer_ref, deformer_ref.adapters, deformer_ref.golden.html\n"
+            "try:\n    import deformer_ref.adapters.torch\nexcept ImportError as e:\n    print('ERR', e)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.startswith("ERR") and "deformer-ref[torch]" in out and "torch==2.13.0" in out
