@@ -234,7 +234,7 @@ def paper_scale_headroom(be):
     """Headroom of `be` against the float64 oracle on paper_scale_cases, current vs proposed tolerances."""
     from deformer_ref.golden import codec
     from deformer_ref.golden.registry import oracle_function
-    from deformer_ref.golden.runner import compare
+    from deformer_ref.golden.report import compare
     out = []
     for comp, what, args, kwargs, fn in paper_scale_cases():
         path = types.SimpleNamespace(function=fn)

@@ -33,6 +33,13 @@ def test_case_tags_name_known_errata():
     assert all(tagged.get(c.id) == "E-11" for c in registry.CASES if c.component == "posenc")
 
 
+def test_profile_scoping():
+    from deformer_ref.golden.errata import applies
+    assert applies("E-11", "float64") and not applies("E-11", "float32") and not applies("E-11", "bfloat16")
+    assert all(applies("E-8", p) for p in ("float64", "float32", "bfloat16"))
+    assert not applies("", "float64") and not applies("E-99", "float64")
+
+
 def test_e11_text_says_every_output():
     row = next(ln for ln in SPEC.splitlines() if ln.startswith("| E-11 |"))
     assert "pos only" not in row and "every" in row

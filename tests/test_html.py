@@ -108,7 +108,7 @@ def test_missing_optional_fields_and_summary_counts():
 
 
 def test_report_object_is_accepted():
-    from deformer_ref.golden.runner import CaseResult, OutputResult, Report
+    from deformer_ref.golden import CaseResult, OutputResult, Report
     rep = Report("be", "float32", [CaseResult("model/x", "model.forward", "fail", outputs=[
         OutputResult("out.intermediates.spatial_pos", True, headroom=0.1),
         OutputResult("out.intermediates.spatial_encoder.0", False, headroom=5.0)])])

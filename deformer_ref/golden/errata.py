@@ -17,3 +17,14 @@ ERRATA = {
     "E-12": "at exactly pi the exact matrix -> axis-angle route may return the opposite axis sign",
     "E-13": "a sequence mixing right and left hands fails in the official centre prediction (and here)",
 }
+
+# The profiles in which a failure of a case tagged with the erratum can be that erratum (absent:
+# every profile). E-11's float32 embeddings move outputs by <= 7e-8 (<= 0.004 of the float32
+# model tolerance, <= 0.24 of posenc's), so under float32 / bfloat16 a failure of a tagged
+# model/posenc case is a real failure, not "known difference E-11".
+PROFILES = {"E-11": ("float64",)}
+
+
+def applies(erratum: str, profile: str) -> bool:
+    """True if a failure of a case tagged `erratum` may be reported as that known difference."""
+    return bool(erratum) and erratum in ERRATA and profile in PROFILES.get(erratum, (profile,))

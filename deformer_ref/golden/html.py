@@ -7,7 +7,7 @@ known differences (errata), partial and skipped cases with their reasons, and fo
 a divergence chart: the headroom (error / allowed) of every intermediate in pipeline order on a
 log scale with the tolerance line at 1, the first point over 1 marked.
 
-Input: the report's JSON form (a dict; a Report object is accepted through its to_json()):
+Input: the report's JSON form (a dict; a Report object is accepted through its to_dict() / to_json()):
 {"backend", "profile", "summary", "results": [{"id", "function", "status", "message", "repro",
 "atol", "rtol", "erratum", "not_provided", "outputs": [{"name", "passed", "max_abs", "max_rel",
 "headroom", "worst_index", "got", "expected", "message"}]}]}. Optional fields may be missing;
@@ -236,7 +236,9 @@ def _errata():
 # ---------------------------------------------------------------------------------------- render
 def render(report) -> str:
     """report (the JSON form as a dict, or a Report) -> one self-contained XHTML page (str)."""
-    if hasattr(report, "to_json") and not isinstance(report, dict):
+    if not isinstance(report, dict) and hasattr(report, "to_dict"):
+        report = report.to_dict()
+    elif not isinstance(report, dict) and hasattr(report, "to_json"):
         report = json.loads(report.to_json())
     if not isinstance(report, dict):
         raise TypeError(f"report: expected the report's JSON dict, got {type(report).__name__}")
