@@ -289,25 +289,19 @@ def _model_results(rep):
 NOT_CAPTURED = {"out.intermediates.fused_pose6d", "out.intermediates.confidences"}  # train mode has no confidences
 
 
-def _passes(r):
-    """pass, or partial (NOT_PROVIDED checker); a checker without NOT_PROVIDED reports the omitted
-    intermediates as "missing": accept exactly those."""
-    if r.status in ("pass", "partial"):
-        return True
-    bad = [o for o in r.outputs if not o.passed]
-    return r.status == "fail" and all(o.name in NOT_CAPTURED and "missing" in o.message for o in bad)
-
-
 @pytest.mark.parametrize("profile,dtype", [("float64", torch.float64), ("float32", torch.float32)])
 def test_model_backend_passes_the_model_cases(profile, dtype):
     rep = golden.check(A.model_backend(build, dtype=dtype), profile=profile, only="model/*")
     res = _model_results(rep)
-    for cid in ("model/tiny_eval_intermediates", "model/tiny_train_intermediates", "model/tiny_eval_T1_left"):
-        assert _passes(res[cid]), (cid, res[cid].message)
-    inter = [o for o in res["model/tiny_eval_intermediates"].outputs if ".intermediates." in o.name]
-    compared = [o for o in inter if o.name not in NOT_CAPTURED]
-    assert len(compared) >= 16 and all(o.passed for o in compared)  # compared, not skipped
+    assert res["model/tiny_eval_T1_left"].status == "pass", res["model/tiny_eval_T1_left"].message
+    for cid in ("model/tiny_eval_intermediates", "model/tiny_train_intermediates"):
+        r = res[cid]
+        assert r.status == "partial", (cid, r.status, r.message)  # everything provided passes
+        assert "out.intermediates.fused_pose6d" in r.not_provided and set(r.not_provided) <= NOT_CAPTURED
+        compared = [o for o in r.outputs if ".intermediates." in o.name]
+        assert len(compared) >= 16 and all(o.passed for o in compared)  # the intermediates were compared
     assert res["model/tiny_eval_ho3d_fusion_all"].status == "skip"  # build's NotImplementedError
+    assert "NotImplementedError" in res["model/tiny_eval_ho3d_fusion_all"].message
 
 
 def test_set_profile_picks_the_dtype_build_sees_it_and_backbone_may_be_absent():
@@ -330,7 +324,7 @@ def test_set_profile_picks_the_dtype_build_sees_it_and_backbone_may_be_absent():
         assert torch.get_default_dtype() == torch.float32  # restored
     finally:
         torch.set_default_dtype(old)
-    assert _passes(rep.results[0]), rep.results[0].message
+    assert rep.results[0].status == "pass", rep.results[0].message
     assert seen == [torch.float64] and float(nets[0].tenth[0]) == 0.1  # built in float64, not rounded first
     with pytest.raises(ValueError, match="profile"):
         be.set_profile("float16")
