@@ -293,7 +293,8 @@ def main(argv=None):
     print("| component | reduction | N golden | N paper | rel. error golden | rel. error paper | worst case (N-1)u |")
     print("|---|---|---|---|---|---|---|")
     for comp, (what, ng, npaper, kind) in REDUCTIONS.items():
-        print(f"| {comp} | {what} | {ng} | {npaper} | {predicted(ng, kind, 2):.2g} | {predicted(npaper, kind, 2):.2g} | "
+        pg, pp = predicted(ng, kind, 2), predicted(npaper, kind, 2)
+        print(f"| {comp} | {what} | {ng} | {npaper} | {pg:.2g} | {pp:.2g} | "
               f"{(npaper - 1) * U:.2g} |")
 
 

@@ -74,9 +74,9 @@ def load_state_dict(module, state, dtype, *, allow_missing=()):
     Order: module.to(dtype) FIRST, then copy every value (converted once to dtype). Every module
     parameter must be in `state` except those under an `allow_missing` prefix (e.g. "base_net."
     for an official DeformerNet that keeps its backbone); buffers may be absent (they keep the
-    module's values); every name in `state` must exist in the module with the same shape. Refuses silent rounding: raises
-    ValueError if any floating parameter or buffer is not `dtype` after loading, or if a value
-    given in float64 does not arrive bit-exact while `dtype` is float64.
+    module's values); every name in `state` must exist in the module with the same shape.
+    Refuses silent rounding: raises ValueError if any floating parameter or buffer is not `dtype`
+    after loading, or if a value given in float64 does not arrive bit-exact while `dtype` is float64.
     """
     _check_dtype(dtype)
     if not dtype.is_floating_point:
@@ -288,7 +288,8 @@ def _models(mano):
         return {mano.side: mano}
     if hasattr(mano, "items") and all(isinstance(v, MANOModel) for v in mano.values()):
         return dict(mano)
-    raise TypeError(f"mano: expected a MANOModel or {{'right': MANOModel, 'left': MANOModel}}, got {type(mano).__name__}")
+    raise TypeError("mano: expected a MANOModel or {'right': MANOModel, 'left': MANOModel}, got "
+                    f"{type(mano).__name__}")
 
 
 class ModelBackend:

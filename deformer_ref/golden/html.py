@@ -40,7 +40,9 @@ code { background: #f4f4f4; padding: 1px 3px; }
 def _text(x) -> str:
     """XML-escaped text: & < > " ' escaped, characters XML 1.0 forbids replaced by U+FFFD."""
     s = _BAD_XML.sub("\ufffd", "" if x is None else str(x))
-    return s.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;").replace('"', "&quot;").replace("'", "&#39;")
+    for ch, ent in (("&", "&amp;"), ("<", "&lt;"), (">", "&gt;"), ('"', "&quot;"), ("'", "&#39;")):
+        s = s.replace(ch, ent)
+    return s
 
 
 def _num(x) -> float:
@@ -88,7 +90,8 @@ def _el(tag, body="", **attrs) -> str:
 
 def _table(header, rows) -> str:
     head = "<tr>" + "".join(_el("th", _text(h)) for h in header) + "</tr>"
-    return "<table>" + head + "".join("<tr>" + "".join(_el("td", c) for c in row) + "</tr>" for row in rows) + "</table>"
+    body = "".join("<tr>" + "".join(_el("td", c) for c in row) + "</tr>" for row in rows)
+    return "<table>" + head + body + "</table>"
 
 
 # ------------------------------------------------------------------------------------- sections
@@ -266,7 +269,8 @@ def render(report) -> str:
     skipped = by("skip")
     if skipped:
         body.append(_el("h2", f"Skipped ({len(skipped)})"))
-        body.append(_table(["case", "reason"], [[_text(r.get("id", "?")), _text(r.get("message", ""))] for r in skipped]))
+        rows = [[_text(r.get("id", "?")), _text(r.get("message", ""))] for r in skipped]
+        body.append(_table(["case", "reason"], rows))
     return ("<!DOCTYPE html>\n" '<html xmlns="http://www.w3.org/1999/xhtml" lang="en"><head><meta charset="utf-8"/>'
             + _el("title", _text(title)) + _el("style", _text(_CSS)) + "</head><body>" + "".join(body)
             + "</body></html>\n")

@@ -11,7 +11,8 @@ torch = pytest.importorskip("torch")
 from torch import nn  # noqa: E402
 from torch.nn import functional as F  # noqa: E402
 
-from deformer_ref import golden, mano as M  # noqa: E402
+from deformer_ref import golden  # noqa: E402
+from deformer_ref import mano as M  # noqa: E402
 from deformer_ref.adapters import torch as A  # noqa: E402
 from tests.crosscheck.test_smplx_mano import _torch_quat_rodrigues  # noqa: E402
 from tests.crosscheck.torch_deformer import mat2aa, rot6d2mat  # noqa: E402
@@ -71,7 +72,8 @@ class TransformerEncoderLayer(nn.Module):
 class TransformerDecoderLayer(nn.Module):
     def __init__(self, d, h, ff):
         super().__init__()
-        self.self_attn, self.multihead_attn = nn.MultiheadAttention(d, h, dropout=0.0), nn.MultiheadAttention(d, h, dropout=0.0)
+        self.self_attn = nn.MultiheadAttention(d, h, dropout=0.0)
+        self.multihead_attn = nn.MultiheadAttention(d, h, dropout=0.0)
         self.linear1, self.linear2 = nn.Linear(d, ff), nn.Linear(ff, d)
         self.norm1, self.norm2, self.norm3 = nn.LayerNorm(d), nn.LayerNorm(d), nn.LayerNorm(d)
 
@@ -138,7 +140,8 @@ class HandHeatmapLayer(nn.Module):
         super().__init__()
         self.r, self.J = r, J
         self.betas = nn.Parameter(torch.ones(J, 1))
-        vv, uu = torch.meshgrid(torch.arange(r, dtype=torch.float64), torch.arange(r, dtype=torch.float64), indexing="ij")
+        ar = torch.arange(r, dtype=torch.float64)
+        vv, uu = torch.meshgrid(ar, ar, indexing="ij")
         self.register_buffer("uu", (uu + 0.5) / r)
         self.register_buffer("vv", (vv + 0.5) / r)
         self.softmax = nn.Softmax(dim=2)
@@ -221,7 +224,8 @@ class DynamicFusionModule(nn.Module):
         h = self.mano_base_layer(pose_feat)
         shape = self.shape_reg(shape_feat)
         shape_bt = shape.unsqueeze(1).repeat(1, T, 1).flatten(0, 1)
-        p6, dfw, dbw, conf = self.pose_reg(h), self.fw_dynamic_pose_reg(h), self.bw_dynamic_pose_reg(h), self.confidence_reg(h)
+        p6, conf = self.pose_reg(h), self.confidence_reg(h)
+        dfw, dbw = self.fw_dynamic_pose_reg(h), self.bw_dynamic_pose_reg(h)
         R, aa, v, j = self.center(shape, p6, dfw, dbw, conf, mano_side, B, T)
         if roots3d is not None:
             r = roots3d.view(B, T, 3)[:, T // 2:T // 2 + 1]
