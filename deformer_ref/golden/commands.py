@@ -14,7 +14,7 @@ import shlex
 import numpy as np
 
 from . import backends, codec, registry, store
-from .errata import ERRATA
+from .errata import ERRATA, applies
 from .report import NOT_PROVIDED, CaseResult, Report, compare, first_failure
 from .store import StoreDamaged
 from .tolerances import TOLERANCES, VERIFY, tolerance
@@ -157,8 +157,11 @@ def _optional(case, path):
     return path[:1] == ["intermediates"] or (bool(path) and path[-1] in OPTIONAL.get(case.function, ()))
 
 
-def run_case(fn, st, case, atol, rtol, repro, timeout=None) -> CaseResult:
-    """Run `fn` on the stored inputs of `case` and compare every stored output."""
+def run_case(fn, st, case, atol, rtol, repro, timeout=None, profile=None) -> CaseResult:
+    """Run `fn` on the stored inputs of `case` and compare every stored output.
+
+    A failure is "known" when the case pins an erratum that can explain a failure under `profile`.
+    """
     res = CaseResult(case.id, case.function, "pass", repro=repro, atol=atol, rtol=rtol, erratum=case.erratum)
     try:
         e = st.entry(case)
@@ -209,10 +212,11 @@ def run_case(fn, st, case, atol, rtol, repro, timeout=None) -> CaseResult:
         return res
     bad = [o for o in res.outputs if not o.passed]
     if bad:
-        res.status = "known" if case.erratum else "fail"
+        known = profile is not None and applies(case.erratum, profile)
+        res.status = "known" if known else "fail"
         res.first_failure = first_failure(res.outputs)
         res.message = bad[0].message
-        if case.erratum:
+        if known:
             res.message = f"known difference {case.erratum}: {ERRATA.get(case.erratum, '')} -- {res.message}"
     elif res.not_provided:
         res.status = "partial"
@@ -302,7 +306,7 @@ def check(backend, *, profile="float32", only=None, golden_dir=None, include_lar
                                                   message=f"the backend has no {c.function}"))
                     continue
                 atol, rtol, _ = tolerance(c.id, c.component, profile)
-                rep.results.append(run_case(fn, st, c, atol, rtol, repro, timeout))
+                rep.results.append(run_case(fn, st, c, atol, rtol, repro, timeout, profile))
     except _Interrupted as stop:
         rep.results.append(stop.args[0])
         rep.notes.append("interrupted (KeyboardInterrupt): the remaining cases were not run")

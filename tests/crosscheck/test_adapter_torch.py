@@ -339,13 +339,11 @@ def test_broken_layer_is_the_first_failing_intermediate():
     rep = golden.check(A.model_backend(bad, dtype=torch.float32), profile="float32",
                        only="model/tiny_eval_intermediates")
     (r,) = rep.results
-    # "fail"; "known" only while the checker reports every failure of an E-11-tagged case as known
-    # in every profile (errata.applies("E-11", "float32") is False: E-11 cannot explain a float32 failure)
-    assert r.status in ("fail", "known")
+    assert r.status == "fail"  # E-11 cannot explain a float32 failure (errata.applies("E-11", "float32") is False)
     failing = [o.name for o in r.outputs if not o.passed and ".intermediates." in o.name]
     assert failing[0] == "out.intermediates.spatial_encoder.1"
     assert all(o.passed for o in r.outputs if o.name.endswith(("spatial_encoder.0", "spatial_pos")))
-    assert "spatial_encoder.1" in getattr(r, "first_failure", "spatial_encoder.1")
+    assert "spatial_encoder.1" in r.first_failure
     # the HTML report's divergence chart marks that layer as the first point over tolerance
     import xml.etree.ElementTree as ET
 
