@@ -1,13 +1,7 @@
 """Private input checks shared by every module (shapes, params, dtypes)."""
 from __future__ import annotations
 
-import contextvars
-
 import numpy as np
-
-# The working float dtype. Always float64, except inside golden.float32_backend, which runs the
-# oracle's own code in float32 to calibrate tolerances and to test the checker.
-WORK_DTYPE = contextvars.ContextVar("deformer_ref_work_dtype", default=np.float64)
 
 
 def fmt_shape(spec) -> str:
@@ -18,7 +12,7 @@ def fmt_shape(spec) -> str:
 def as_float(x, name: str) -> np.ndarray:
     """x as a float64 ndarray; a TypeError naming `name` if it is not numeric."""
     try:
-        arr = np.asarray(x, dtype=WORK_DTYPE.get())
+        arr = np.asarray(x, dtype=np.float64)
     except (TypeError, ValueError) as exc:
         raise TypeError(f"{name}: expected a numeric array, got {type(x).__name__}") from exc
     return arr

@@ -1,56 +1,65 @@
 """Scaled dot-product and multi-head attention with torch.nn.MultiheadAttention's layout.
 
-Spec: spec/attention.md (ATTN-1 .. ATTN-7).
+Spec: spec/attention.md (ATTN-1 .. ATTN-8).
 """
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
 from . import _checks as C
-from .nn import exp_shifted_, linear
+from .nn import linear, softmax
 
 __all__ = ["scaled_dot_product_attention", "multi_head_attention"]
 
 
 def _additive_mask(mask, name):
-    """bool mask (True = may not attend) -> 0 / -inf; float mask unchanged."""
+    """ATTN-4. bool mask (True = may not attend) -> 0 / -inf; float mask unchanged (float64).
+
+    Any other dtype is refused, as torch refuses it ("only bool and floating types").
+    """
     m = np.asarray(mask)
     if m.dtype == np.bool_:
         return np.where(m, -np.inf, 0.0)
-    return C.as_float(m, name)
+    if m.dtype.kind != "f":
+        raise TypeError(f"{name}: expected a bool or float mask, got dtype {m.dtype}")
+    return m.astype(np.float64, copy=False)
 
 
-_BLOCK = 1 << 17  # score elements per block (1 MB, one core's L2): cache-sized, and no page faults per call
+def _attend(q, k, v, mask):
+    """ATTN-1 for one (batch element, head). q (Lq, d) already scaled by sqrt(1/d), k (Lk, d),
+    v (Lk, dv), mask (Lq, Lk) additive or None -> (out (Lq, dv), weights (Lq, Lk))."""
+    scores = q @ k.T
+    if mask is not None:
+        scores += mask
+    weights = softmax(scores, axis=-1)
+    return weights @ v, weights
 
 
 def _attention(q, k, v, mask, keep_weights):
-    """ATTN-1 over the flattened leading dims, in row blocks of <= _BLOCK scores (softmax is per
-    row, so blocking changes nothing but memory traffic)."""
+    """ATTN-1 over the broadcast leading dims, one (batch element, head) at a time.
+
+    q (..., Lq, d), k (..., Lk, d), v (..., Lk, dv), mask additive, broadcastable to
+    (..., Lq, Lk), or None -> (out (..., Lq, dv), weights (..., Lq, Lk) or None).
+    Every element is computed alone with matrices of the same sizes, so its result does not
+    depend on the rest of the batch (ATTN-8).
+    """
     lead = np.broadcast_shapes(q.shape[:-2], k.shape[:-2], v.shape[:-2],
                                () if mask is None else mask.shape[:-2])
     lq, lk = q.shape[-2], k.shape[-2]
-    n = int(np.prod(lead))
-    qf = np.broadcast_to(q, lead + q.shape[-2:]).reshape((n,) + q.shape[-2:]) * (1.0 / q.shape[-1]) ** 0.5
-    kt = np.swapaxes(np.broadcast_to(k, lead + k.shape[-2:]).reshape((n,) + k.shape[-2:]), -1, -2)
-    vf = np.broadcast_to(v, lead + v.shape[-2:]).reshape((n,) + v.shape[-2:])
-    mf = None if mask is None else np.broadcast_to(mask, lead + (lq, lk)).reshape(n, lq, lk)
-    dt = np.result_type(qf, kt, vf)  # float64, or the working dtype of golden.float32_backend
-    out = np.empty((n, lq, v.shape[-1]), dtype=dt)
-    weights = np.empty((n, lq, lk), dtype=dt) if keep_weights else None
-    rows = max(1, _BLOCK // max(1, lk))
-    for i in range(n):
-        for r0 in range(0, lq, rows):
-            r = slice(r0, r0 + rows)
-            scores = qf[i, r] @ kt[i]
-            if mf is not None:
-                scores += mf[i, r]
-            e, inv = exp_shifted_(scores, axis=-1)  # scores is ours: exponentiated in place
-            np.matmul(e, vf[i], out=out[i, r])
-            out[i, r] *= inv                         # softmax(S) V = (exp(S - max) V) / sum
-            if keep_weights:
-                np.multiply(e, inv, out=weights[i, r])
-    out = out.reshape(lead + out.shape[1:])
-    return out, (weights.reshape(lead + (lq, lk)) if keep_weights else None)
+    q = np.broadcast_to(q * math.sqrt(1.0 / q.shape[-1]), lead + q.shape[-2:])  # torch scales q
+    k = np.broadcast_to(k, lead + k.shape[-2:])
+    v = np.broadcast_to(v, lead + v.shape[-2:])
+    if mask is not None:
+        mask = np.broadcast_to(mask, lead + (lq, lk))
+    out = np.empty(lead + (lq, v.shape[-1]))
+    weights = np.empty(lead + (lq, lk)) if keep_weights else None
+    for i in np.ndindex(*lead):
+        out[i], w = _attend(q[i], k[i], v[i], None if mask is None else mask[i])
+        if keep_weights:
+            weights[i] = w
+    return out, weights
 
 
 def scaled_dot_product_attention(q, k, v, mask=None):  # -> (out, weights)
@@ -58,7 +67,7 @@ def scaled_dot_product_attention(q, k, v, mask=None):  # -> (out, weights)
 
     q (..., Lq, d), k (..., Lk, d), v (..., Lk, dv), mask broadcastable to (..., Lq, Lk):
     bool True = may not attend (torch.nn.MultiheadAttention's convention, the opposite of
-    F.scaled_dot_product_attention's), float = added to the scores.
+    F.scaled_dot_product_attention's), float = added to the scores; other dtypes: TypeError.
     Returns (out (..., Lq, dv), weights (..., Lq, Lk)). A fully masked row gives NaN (ATTN-5).
     """
     return _sdpa(q, k, v, mask, keep_weights=True)
@@ -93,6 +102,7 @@ def multi_head_attention(query, key, value, params, num_heads, *, key_padding_ma
     Returns (out (..., Lq, E), weights (..., Lq, Lk) averaged over heads), or (out, None) with
     need_weights=False (torch's flag; the transformer layers use it).
     """
+    self_qk = query is key  # self-attention: q and k read one tensor, so one GEMM projects both
     query = C.tail(C.as_float(query, "query"), "query", ("Lq", "E"))
     e = query.shape[-1]
     num_heads = C.positive_int(num_heads, "num_heads")
@@ -115,8 +125,7 @@ def multi_head_attention(query, key, value, params, num_heads, *, key_padding_ma
     b_out = C.param(params, "out_proj.bias", (e,))
     hd = e // num_heads
 
-    def heads(x, i):  # (..., L, E) -> (..., h, L, hd)
-        y = linear(x, w_in[i * e:(i + 1) * e], b_in[i * e:(i + 1) * e])
+    def heads(y):  # (..., L, E) -> (..., h, L, hd): head j = features j*hd .. (j+1)*hd - 1
         return np.swapaxes(y.reshape(y.shape[:-1] + (num_heads, hd)), -2, -3)
 
     mask = None
@@ -135,6 +144,12 @@ def multi_head_attention(query, key, value, params, num_heads, *, key_padding_ma
                      batch + (lk,))
         kp = kp[..., None, None, :]
         mask = kp if mask is None else mask + kp
-    out, w = _sdpa(heads(query, 0), heads(key, 1), heads(value, 2), mask, keep_weights=need_weights)
+    if self_qk:
+        qk = linear(query, w_in[:2 * e], b_in[:2 * e])   # [Q | K] = query [W_q; W_k]^T + [b_q; b_k]
+        q, k = qk[..., :e], qk[..., e:]
+    else:
+        q, k = linear(query, w_in[:e], b_in[:e]), linear(key, w_in[e:2 * e], b_in[e:2 * e])
+    v = linear(value, w_in[2 * e:], b_in[2 * e:])
+    out, w = _attention(heads(q), heads(k), heads(v), mask, keep_weights=need_weights)
     out = np.swapaxes(out, -2, -3).reshape(batch + (lq, e))
     return linear(out, w_out, b_out), (w.mean(axis=-3) if need_weights else None)

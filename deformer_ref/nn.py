@@ -54,41 +54,19 @@ def leaky_relu(x, negative_slope=0.01):
 
 
 def softmax(x, axis=-1):
-    """NN-4. exp(x - max) / sum exp(x - max) along `axis`.
+    """NN-4. softmax(x)_i = exp(x_i - m) / sum_j exp(x_j - m), m = max_j x_j along `axis`.
 
-    Max-subtracted, so huge inputs do not overflow. A slice that is entirely -inf gives NaN
-    (as torch does for a fully masked attention row); +inf entries give NaN too.
+    Always max-subtracted, per slice: huge inputs do not overflow, and each slice's result
+    depends on that slice only (batch-invariant). A slice that is entirely -inf gives NaN (as
+    torch does for a fully masked attention row); +inf entries give NaN too.
+    x (...) -> (...), same shape.
     """
-    return softmax_(np.array(C.as_float(x, "x"), dtype=np.float64, copy=True), axis)
-
-
-def softmax_(x, axis=-1):
-    """NN-4 in place on a float64 array the caller owns (no temporaries); returns x."""
-    x, inv = exp_shifted_(x, axis)
-    np.multiply(x, inv, out=x)  # within 1.5 ulp of x / sum
-    return x
-
-
-# |max| <= bound: exp(x) neither overflows (sum <= n e^bound) nor makes the largest term subnormal
-_EXP_SAFE = {np.dtype(np.float64): 600.0, np.dtype(np.float32): 75.0}  # float32: golden.float32_backend
-
-
-def exp_shifted_(x, axis=-1):
-    """NN-4's numerator and normaliser in place: x <- exp(x - c), returns (x, 1 / sum).
-
-    c = max along `axis`, or c = 0 when every slice's max lies in [-600, 600] (float64; [-75, 75]
-    for float32; other dtypes always shift): then exp(x) cannot overflow and the largest term is
-    a normal number, so the shift (one pass over x) is skipped, and exp of the unshifted input is
-    more accurate (no rounding of x - max). softmax = x * (1 / sum); attention applies the
-    normaliser after the product with V.
-    """
-    m = np.max(x, axis=axis, keepdims=True)
-    bound = _EXP_SAFE.get(x.dtype)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        if bound is None or not (np.all(m <= bound) and np.all(m >= -bound)):  # also NaN / inf maxima
-            np.subtract(x, m, out=x)
-        np.exp(x, out=x)
-        return x, 1.0 / np.sum(x, axis=axis, keepdims=True)
+    x = C.as_float(x, "x")
+    with np.errstate(invalid="ignore"):  # -inf - (-inf) and inf - inf are NaN, as documented
+        e = x - np.max(x, axis=axis, keepdims=True)
+    np.exp(e, out=e)
+    e /= np.sum(e, axis=axis, keepdims=True)
+    return e
 
 
 _ACTIVATIONS = {"relu": relu, "leaky_relu": leaky_relu, "none": lambda x: x}

@@ -100,3 +100,61 @@ def test_bad_input(rng):  # ATTN-7
         A.multi_head_attention(x, x, x, p, 2, key_padding_mask=np.zeros(3, bool))
     with pytest.raises(ValueError, match="batch dims"):
         A.multi_head_attention(x[None], x, x, p, 2)
+
+
+@given(st.integers(0, 10_000), st.integers(2, 5), st.booleans())
+def test_mha_is_batch_invariant(seed, n, masked):  # ATTN-8: B=1 vs B=N, bit-identical
+    rng = np.random.default_rng(seed)
+    p = mha_params(rng, 8)
+    q, kv = rng.normal(size=(n, 3, 8)), rng.normal(size=(n, 5, 8))
+    kpm = rng.random((n, 5)) < 0.3 if masked else None
+    if masked:
+        kpm[:, 0] = False  # keep one key per row: no NaN rows
+    out, w = A.multi_head_attention(q, kv, kv, p, 2, key_padding_mask=kpm)
+    selfo, selfw = A.multi_head_attention(kv, kv, kv, p, 4)
+    for i in range(n):
+        one = None if kpm is None else kpm[i:i + 1]
+        o1, w1 = A.multi_head_attention(q[i:i + 1], kv[i:i + 1], kv[i:i + 1], p, 2, key_padding_mask=one)
+        assert np.array_equal(out[i], o1[0]) and np.array_equal(w[i], w1[0]), i
+        s1, sw1 = A.multi_head_attention(kv[i], kv[i], kv[i], p, 4)  # and without a batch dim at all
+        assert np.array_equal(selfo[i], s1) and np.array_equal(selfw[i], sw1), i
+
+
+def test_sdpa_is_textbook_and_batch_invariant(rng):  # ATTN-1, ATTN-8
+    q, k, v = rng.normal(size=(4, 3, 6, 8)), rng.normal(size=(4, 3, 9, 8)), rng.normal(size=(4, 3, 9, 5))
+    m = rng.normal(size=(6, 9))
+    out, w = A.scaled_dot_product_attention(q, k, v, m)
+    for b in range(4):
+        for h in range(3):
+            s = q[b, h] @ k[b, h].T / np.sqrt(8) + m
+            e = np.exp(s - s.max(-1, keepdims=True))
+            ref = e / e.sum(-1, keepdims=True)
+            np.testing.assert_allclose(w[b, h], ref, rtol=1e-13, atol=1e-15)
+            np.testing.assert_allclose(out[b, h], ref @ v[b, h], rtol=1e-12, atol=1e-13)
+            o1, w1 = A.scaled_dot_product_attention(q[b, h], k[b, h], v[b, h], m)
+            assert np.array_equal(out[b, h], o1) and np.array_equal(w[b, h], w1)
+
+
+def test_masks_must_be_bool_or_float(rng):  # ATTN-4: integer masks are refused, as torch refuses them
+    p, x = mha_params(rng, 8), rng.normal(size=(2, 3, 8))
+    with pytest.raises(TypeError, match=r"key_padding_mask: expected a bool or float mask, got dtype int64"):
+        A.multi_head_attention(x, x, x, p, 2, key_padding_mask=np.zeros((2, 3), np.int64))
+    with pytest.raises(TypeError, match=r"attn_mask: expected a bool or float mask, got dtype uint8"):
+        A.multi_head_attention(x, x, x, p, 2, attn_mask=np.zeros((3, 3), np.uint8))
+    with pytest.raises(TypeError, match=r"mask: expected a bool or float mask"):
+        A.scaled_dot_product_attention(x, x, x, np.zeros((3, 3), np.int32))
+    # bool and float masks of the right shape are accepted; float32 is read as float64
+    out, _ = A.multi_head_attention(x, x, x, p, 2, key_padding_mask=np.zeros((2, 3), np.float32))
+    np.testing.assert_array_equal(out, A.multi_head_attention(x, x, x, p, 2)[0])
+
+
+def test_mask_shapes_are_checked(rng):  # ATTN-7: the error names the mask argument
+    p, x = mha_params(rng, 8), rng.normal(size=(2, 3, 8))
+    with pytest.raises(ValueError, match=r"attn_mask: expected shape \(3, 3\), got \(3, 4\)"):
+        A.multi_head_attention(x, x, x, p, 2, attn_mask=np.zeros((3, 4), bool))
+    with pytest.raises(ValueError, match=r"attn_mask: expected shape \(Lq, Lk\) or \(2, 2, 3, 3\)"):
+        A.multi_head_attention(x, x, x, p, 2, attn_mask=np.zeros((5, 2, 3, 3), bool))
+    with pytest.raises(ValueError, match=r"key_padding_mask: expected shape \(2, 3\), got \(3,\)"):
+        A.multi_head_attention(x, x, x, p, 2, key_padding_mask=np.zeros(3, bool))
+    with pytest.raises(ValueError, match=r"mask: expected a shape broadcastable to \(\.\.\., 3, 3\), got \(2, 3, 4\)"):
+        A.scaled_dot_product_attention(x, x, x, np.zeros((2, 3, 4)))

@@ -90,3 +90,18 @@ def test_bad_input(rng):
         T.encoder_layer(np.zeros((4, 8)), p, 2, pos=np.zeros((3, 8)))
     with pytest.raises(ValueError, match="no parameter under prefix 'layers.1'"):
         T.encoder(np.zeros((4, 8)), {f"layers.0.{k}": v for k, v in p.items()}, 2, 2)
+
+
+@given(st.integers(0, 1000), st.integers(2, 4))
+def test_layers_are_batch_invariant(seed, n):  # TF-8: a sequence's output does not depend on the batch
+    rng = np.random.default_rng(seed)
+    enc, dec = stack_params(rng, 8, 16, 2), stack_params(rng, 8, 16, 2, decoder=True)
+    x, pos = rng.normal(size=(n, 6, 8)), rng.normal(size=(6, 8))
+    t, qp = np.zeros((n, 1, 8)), rng.normal(size=(1, 8))
+    mem = T.encoder(x, enc, 2, 2, pos=pos)
+    out = T.decoder(t, mem, dec, 2, 2, pos=pos, query_pos=qp, return_intermediate=True)
+    for i in range(n):
+        m1 = T.encoder(x[i:i + 1], enc, 2, 2, pos=pos)
+        assert np.array_equal(mem[i], m1[0]), i
+        o1 = T.decoder(t[i:i + 1], m1, dec, 2, 2, pos=pos, query_pos=qp, return_intermediate=True)
+        assert np.array_equal(out[:, i], o1[:, 0]), i
