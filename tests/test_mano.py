@@ -8,7 +8,7 @@ from hypothesis import given, strategies as st
 from scipy.spatial.transform import Rotation
 
 from deformer_ref import mano
-from deformer_ref.mano import MANOConfig, PRESETS
+from deformer_ref.mano import MANOConfig, MANOOutput, PRESETS
 from tests.mano_pkl import dumps_official, write_official
 
 MODEL = mano.synthetic()
@@ -16,8 +16,11 @@ LEFT = mano.synthetic("left")
 EXACT = MANOConfig()
 
 
-def _loop_forward(model, aa, betas):
-    """Independent route for one sample: per-joint 4x4 chains and a per-vertex skinning loop."""
+def _loop_route(model, aa, betas):
+    """Independent route for one sample: per-joint 4x4 chains and a per-vertex skinning loop.
+
+    Returns every intermediate of MANO-7/8: v_shaped, J, pose feature, v_posed, G, A, vertices.
+    """
     R = Rotation.from_rotvec(aa.reshape(16, 3)).as_matrix()
     vs = model.v_template + np.einsum("vck,k->vc", model.shapedirs, betas)
     J = model.J_regressor @ vs
@@ -36,30 +39,58 @@ def _loop_forward(model, aa, betas):
         A.append(G[k] @ rest)
     verts = np.array([sum(model.weights[v, k] * A[k] for k in range(16)) @ np.append(vp[v], 1.0)
                       for v in range(778)])[:, :3]
-    return verts, np.array([g[:3, 3] for g in G])
+    return dict(v_shaped=vs, joints=J, feature=feat, v_posed=vp, G=np.array(G), A=np.array(A), vertices=verts,
+                rots=R)
+
+
+def _loop_forward(model, aa, betas):
+    r = _loop_route(model, aa, betas)
+    return r["vertices"], r["G"][:, :3, 3]
 
 
 def test_forward_matches_loop_route(rng):  # MANO-7/8, exact to 1e-12 m
     aa, b = rng.normal(scale=0.7, size=48), rng.normal(size=10)
     cfg = dataclasses.replace(EXACT, tips=None, joint_order="mano16")
-    out = mano.forward(MODEL, aa - np.concatenate([np.zeros(3), np.zeros(45)]), b, config=cfg)
+    out = mano.forward(MODEL, aa, b, config=cfg)
     v, j = _loop_forward(MODEL, aa, b)
     assert np.abs(out.vertices - v).max() <= 1e-12
     assert np.abs(out.joints - j).max() <= 1e-12
     np.testing.assert_allclose(out.transforms[:, :3, 3], j, atol=1e-12)
 
 
-def test_blocks_agree_with_single_samples(rng):  # MANO-7/8 evaluated in blocks of lbs._CHUNK samples
+def test_each_lbs_step_matches_loop_route(rng):  # MANO-7/8 step by step (the named functions of lbs.py)
     from deformer_ref.mano import lbs
-    n = 2 * lbs._CHUNK + 5  # two full blocks and a partial one
-    aa, b = rng.normal(scale=0.7, size=(n, 48)), rng.normal(size=(n, 10))
-    cfg = dataclasses.replace(EXACT, tips=None, joint_order="mano16")
-    out = mano.forward(MODEL, aa, b, config=cfg)
-    for i in (0, lbs._CHUNK - 1, lbs._CHUNK, n - 1):
-        v, j = _loop_forward(MODEL, aa[i], b[i])
-        assert np.abs(out.vertices[i] - v).max() <= 1e-12 and np.abs(out.joints[i] - j).max() <= 1e-12
-    single = np.stack([mano.forward(MODEL, aa[i], b[i], config=cfg).vertices for i in range(n)])
-    np.testing.assert_allclose(out.vertices, single, rtol=0, atol=1e-14)
+    aa, b = rng.normal(scale=0.7, size=(2, 48)), rng.normal(size=(2, 10))
+    ref = [_loop_route(MODEL, aa[i], b[i]) for i in range(2)]
+    stack = lambda k: np.stack([r[k] for r in ref])  # noqa: E731
+    rots = stack("rots")
+    vs = lbs.shape_blend(MODEL.v_template, MODEL.shapedirs, b)
+    np.testing.assert_allclose(vs, stack("v_shaped"), rtol=0, atol=1e-15)
+    J = lbs.regress_joints(MODEL.J_regressor, vs)
+    np.testing.assert_allclose(J, stack("joints"), rtol=0, atol=1e-15)
+    feat = lbs.pose_feature(rots)
+    assert feat.shape == (2, 135)
+    np.testing.assert_array_equal(feat, stack("feature"))
+    vp = lbs.pose_blend(vs, MODEL.posedirs, feat)
+    np.testing.assert_allclose(vp, stack("v_posed"), rtol=0, atol=1e-15)
+    G, A = lbs.rigid_transforms(rots, J, MODEL.parents)
+    np.testing.assert_allclose(G, stack("G"), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(A, stack("A"), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(lbs.skin(MODEL.weights, A, vp), stack("vertices"), rtol=0, atol=1e-15)
+
+
+@pytest.mark.parametrize("preset", ["exact", "deformer_dexycb"])
+def test_batch_invariance(rng, preset):  # MANO-17: batch of N vs batch of 1, within the stated bound
+    cfg = EXACT if preset == "exact" else PRESETS[preset]
+    width = 48 if cfg.pose_space == "axis_angle" else 3 + cfg.ncomps
+    n = 70
+    pose, b = rng.normal(scale=0.7, size=(n, width)), rng.normal(size=(n, 10))
+    out = mano.forward(MODEL, pose, b, config=cfg)
+    for i in (0, 1, 33, n - 1):
+        one = mano.forward(MODEL, pose[i:i + 1], b[i:i + 1], config=cfg)
+        for name in MANOOutput._fields:
+            got, ref = getattr(out, name)[i], getattr(one, name)[0]
+            assert np.abs(got - ref).max() <= 2e-15 * np.abs(ref).max(), (name, i)
 
 
 def test_zero_pose_zero_shape_gives_template():  # MANO-7 special case

@@ -9,7 +9,7 @@ import numpy as np
 
 from .. import _checks as C
 from ..rotation import axis_angle_to_matrix
-from .model import NUM_JOINTS, NUM_VERTS, MANOModel, lbs_bases_of
+from .model import NUM_BETAS, NUM_JOINTS, NUM_POSE_FEATURES, NUM_VERTS, MANOModel
 
 __all__ = ["MANOConfig", "MANOOutput", "PRESETS", "forward", "TIPS", "MANOPTH21_FROM_MANO",
            "pca_coefficients", "mirror_pose"]
@@ -121,50 +121,82 @@ def _rotations(model, pose, config):
     return pose.shape[:-1], axis_angle_to_matrix(aa, compat=_RODRIGUES[config.rodrigues])
 
 
-_CHUNK = 32  # samples per blend + skinning block: the block's temporaries stay cache-sized and are reused
+# ---- MANO-7/8 as the paper's numbered steps (n = flattened batch, V = 778 vertices, K = 16 joints)
+
+def shape_blend(v_template, shapedirs, betas):
+    """MANO-7 (1). v_shaped = T + S beta.
+
+    v_template (V, 3), shapedirs (V, 3, 10), betas (n, 10) -> v_shaped (n, V, 3).
+    """
+    v_shaped = (betas @ shapedirs.reshape(-1, NUM_BETAS).T).reshape((-1,) + v_template.shape)  # S beta
+    v_shaped += v_template
+    return v_shaped
 
 
-def _kinematics(j_basis, parents, rots, betas):
-    """MANO-7/8 joints and forward kinematics. rots (n, 16, 3, 3), betas (n, 10) -> J (n, 16, 3), Rg, tg.
+def regress_joints(j_regressor, v_shaped):
+    """MANO-7 (2). J = J_regressor v_shaped (the shaped, unposed mesh).
 
-    J_regressor is applied to the bases, not to the shaped mesh: J (T + S beta) = J T + (J S) beta.
+    j_regressor (K, V), v_shaped (n, V, 3) -> joints (n, K, 3).
+    """
+    return j_regressor @ v_shaped
+
+
+def pose_feature(rots):
+    """MANO-7 (3). vec(R_k - I) of the 15 non-root joints, each 3x3 row-major.
+
+    rots (n, K, 3, 3) -> (n, 135).
+    """
+    return (rots[:, 1:] - np.eye(3)).reshape(rots.shape[0], NUM_POSE_FEATURES)
+
+
+def pose_blend(v_shaped, posedirs, feature):
+    """MANO-7 (4). v_posed = v_shaped + P feature.
+
+    v_shaped (n, V, 3), posedirs (V, 3, 135), feature (n, 135) -> v_posed (n, V, 3).
+    """
+    v_posed = (feature @ posedirs.reshape(-1, NUM_POSE_FEATURES).T).reshape(v_shaped.shape)  # P feature
+    v_posed += v_shaped
+    return v_posed
+
+
+def rigid_transforms(rots, joints, parents):
+    """MANO-8 (5). Forward kinematics along the kinematic chain, then the skinning transforms.
+
+    G_0 = [R_0 | J_0], G_k = G_parent(k) [R_k | J_k - J_parent(k)] (4x4, homogeneous);
+    A_k = G_k [I | -J_k] = [R^g_k | t_k - R^g_k J_k] (moves J_k to the origin first).
+    rots (n, K, 3, 3), joints (n, K, 3), parents (K,) with -1 for the root
+    -> (G (n, K, 4, 4), A (n, K, 4, 4)).
     """
     n = rots.shape[0]
-    joints = (np.concatenate([betas, np.ones((n, 1))], axis=1) @ j_basis).reshape(n, NUM_JOINTS, 3)
-    # G_k = G_parent [R_k | J_k - J_parent]
-    rg = np.empty_like(rots)
-    tg = np.empty_like(joints)
-    rg[:, 0], tg[:, 0] = rots[:, 0], joints[:, 0]
-    for k in range(1, NUM_JOINTS):
-        p = parents[k]
-        rg[:, k] = rg[:, p] @ rots[:, k]
-        tg[:, k] = np.einsum("nij,nj->ni", rg[:, p], joints[:, k] - joints[:, p]) + tg[:, p]
-    return joints, rg, tg
+    local = np.zeros((n, NUM_JOINTS, 4, 4))
+    local[..., :3, :3] = rots
+    local[:, 0, :3, 3] = joints[:, 0]
+    local[:, 1:, :3, 3] = joints[:, 1:] - joints[:, parents[1:]]
+    local[..., 3, 3] = 1.0
+    G = np.empty_like(local)
+    G[:, 0] = local[:, 0]
+    for k in range(1, NUM_JOINTS):  # parents[k] < k: the parent's frame is ready
+        G[:, k] = G[:, parents[k]] @ local[:, k]
+    A = G.copy()
+    A[..., :3, 3] -= (G[..., :3, :3] @ joints[..., None])[..., 0]
+    return G, A
 
 
-def _blend_and_skin(bases, rots, betas, a, out):
-    """MANO-7/8 vertices, block by block. rots (n, 16, 3, 3), betas (n, 10), A (n, 16, 3, 4) -> out (n, 778, 3).
+def skin(weights, A, v_posed):
+    """MANO-8 (6). Linear blend skinning: T_v = sum_k w_vk A_k; v = T_v[:3,:3] v_posed + T_v[:3,3].
 
-    v_posed = P (R_1..15 - I) + S beta + T as one GEMM over [pose feature | beta | 1], kept planar
-    (coordinate, then vertex); T_v = sum_k w_vk A_k as one GEMM; v = T_v [v_posed; 1].
+    weights (V, K), A (n, K, 4, 4), v_posed (n, V, 3) -> vertices (n, V, 3).
+    Entry (i, j) of T_v for every sample and vertex is one product A[:, :, i, j] (n, K) @ W^T (K, V);
+    output coordinate i is v_i = T_v[i, 3] + sum_j T_v[i, j] v_posed_j.
     """
-    n = rots.shape[0]
-    blend, _, w_t = bases
-    rows = a.transpose(0, 2, 3, 1).reshape(n * 12, NUM_JOINTS)  # (sample, i, j) x joint
-    m = min(_CHUNK, n)
-    coeff = np.empty((m, 146))
-    coeff[:, 145] = 1.0
-    vp_buf, tv_buf, v_buf = np.empty((m, 3 * NUM_VERTS)), np.empty((m * 12, NUM_VERTS)), np.empty((m, 3, NUM_VERTS))
-    for s0 in range(0, n, _CHUNK):
-        m = min(_CHUNK, n - s0)
-        np.subtract(rots[s0:s0 + m, 1:].reshape(m, 15, 9), np.eye(3).reshape(9), out=coeff[:m, :135].reshape(m, 15, 9))
-        coeff[:m, 135:145] = betas[s0:s0 + m]
-        v_posed = np.matmul(coeff[:m], blend, out=vp_buf[:m]).reshape(m, 3, NUM_VERTS)
-        tv = np.matmul(rows[s0 * 12:(s0 + m) * 12], w_t, out=tv_buf[:m * 12]).reshape(m, 3, 4, NUM_VERTS)
-        v = np.einsum("nijv,njv->niv", tv[:, :, :3], v_posed, out=v_buf[:m])
-        for i in range(3):  # + translation, written per coordinate (a (m, 3, 778) -> (m, 778, 3) copy is 3x slower)
-            np.add(v[:, i], tv[:, i, 3], out=out[s0:s0 + m, :, i])
-    return out
+    a = A[:, :, :3].transpose(2, 3, 0, 1).copy()                   # a[i, j] = A[:, :, i, j]: (n, K)
+    v = np.empty_like(v_posed)
+    for i in range(3):
+        v_i = a[i, 3] @ weights.T                                    # T_v[i, 3]: (n, V)
+        for j in range(3):
+            v_i += (a[i, j] @ weights.T) * v_posed[:, :, j]          # T_v[i, j] v_posed_j
+        v[:, :, i] = v_i
+    return v
 
 
 def forward(model: MANOModel, pose, betas=None, trans=None, config: MANOConfig = MANOConfig()) -> MANOOutput:
@@ -173,9 +205,9 @@ def forward(model: MANOModel, pose, betas=None, trans=None, config: MANOConfig =
     pose: (..., 48) axis_angle (global first), (..., 3 + ncomps) pca (global axis-angle first,
     as manopth's th_pose_coeffs), or (..., 16, 3, 3) rotmat. betas (..., 10) or None (zeros),
     trans (..., 3) or None; their batch dims broadcast against the pose's.
-    Steps: finger pose (+ mean after PCA), v_shaped = T + S beta, J = J_reg v_shaped,
-    R_k = Rodrigues, v_posed = v_shaped + P (R_1..15 - I), forward kinematics, skinning,
-    then tips, joint order, trans / centring, units, coord_change.
+    Steps: finger pose (+ mean after PCA) and R_k = Rodrigues (MANO-6), then the paper's steps
+    shape_blend, regress_joints, pose_feature, pose_blend, rigid_transforms, skin (MANO-7/8),
+    then tips, joint order, trans / centring, units, coord_change (MANO-10..12).
     """
     if not isinstance(model, MANOModel):
         raise TypeError(f"model: expected a MANOModel, got {type(model).__name__}")
@@ -200,18 +232,15 @@ def forward(model: MANOModel, pose, betas=None, trans=None, config: MANOConfig =
     rots = np.broadcast_to(rots, batch + (NUM_JOINTS, 3, 3)).reshape(n, NUM_JOINTS, 3, 3)
     betas = np.broadcast_to(betas, batch + (10,)).reshape(n, 10)
 
-    bases = model._lbs_bases
+    shapedirs = model.shapedirs
     if config.fix_left_shapedirs and model.side == "left":  # MANO-9
-        shapedirs = model.shapedirs.copy()
-        shapedirs[:, 0, :] *= -1
-        bases = lbs_bases_of(shapedirs, model.posedirs, model.v_template, model.J_regressor, model.weights)
-    joints, rg, tg = _kinematics(bases[1], model.parents, rots, betas)
-    # skinning: A_k = [Rg_k | tg_k - Rg_k J_k], T_v = sum_k w_vk A_k, v = T_v [v_posed; 1]
-    a = np.concatenate([rg, (tg - np.einsum("nkij,nkj->nki", rg, joints))[..., None]], axis=-1)
-    verts = _blend_and_skin(bases, rots, betas, a, np.empty((n, NUM_VERTS, 3)))
-    transforms = np.zeros((n, NUM_JOINTS, 4, 4))
-    transforms[..., :3, :3], transforms[..., :3, 3], transforms[..., 3, 3] = rg, tg, 1.0
-    j16 = tg
+        shapedirs = shapedirs * np.array([-1.0, 1.0, 1.0])[:, None]
+    v_shaped = shape_blend(model.v_template, shapedirs, betas)
+    joints = regress_joints(model.J_regressor, v_shaped)
+    v_posed = pose_blend(v_shaped, model.posedirs, pose_feature(rots))
+    transforms, A = rigid_transforms(rots, joints, model.parents)
+    verts = skin(model.weights, A, v_posed)
+    j16 = transforms[..., :3, 3]                                     # posed joints: translations of G_k
     out_j = j16
     if config.tips is not None:  # MANO-11/12
         out_j = np.concatenate([j16, verts[:, list(TIPS[config.tips][model.side])]], axis=1)

@@ -2,18 +2,18 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, fields
-from functools import cached_property
 
 import numpy as np
 
 NUM_VERTS, NUM_FACES, NUM_JOINTS, NUM_BETAS = 778, 1538, 16, 10
+NUM_POSE_FEATURES = 9 * (NUM_JOINTS - 1)  # 135: vec(R_k - I) of the 15 non-root joints (MANO-7)
 # MANO kinematic tree: 0 wrist, 1-3 index, 4-6 middle, 7-9 pinky, 10-12 ring, 13-15 thumb
 MANO_PARENTS = np.array([-1, 0, 1, 2, 0, 4, 5, 0, 7, 8, 0, 10, 11, 0, 13, 14], dtype=np.int64)
 
 _FLOAT_SHAPES = {
     "v_template": (NUM_VERTS, 3),
     "shapedirs": (NUM_VERTS, 3, NUM_BETAS),
-    "posedirs": (NUM_VERTS, 3, 9 * (NUM_JOINTS - 1)),
+    "posedirs": (NUM_VERTS, 3, NUM_POSE_FEATURES),
     "J_regressor": (NUM_JOINTS, NUM_VERTS),
     "weights": (NUM_VERTS, NUM_JOINTS),
     "hands_components": (45, 45),
@@ -25,14 +25,6 @@ def _frozen(a):
     a = np.array(a, copy=True)
     a.setflags(write=False)
     return a
-
-
-def lbs_bases_of(shapedirs, posedirs, v_template, j_regressor, weights):
-    """See MANOModel._lbs_bases (also used uncached for a modified shapedirs)."""
-    shape_rows = np.concatenate([shapedirs.transpose(2, 1, 0), v_template.T[None]])  # (11, 3, 778)
-    blend = np.concatenate([posedirs.transpose(2, 1, 0).reshape(135, -1), shape_rows.reshape(11, -1)])
-    joints = (shape_rows @ j_regressor.T).transpose(0, 2, 1).reshape(11, -1)
-    return blend, joints, np.ascontiguousarray(weights.T)
 
 
 @dataclass(frozen=True, eq=False)
@@ -94,18 +86,6 @@ class MANOModel:
         object.__setattr__(self, "faces", _frozen(faces))
         if self.side not in ("right", "left"):
             raise ValueError(f"MANOModel.side: expected 'right' or 'left', got {self.side!r}")
-
-    @cached_property
-    def _lbs_bases(self) -> tuple:
-        """MANO-7 bases in the planar layout lbs.forward uses, derived once per (immutable) model.
-
-
-        (blend (146, 3 * 778): rows posedirs (135), shapedirs (10), v_template (1), columns
-        coordinate-major then vertex; joints (11, 48) = J_regressor applied to the shape rows and
-        the template, columns joint-major then coordinate; weights.T (16, 778)). Read-only.
-        """
-        return tuple(_frozen(a) for a in lbs_bases_of(self.shapedirs, self.posedirs, self.v_template,
-                                                     self.J_regressor, self.weights))
 
     def arrays(self) -> dict:
         """The model's arrays by field name (side excluded)."""
