@@ -1,9 +1,11 @@
-"""A backend for testing the checker: the oracle's own code run in float32.
+"""A backend for testing the checker: a correct float32-rounded backend.
 
-Inputs are rounded to float32 and every array the oracle's functions create from their inputs
-is float32 (the working dtype of deformer_ref._checks is switched for the call); constants the
-code builds in float64 (eye, zeros, the MANO model's buffers) promote some steps back to float64,
-so this backend is a little more accurate than a pure float32 port. Outputs are float32.
+Every function rounds its float inputs to float32, calls the float64 oracle on them, and rounds
+its float outputs to float32. Its errors are therefore the input and output rounding of a
+float32 port, propagated by the exact math (no float32 arithmetic inside): it must pass the
+float32 profile and fail the float64 one, and one-bug variants of it (tests/mutants) must fail.
+It does not calibrate tolerances: `spec/tolerances.md` is calibrated with a real float32
+implementation, the torch backend `tests/backends/torch32.py`.
 Use: `deformer-ref check deformer_ref.golden.float32_backend --profile float32`.
 """
 from __future__ import annotations
@@ -14,11 +16,10 @@ import numpy as np
 
 import deformer_ref
 
-from .._checks import WORK_DTYPE
-
 
 def _in(v):
-    if isinstance(v, np.ndarray) and v.dtype == np.float64:
+    """Float inputs (arrays, params dicts, lists of them) rounded to float32."""
+    if isinstance(v, np.ndarray) and v.dtype.kind == "f":
         return v.astype(np.float32)
     if isinstance(v, dict):
         return {k: _in(x) for k, x in v.items()}
@@ -28,6 +29,7 @@ def _in(v):
 
 
 def _out(v):
+    """Float outputs (arrays, scalars, dicts, tuples, named tuples) rounded to float32."""
     if isinstance(v, np.ndarray) and v.dtype.kind == "f":
         return v.astype(np.float32)
     if isinstance(v, (float, np.floating)):
@@ -42,12 +44,9 @@ def _out(v):
 
 
 def _wrap(fn):
+    """fn with float32-rounded inputs and outputs (the oracle itself computes in float64)."""
     def call(*args, **kwargs):
-        token = WORK_DTYPE.set(np.float32)
-        try:
-            return _out(fn(*_in(list(args)), **_in(kwargs)))
-        finally:
-            WORK_DTYPE.reset(token)
+        return _out(fn(*_in(list(args)), **_in(kwargs)))
     call.__name__, call.__doc__ = fn.__name__, fn.__doc__
     return call
 
