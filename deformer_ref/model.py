@@ -20,9 +20,6 @@ from .transformer import decoder, encoder_layer
 __all__ = ["DeformerConfig", "forward", "decode_pose6d"]
 
 COORD_CHANGE = np.diag([1.0, -1.0, -1.0])  # utils.get_model: always this matrix
-# frames per spatial-transformer call; results are per frame. One frame keeps every temporary
-# L3-sized (8 frames per call were 10-25% slower at T=7).
-_FRAME_CHUNK = 1
 
 
 @dataclass(frozen=True)
@@ -145,32 +142,23 @@ def forward(features, params, config: DeformerConfig, mano, *, side=None, roots3
     inter = {}
     p = params
 
-    # MODEL-3: spatial transformer over the H*W cells (row-major), sine 2D pos on keys; frames are
-    # independent here, so they go through _FRAME_CHUNK at a time (bounds the temporaries)
+    # MODEL-3: spatial transformer over the H*W cells (row-major), sine 2D pos on keys; every frame
+    # is one batch element (attention and the per-element GEMMs never mix frames)
     tokens = x.reshape(B * T, c, r * r).transpose(0, 2, 1)                       # (BT, HW, C)
     pos = sine_2d(r, r, c // 2).reshape(r * r, c)
     inter["spatial_pos"] = pos
-    enc_p = [scope(p, f"hand_transformer.encoder.layers.{i}") for i in range(config.spatial_layers)]
-    dec_p, hm_p = scope(p, "hand_transformer.decoder"), scope(p, "hand_hm_embed")
-    query_pos = C.param(p, "hand_query_embed.weight", (1, c))
-    layers, hs, logits = [[] for _ in range(config.spatial_layers)], [], []
-    for s0 in range(0, B * T, _FRAME_CHUNK):
-        m = tokens[s0:s0 + _FRAME_CHUNK]
-        for i in range(config.spatial_layers):
-            m = encoder_layer(m, enc_p[i], config.num_heads, pos=pos)
-            if return_intermediates:
-                layers[i].append(m)
-        logits.append(mlp(m, hm_p, 3))  # MODEL-4's heatmap MLP on this memory
-        hs.append(decoder(np.zeros((m.shape[0], 1, c), dtype=m.dtype), m, dec_p, config.spatial_layers,
-                          config.num_heads, pos=pos, query_pos=query_pos, return_intermediate=True))
-    for i in range(config.spatial_layers if return_intermediates else 0):
-        inter[f"spatial_encoder.{i}"] = np.concatenate(layers[i]).reshape(B, T, r * r, c)
-    hs = np.concatenate(hs, axis=1)                                               # (L, BT, 1, C)
+    memory = tokens
+    for i in range(config.spatial_layers):
+        memory = encoder_layer(memory, scope(p, f"hand_transformer.encoder.layers.{i}"), config.num_heads, pos=pos)
+        inter[f"spatial_encoder.{i}"] = memory.reshape(B, T, r * r, c)
+    hs = decoder(np.zeros((B * T, 1, c)), memory, scope(p, "hand_transformer.decoder"), config.spatial_layers,
+                 config.num_heads, pos=pos, query_pos=C.param(p, "hand_query_embed.weight", (1, c)),
+                 return_intermediate=True)                                        # (L, BT, 1, C)
     inter["spatial_decoder"] = hs[:, :, 0].reshape(config.spatial_layers, B, T, c)
     frame_feat = hs[-1, :, 0]                                                     # F_t^+ (BT, C)
 
-    # MODEL-4: heatmap branch on the encoder memory (its MLP ran per frame chunk above)
-    logits = np.concatenate(logits).transpose(0, 2, 1).reshape(B * T, J, r, r)
+    # MODEL-4: heatmap branch on the last encoder memory
+    logits = mlp(memory, scope(p, "hand_hm_embed"), 3).transpose(0, 2, 1).reshape(B * T, J, r, r)
     joints2d, heat = spatial_soft_argmax(logits, C.param(p, "hand_hm_layer.betas", (J, 1)))
     inter["heatmap_logits"] = logits.reshape(B, T, J, r, r)
     inter["heatmaps"] = heat.reshape(B, T, J, r, r)
@@ -183,24 +171,25 @@ def forward(features, params, config: DeformerConfig, mano, *, side=None, roots3
         tmem = encoder_layer(tmem, scope(p, f"temporal_hand_transformer_encoder.layers.{i}"), config.temporal_heads,
                              pos=tpos)
         inter[f"temporal_encoder.{i}"] = tmem
-    shape_feat = decoder(np.zeros((B, 1, c), dtype=tmem.dtype), tmem, scope(p, "temporal_hand_transformer_decoder"),
+    shape_feat = decoder(np.zeros((B, 1, c)), tmem, scope(p, "temporal_hand_transformer_decoder"),
                          config.temporal_layers, config.num_heads, pos=tpos,
                          query_pos=C.param(p, "temporal_hand_query_embed.weight", (1, c)))[0, :, 0]
     inter["shape_feature"] = shape_feat
 
     # MODEL-6..8: the Dynamic Fusion Module's regressors
-    h = np.concatenate([tmem.reshape(B * T, c), joints2d.reshape(B * T, 2 * J)], axis=-1)
-    inter["pose_input"] = h.reshape(B, T, -1)
+    # (B, T, .) arrays: each sequence's GEMMs are its own (per-element matmul, MODEL-15)
+    h = np.concatenate([tmem, joints2d.reshape(B, T, 2 * J)], axis=-1)
+    inter["pose_input"] = h
     for i in range(len(config.mano_neurons)):
         h = leaky_relu(linear(h, C.param(p, f"mano_branch.mano_base_layer.{2 * i}.weight"),
                               C.param(p, f"mano_branch.mano_base_layer.{2 * i}.bias")))
-    inter["pose_features"] = h.reshape(B, T, -1)
+    inter["pose_features"] = h
     head = lambda name, v: linear(v, C.param(p, f"mano_branch.{name}.weight"), C.param(p, f"mano_branch.{name}.bias"))  # noqa: E731
     pose6d = head("pose_reg", h).reshape(B, T, 96)
     d_fw = head("fw_dynamic_pose_reg", h).reshape(B, T, 96)
     d_bw = head("bw_dynamic_pose_reg", h).reshape(B, T, 96)
     conf_logits = head("confidence_reg", h).reshape(B, T)
-    shape = head("shape_reg", shape_feat)                                         # (B, 10)
+    shape = head("shape_reg", shape_feat[:, None])[:, 0]                          # (B, 10)
     inter.update(pose6d=pose6d, d_fw=d_fw, d_bw=d_bw, confidence_logits=conf_logits,
                  confidences=fusion_weights(conf_logits))
     shape_bt = np.broadcast_to(shape[:, None], (B, T, 10))

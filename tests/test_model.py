@@ -117,3 +117,30 @@ def test_bad_input():  # MODEL-14
         model.forward(_feats(), p, CFG, MODELS)
     with pytest.raises(ValueError, match=r"hand_hm_layer.betas'\]: expected shape \(21, 1\)"):
         model.forward(_feats(), {**PARAMS, "hand_hm_layer.betas": np.ones(21)}, CFG, MODELS)
+
+
+@pytest.mark.parametrize("mode", ["eval", "train"])
+def test_batch_invariance(mode):  # MODEL-15: one sequence alone vs inside a batch
+    B, T = 3, 4
+    f = _feats(B=B, T=T, seed=3)
+    side = np.array([[0] * T, [1] * T, [0] * T])
+    roots = np.random.default_rng(4).normal(size=(B, T, 3))
+    out = model.forward(f, PARAMS, CFG, MODELS, side=side, roots3d=roots, mode=mode, return_intermediates=True)
+    mesh = {k for k in out if "verts3d" in k or "joints3d" in k}  # MANO outputs: whole-batch GEMMs (MANO-17)
+    for i in range(B):
+        one = model.forward(f[i:i + 1], PARAMS, CFG, MODELS, side=side[i:i + 1], roots3d=roots[i:i + 1], mode=mode,
+                            return_intermediates=True)
+        for k, v in one.items():
+            if k == "intermediates":
+                for name, a in v.items():
+                    got = out[k][name]
+                    if name.endswith("_pos"):
+                        assert np.array_equal(got, a), name
+                    elif name == "spatial_decoder":
+                        assert np.array_equal(got[:, i], a[:, 0]), name
+                    else:
+                        assert np.array_equal(got[i], a[0]), name
+            elif k in mesh:
+                assert np.abs(out[k][i] - v[0]).max() <= 2e-15 * np.abs(v[0]).max(), k
+            else:
+                assert np.array_equal(out[k][i], v[0]), k
