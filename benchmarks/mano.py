@@ -32,7 +32,7 @@ def main():
         pickle.dump({k: np.array(v) for k, v in d.items()}, fh)
     layer = smplx.MANO(model_path=path, is_rhand=True, use_pca=False, flat_hand_mean=True, dtype=torch.float64)
     cfg = dataclasses.replace(mano.PRESETS["smplx"], pose_space="axis_angle", flat_hand_mean=True)
-    print(f"threads: {torch.get_num_threads()}")
+    print(f"threads: {torch.get_num_threads()}", flush=True)
     for B in (1, 64, 1024):
         rng = np.random.default_rng(B)
         pose, betas = rng.normal(scale=0.5, size=(B, 48)), rng.normal(size=(B, 10))
@@ -41,7 +41,7 @@ def main():
         with torch.no_grad():
             t_o, t_s = best_pair(lambda: mano.forward(model, pose, betas, config=cfg),
                                  lambda: layer(global_orient=tp[:, :3], hand_pose=tp[:, 3:], betas=tb), reps)
-        print(f"batch {B:5d}: oracle / smplx = {t_o / t_s:.2f}")
+        print(f"batch {B:5d}: oracle / smplx = {t_o / t_s:.2f}  (oracle {1e3 * t_o:.1f} ms, smplx {1e3 * t_s:.1f} ms)", flush=True)
 
 
 if __name__ == "__main__":

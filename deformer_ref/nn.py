@@ -36,10 +36,12 @@ def layer_norm(x, weight, bias, eps=1e-5):
     e = x.shape[-1]
     weight = C.exact(C.as_float(weight, "weight"), "weight", (e,))
     bias = C.exact(C.as_float(bias, "bias"), "bias", (e,))
-    mean = x.mean(axis=-1, keepdims=True)
-    xc = x - mean
-    var = np.mean(xc * xc, axis=-1, keepdims=True)
-    return xc / np.sqrt(var + eps) * weight + bias
+    y = x - x.mean(axis=-1, keepdims=True)                  # x - mean
+    var = np.mean(y * y, axis=-1, keepdims=True)            # biased variance
+    y /= np.sqrt(var + eps)
+    y *= weight
+    y += bias
+    return y
 
 
 def relu(x):
