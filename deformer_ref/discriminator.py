@@ -21,7 +21,7 @@ def _gru_direction(xw, w_hh, b_hh, h, reverse):
     """One GRU direction over time. xw (B, T, 3H) = x W_ih^T + b_ih, h (B, H) -> (B, T, H), h_T."""
     H = h.shape[-1]
     T = xw.shape[1]
-    out = np.empty(xw.shape[:2] + (H,), dtype=xw.dtype)
+    out = np.empty(xw.shape[:2] + (H,))
     for t in (range(T - 1, -1, -1) if reverse else range(T)):
         hw = h @ w_hh.T + b_hh
         r = _sigmoid(xw[:, t, :H] + hw[:, :H])
@@ -48,7 +48,7 @@ def gru(x, params, num_layers, *, bidirectional=False, h0=None):
     H = C.param(params, "weight_hh_l0").shape[-1]
     B = x.shape[0]
     if h0 is None:
-        h0 = np.zeros((num_layers * dirs, B, H), dtype=x.dtype)
+        h0 = np.zeros((num_layers * dirs, B, H))
     h0 = C.exact(C.as_float(h0, "h0"), "h0", (num_layers * dirs, B, H))
     inp, h_n = x, []
     for k in range(num_layers):

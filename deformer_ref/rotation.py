@@ -51,7 +51,7 @@ def axis_angle_to_matrix(aa, *, compat=None):
     if compat is None:
         t = np.linalg.norm(aa, axis=-1)
         a, b = _sinc_terms(t)
-        eye = np.broadcast_to(np.eye(3, dtype=aa.dtype), aa.shape[:-1] + (3, 3))
+        eye = np.broadcast_to(np.eye(3), aa.shape[:-1] + (3, 3))
         return (np.cos(t)[..., None, None] * eye + a[..., None, None] * _skew(aa)
                 + b[..., None, None] * (aa[..., :, None] * aa[..., None, :]))
     t = np.linalg.norm(aa + 1e-8, axis=-1, keepdims=True)

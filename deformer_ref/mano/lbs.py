@@ -215,8 +215,8 @@ def forward(model: MANOModel, pose, betas=None, trans=None, config: MANOConfig =
         raise TypeError(f"config: expected a MANOConfig, got {type(config).__name__}")
     batch, rots = _rotations(model, C.as_float(pose, "pose"), config)
     if betas is None:
-        betas = np.zeros(10)
-    betas = C.tail(C.as_float(betas, "betas"), "betas", (10,))
+        betas = np.zeros(NUM_BETAS)
+    betas = C.tail(C.as_float(betas, "betas"), "betas", (NUM_BETAS,))
     try:
         batch = np.broadcast_shapes(batch, betas.shape[:-1])
     except ValueError:
@@ -230,7 +230,7 @@ def forward(model: MANOModel, pose, betas=None, trans=None, config: MANOConfig =
         trans = np.broadcast_to(trans, batch + (3,)).reshape(-1, 1, 3)
     n = int(np.prod(batch))
     rots = np.broadcast_to(rots, batch + (NUM_JOINTS, 3, 3)).reshape(n, NUM_JOINTS, 3, 3)
-    betas = np.broadcast_to(betas, batch + (10,)).reshape(n, 10)
+    betas = np.broadcast_to(betas, batch + (NUM_BETAS,)).reshape(n, NUM_BETAS)
 
     shapedirs = model.shapedirs
     if config.fix_left_shapedirs and model.side == "left":  # MANO-9
