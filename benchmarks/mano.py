@@ -41,7 +41,8 @@ def main():
         with torch.no_grad():
             t_o, t_s = best_pair(lambda: mano.forward(model, pose, betas, config=cfg),
                                  lambda: layer(global_orient=tp[:, :3], hand_pose=tp[:, 3:], betas=tb), reps)
-        print(f"batch {B:5d}: oracle / smplx = {t_o / t_s:.2f}  (oracle {1e3 * t_o:.1f} ms, smplx {1e3 * t_s:.1f} ms)", flush=True)
+        print(f"batch {B:5d}: oracle / smplx = {t_o / t_s:.2f}  (oracle {1e3 * t_o:.1f} ms, smplx {1e3 * t_s:.1f} ms)",
+              flush=True)
 
 
 if __name__ == "__main__":
