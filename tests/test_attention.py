@@ -158,3 +158,11 @@ def test_mask_shapes_are_checked(rng):  # ATTN-7: the error names the mask argum
         A.multi_head_attention(x, x, x, p, 2, key_padding_mask=np.zeros(3, bool))
     with pytest.raises(ValueError, match=r"mask: expected a shape broadcastable to \(\.\.\., 3, 3\), got \(2, 3, 4\)"):
         A.scaled_dot_product_attention(x, x, x, np.zeros((2, 3, 4)))
+
+
+def test_fused_qk_projection_equals_separate(rng):  # ATTN-1b: query is key -> one GEMM for Q and K
+    p, x = mha_params(rng, 16), rng.normal(size=(3, 9, 16))
+    fused = A.multi_head_attention(x, x, x, p, 4)
+    separate = A.multi_head_attention(x, x.copy(), x, p, 4)  # a copy is not `is`: two GEMMs
+    for a, b in zip(fused, separate):
+        np.testing.assert_allclose(a, b, rtol=1e-13, atol=1e-15)
