@@ -1,13 +1,12 @@
-"""Private input checks shared by every module (shapes, params, dtypes)."""
+"""Private input checks shared by every module (spec/inputs.md INPUT-1 .. INPUT-9).
+
+Every check raises ValueError or TypeError whose message starts with the argument's name.
+"""
 from __future__ import annotations
 
-import contextvars
+import numbers
 
 import numpy as np
-
-# The working float dtype. Always float64, except inside golden.float32_backend, which runs the
-# oracle's own code in float32 to calibrate tolerances and to test the checker.
-WORK_DTYPE = contextvars.ContextVar("deformer_ref_work_dtype", default=np.float64)
 
 
 def fmt_shape(spec) -> str:
@@ -15,19 +14,110 @@ def fmt_shape(spec) -> str:
     return "(" + ", ".join(str(s) for s in spec) + ")"
 
 
-def as_float(x, name: str) -> np.ndarray:
-    """x as a float64 ndarray; a TypeError naming `name` if it is not numeric."""
+def _describe(x) -> str:
+    if isinstance(x, np.ndarray):
+        return f"an array of dtype {x.dtype}"
+    return type(x).__name__
+
+
+def as_array(x, name: str) -> np.ndarray:
+    """x as an ndarray without a dtype cast; None, str, bytes and ragged nestings are refused."""
+    if x is None:
+        raise TypeError(f"{name}: expected an array, got None")
+    if isinstance(x, (str, bytes)):
+        raise TypeError(f"{name}: expected an array, got {type(x).__name__} {x!r:.40}")
+    if isinstance(x, np.ndarray):
+        return x
     try:
-        arr = np.asarray(x, dtype=WORK_DTYPE.get())
-    except (TypeError, ValueError) as exc:
-        raise TypeError(f"{name}: expected a numeric array, got {type(x).__name__}") from exc
-    return arr
+        return np.asarray(x)
+    except ValueError as exc:  # ragged nested lists
+        raise ValueError(f"{name}: expected a rectangular array, got {type(x).__name__} ({exc})") from None
+    except Exception as exc:  # an __array__ that raises (e.g. a torch tensor that requires grad)
+        raise TypeError(f"{name}: cannot be converted to an array ({type(exc).__name__}: {exc})") from None
 
 
-def tail(x: np.ndarray, name: str, spec: tuple, min_batch: int = 0) -> np.ndarray:
+def as_float(x, name: str) -> np.ndarray:
+    """INPUT-1. x as a float64 ndarray: real floats and integers are cast; complex, bool, object,
+    string, bytes, datetime and structured dtypes, None and Python strings raise TypeError naming
+    `name`. NaN and inf pass through unchanged (NaN propagates, INPUT-5)."""
+    if type(x) is np.ndarray and x.dtype == np.float64:  # the common case, no copy
+        return x
+    arr = as_array(x, name)
+    kind = arr.dtype.kind
+    if kind == "f":
+        return arr.astype(np.float64, copy=False)
+    if kind in "iu":
+        return arr.astype(np.float64)
+    if kind == "c":
+        raise TypeError(f"{name}: complex input is not supported (dtype {arr.dtype}); pass the real part explicitly")
+    if kind == "b":
+        raise TypeError(f"{name}: expected a real float array, got bool (cast explicitly if 0/1 values are meant)")
+    raise TypeError(f"{name}: expected a numeric array, got {_describe(arr)}")
+
+
+def additive_mask(mask, name: str) -> np.ndarray:
+    """INPUT-3. An attention mask as additive float64 scores: bool True (= may not attend) -> -inf,
+    False -> 0; a float mask is returned as float64. Integer masks are refused (torch refuses them)."""
+    m = as_array(mask, name)
+    if m.dtype == np.bool_:
+        return np.where(m, -np.inf, 0.0)
+    if m.dtype.kind in "iu":
+        raise TypeError(f"{name}: integer masks are not supported (dtype {m.dtype}); use bool (True = may not "
+                        f"attend) or float (added to the scores)")
+    return as_float(m, name)
+
+
+def as_bool_mask(x, name: str, shape: tuple | None = None) -> np.ndarray:
+    """INPUT-3. A boolean mask (bool dtype only: 0/1 integers or floats are refused), of `shape` if given."""
+    m = as_array(x, name)
+    if m.dtype != np.bool_:
+        raise TypeError(f"{name}: expected a bool array, got dtype {m.dtype}")
+    if shape is not None:
+        exact(m, name, shape)
+    return m
+
+
+def as_int_index(x, name: str, low: int, high: int) -> np.ndarray:
+    """INPUT-4. An integer array with every value in [low, high) as int64; bool and integral
+    floats are accepted (0.0 / 1.0), complex, object and strings are not."""
+    a = as_array(x, name)
+    kind = a.dtype.kind
+    if kind == "f":
+        if not np.all(np.isfinite(a)) or np.any(a != np.round(a)):
+            raise ValueError(f"{name}: expected integer values, got non-integral floats")
+    elif kind not in "iub":
+        raise TypeError(f"{name}: expected an integer array, got {_describe(a)}")
+    a = a.astype(np.int64)
+    if a.size and (a.min() < low or a.max() >= high):
+        raise ValueError(f"{name}: expected values in [{low}, {high}), got [{a.min()}, {a.max()}]")
+    return a
+
+
+def finite(x: np.ndarray, name: str) -> np.ndarray:
+    """INPUT-6. Refuse NaN and inf (used where non-finite values would silently poison results)."""
+    if not np.all(np.isfinite(x)):
+        raise ValueError(f"{name}: contains {int(np.sum(~np.isfinite(x)))} non-finite values")
+    return x
+
+
+def finite_matrix(x, name: str, shape: tuple) -> np.ndarray:
+    """INPUT-6. A finite float64 array of exactly `shape`."""
+    return finite(exact(as_float(x, name), name, shape), name)
+
+
+def nonempty(x: np.ndarray, name: str, axis) -> np.ndarray:
+    """INPUT-7. Refuse a zero-length axis (or axes) with a ValueError naming the argument and the axis."""
+    for ax in (axis if isinstance(axis, (tuple, list)) else (axis,)):
+        if x.shape[ax] == 0:
+            raise ValueError(f"{name}: axis {ax} is empty (shape {tuple(x.shape)}); expected at least one element")
+    return x
+
+
+def tail(x: np.ndarray, name: str, spec: tuple, min_batch: int = 0, allow_empty: bool = False) -> np.ndarray:
     """Check that x.shape ends with `spec` (ints must match, None/str match anything).
 
     `spec` may start with '...' (implicit here): x needs at least len(spec) + min_batch dims.
+    Named (str) axes of `spec` must be non-empty unless allow_empty (INPUT-7).
     """
     n = len(spec)
     ok = x.ndim >= n + min_batch
@@ -39,6 +129,11 @@ def tail(x: np.ndarray, name: str, spec: tuple, min_batch: int = 0) -> np.ndarra
     if not ok:
         lead = ("...",) if min_batch == 0 else ("B",) * min_batch + ("...",)
         raise ValueError(f"{name}: expected shape {fmt_shape(lead + tuple(spec))}, got {tuple(x.shape)}")
+    if not allow_empty:
+        for i, want in enumerate(spec):
+            if isinstance(want, str) and x.shape[x.ndim - n + i] == 0:
+                raise ValueError(f"{name}: axis {want} is empty (shape {tuple(x.shape)}, expected "
+                                 f"{fmt_shape(('...',) + tuple(spec))} with {want} >= 1)")
     return x
 
 
@@ -59,7 +154,7 @@ def param(params, name: str, shape: tuple | None = None, where: str = "params") 
     if not hasattr(params, "keys"):
         raise TypeError(f"{where}: expected a dict of arrays, got {type(params).__name__}")
     if name not in params:
-        have = ", ".join(sorted(params.keys())[:12])
+        have = ", ".join(sorted(map(str, params.keys()))[:12])
         more = "" if len(params) <= 12 else f", ... ({len(params)} names)"
         raise ValueError(f"{where}: missing parameter '{name}' (have: {have}{more})")
     arr = as_float(params[name], f"{where}['{name}']")
@@ -69,11 +164,44 @@ def param(params, name: str, shape: tuple | None = None, where: str = "params") 
 
 
 def choice(value, name: str, options) -> None:
-    if value not in options:
-        raise ValueError(f"{name}: expected one of {sorted(options, key=repr)!r}, got {value!r}")
+    """INPUT-8. value must be one of `options` (compared by type and value: 1 is not True)."""
+    try:
+        ok = any(isinstance(value, type(o)) and isinstance(value, bool) == isinstance(o, bool) and value == o
+                 for o in options)
+    except Exception:  # an array or an object whose == misbehaves
+        ok = False
+    if not ok:
+        raise ValueError(f"{name}: expected one of {sorted(options, key=repr)!r}, got {value!r:.60}")
 
 
 def positive_int(value, name: str) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-        raise ValueError(f"{name}: expected a positive int, got {value!r}")
+    """INPUT-8. A Python or NumPy integer >= 1 (bool and integral floats are refused)."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise ValueError(f"{name}: expected a positive int, got {value!r:.60}")
     return int(value)
+
+
+def real_bool(value, name: str) -> bool:
+    """INPUT-8. A real bool (Python or NumPy): 0, 1, None and strings are refused."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise TypeError(f"{name}: expected True or False, got {value!r:.60}")
+    return bool(value)
+
+
+def real_scalar(value, name: str, *, finite_only: bool = False, positive: bool = False,
+                nonnegative: bool = False) -> float:
+    """INPUT-2. A real number (int or float, Python or NumPy, or a 0-d real array) as float;
+    bool, complex, None and strings are refused."""
+    v = value
+    if isinstance(v, np.ndarray) and v.ndim == 0 and v.dtype.kind in "iuf":
+        v = v[()]
+    if isinstance(v, (bool, np.bool_)) or not isinstance(v, numbers.Real):
+        raise TypeError(f"{name}: expected a real number, got {value!r:.60}")
+    v = float(v)
+    if finite_only and not np.isfinite(v):
+        raise ValueError(f"{name}: expected a finite number, got {v!r}")
+    if positive and not v > 0:
+        raise ValueError(f"{name}: expected a positive number, got {v!r}")
+    if nonnegative and not v >= 0:
+        raise ValueError(f"{name}: expected a number >= 0, got {v!r}")
+    return v

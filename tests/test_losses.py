@@ -131,7 +131,7 @@ def test_dynamic_mano_loss_terms(rng):  # LOSS-9
 def test_bad_input():  # LOSS-10
     with pytest.raises(ValueError, match=r"pred: expected shape \(\.\.\., N, 3\), got \(4, 2\)"):
         losses.max_mse(np.zeros((4, 2)), np.zeros((4, 2)))
-    with pytest.raises(ValueError, match="at least one point"):
+    with pytest.raises(ValueError, match="axis N is empty"):
         losses.max_mse(np.zeros((0, 3)), np.zeros((0, 3)))
     with pytest.raises(ValueError, match="same shape"):
         losses.max_mse(np.zeros((4, 3)), np.zeros((5, 3)))

@@ -232,7 +232,7 @@ def test_official_pkl_loads_bit_exact_without_chumpy(tmp_path, model):  # MANO-2
     assert "chumpy" not in sys.modules
     path = tmp_path / f"MANO_{model.side.upper()}.pkl"
     write_official(model, path)
-    got = mano.load(path)
+    got = mano.load(path, side=model.side)  # MANO-21: the official pkl does not record its side
     assert got.side == model.side
     for k, v in model.arrays().items():
         assert np.array_equal(getattr(got, k), v), k
@@ -252,11 +252,11 @@ def test_malicious_pickle_is_refused(tmp_path, monkeypatch):  # MANO-3
     path = tmp_path / "MANO_RIGHT.pkl"
     path.write_bytes(pickle.dumps({"v_template": _Evil()}, protocol=2))
     with pytest.raises(mano.MANOLoadError, match=r"refused global '(posix|os|nt)\.system'"):
-        mano.load(path)
+        mano.load(path, side="right")
     assert not (tmp_path / "EVIL_RAN").exists()
     path.write_bytes(pickle.dumps({"x": __import__("collections").OrderedDict()}, protocol=2))
     with pytest.raises(mano.MANOLoadError, match="refused global 'collections.OrderedDict'"):
-        mano.load(path)
+        mano.load(path, side="right")
 
 
 def test_truncated_and_corrupt_files(tmp_path):
@@ -264,18 +264,18 @@ def test_truncated_and_corrupt_files(tmp_path):
     p = tmp_path / "MANO_RIGHT.pkl"
     p.write_bytes(raw[: len(raw) // 2])
     with pytest.raises(mano.MANOLoadError, match="truncated or corrupt"):
-        mano.load(p)
+        mano.load(p, side="right")
     z = tmp_path / "x_right.npz"
     arrays = {k: v for k, v in MODEL.arrays().items()}
     arrays["weights"] = arrays["weights"][:10]
     np.savez(z, **arrays)
     with pytest.raises(mano.MANOLoadError, match=r"weights: expected shape \(778, 16\)"):
-        mano.load(z)
+        mano.load(z, side="right")
     arrays = dict(MODEL.arrays())
     arrays["v_template"] = arrays["v_template"].copy()
     arrays["v_template"][3, 1] = np.nan
     np.savez(z, **arrays)
     with pytest.raises(mano.MANOLoadError, match="non-finite"):
-        mano.load(z)
-    with pytest.raises(mano.MANOLoadError, match="cannot infer the side"):
-        mano.load(tmp_path / "model.pkl") if (tmp_path / "model.pkl").write_bytes(raw) else None
+        mano.load(z, side="right")
+    with pytest.raises(mano.MANOLoadError, match="pass side='right' or side='left'"):  # MANO-21: never from the name
+        mano.load(tmp_path / "MANO_RIGHT.pkl") if (tmp_path / "MANO_RIGHT.pkl").write_bytes(raw) else None

@@ -133,7 +133,7 @@ def test_reorder_joints(rng):  # MET-6
 def test_bad_input():
     with pytest.raises(ValueError, match="same shape"):
         M.mpjpe(np.zeros((21, 3)), np.zeros((20, 3)))
-    with pytest.raises(ValueError, match="at least one point"):
+    with pytest.raises(ValueError, match="axis N is empty"):
         M.mpjpe(np.zeros((0, 3)), np.zeros((0, 3)))
     with pytest.raises(ValueError, match=r"pred: expected shape \(T >= 3, J, 3\)"):
         M.accel_error(np.zeros((2, 21, 3)), np.zeros((2, 21, 3)))

@@ -14,8 +14,6 @@ import numpy as np
 
 import deformer_ref
 
-from .._checks import WORK_DTYPE
-
 
 def _in(v):
     if isinstance(v, np.ndarray) and v.dtype == np.float64:
@@ -43,11 +41,7 @@ def _out(v):
 
 def _wrap(fn):
     def call(*args, **kwargs):
-        token = WORK_DTYPE.set(np.float32)
-        try:
-            return _out(fn(*_in(list(args)), **_in(kwargs)))
-        finally:
-            WORK_DTYPE.reset(token)
+        return _out(fn(*_in(list(args)), **_in(kwargs)))
     call.__name__, call.__doc__ = fn.__name__, fn.__doc__
     return call
 
