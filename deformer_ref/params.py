@@ -9,6 +9,7 @@ import os
 import numpy as np
 
 from . import _checks as C
+from . import _io
 
 __all__ = ["param_shapes", "init_params", "load_params", "save_params", "from_state_dict", "IGNORED_PREFIXES"]
 
@@ -127,15 +128,31 @@ def _checked(params, config, where):
     return out
 
 
+# PARAM-3: read limits (the paper-scale params are 7.45 M values, 60 MB; the largest tensor 305 k)
+MAX_PARAMS_FILE_BYTES = 2**30
+MAX_PARAM_ELEMENTS = 2**25
+MAX_PARAMS_TOTAL = 2**27
+
+
 def save_params(params, path) -> None:
-    """PARAM-3. Write params as an uncompressed .npz (names as keys)."""
-    np.savez(os.fspath(path), **{k: np.asarray(v, dtype=np.float64) for k, v in params.items()})
+    """PARAM-3. Write params as an uncompressed .npz (names as keys) at exactly `path` (no
+    '.npz' appended), atomically (temporary file in the same directory, then os.replace)."""
+    if not hasattr(params, "items"):
+        raise TypeError(f"params: expected a dict of arrays, got {type(params).__name__}")
+    arrays = {}
+    for k, v in params.items():
+        if not isinstance(k, str) or not k:
+            raise TypeError(f"params: names must be non-empty strings, got {k!r:.40}")
+        arrays[k] = C.as_float(v, f"params['{k}']")
+    _io.save_npz_exact(os.fspath(path), arrays)
 
 
 def load_params(path, config=None) -> dict:
-    """PARAM-3. Read params from .npz (allow_pickle=False); checked against config if given."""
-    with np.load(os.fspath(path), allow_pickle=False) as z:
-        params = {k: np.asarray(z[k], dtype=np.float64) for k in z.files}
+    """PARAM-3. Read params from .npz: a regular file only, no pickles, every member's header and
+    size checked before it is read (INPUT-11); checked against config if given."""
+    params = _io.read_npz(os.fspath(path), ValueError, max_bytes=MAX_PARAMS_FILE_BYTES,
+                          max_elements=MAX_PARAM_ELEMENTS, max_total=MAX_PARAMS_TOTAL)
+    params = {k: C.as_float(v, f"params file {path}: member '{k}'") for k, v in params.items()}
     return params if config is None else _checked(params, config, f"params file {path}")
 
 

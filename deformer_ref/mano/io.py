@@ -67,6 +67,12 @@ def _reconstruct(cls, shape=None, typecode=None):  # numpy's _reconstruct(ndarra
     return _ArrayRecord()
 
 
+def _frombuffer(buf, dtype, shape, order):  # numpy's protocol-5 array reduction: a record, checked later
+    rec = _ArrayRecord()
+    rec.state = (1, shape, dtype, order == "F", buf)
+    return rec
+
+
 def _latin1_encode(text, encoding="latin1"):  # _codecs.encode as Python 3 protocol-2 pickles use it for bytes
     if not isinstance(text, str) or encoding not in ("latin1", "latin-1"):
         raise MANOLoadError("_codecs.encode: only (str, 'latin1') is allowed")
@@ -77,6 +83,8 @@ def _latin1_encode(text, encoding="latin1"):  # _codecs.encode as Python 3 proto
 _ALLOWED = {
     ("numpy.core.multiarray", "_reconstruct"): _reconstruct,
     ("numpy._core.multiarray", "_reconstruct"): _reconstruct,
+    ("numpy.core.numeric", "_frombuffer"): _frombuffer,
+    ("numpy._core.numeric", "_frombuffer"): _frombuffer,
     ("numpy", "ndarray"): _ArrayRecord,
     ("numpy", "dtype"): _DtypeRecord,
     ("__builtin__", "set"): set,
@@ -129,9 +137,11 @@ def _array(rec, where, budget):
     dt = _dtype(dtype_rec, where)
     if isinstance(raw, str):  # a Python-2 str read with encoding="latin1"
         raw = raw.encode("latin1")
-    if not isinstance(raw, (bytes, bytearray)):
+    if isinstance(raw, pickle.PickleBuffer):
+        raw = raw.raw()
+    if not isinstance(raw, (bytes, bytearray, memoryview)):
         raise MANOLoadError(f"{where}: array data must be raw bytes, got {type(raw).__name__}")
-    if len(raw) != n * dt.itemsize:
+    if len(raw) != n * dt.itemsize:  # len(memoryview) counts bytes: raw() is 1-D uint8
         raise MANOLoadError(f"{where}: shape {shape} {dt} needs {n * dt.itemsize} bytes, the file holds {len(raw)}")
     budget.take(n, where)
     arr = np.frombuffer(bytes(raw), dtype=dt, count=n).reshape(shape, order="F" if fortran else "C")
