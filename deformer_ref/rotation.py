@@ -18,6 +18,25 @@ _SMALL = 1e-3      # below this angle the Taylor series are used (ROT-1)
 _NORMALIZE_EPS = 1e-12  # torch.nn.functional.normalize's eps (ROT-7)
 
 
+_NORM_SAFE = (1e-150, 1e150)  # |v| inside: squares neither underflow nor overflow (ROT-11)
+
+
+def _norm(v):
+    """ROT-11. |v| over the last axis, keepdims, scale-safe: where the plain sqrt(sum v^2) would
+    under/overflow (|v| outside [1e-150, 1e150], or inf) it is recomputed as m |v / m|, m = max |v_i|.
+    Inside that range the plain norm is kept bit for bit."""
+    with np.errstate(over="ignore", under="ignore"):
+        n = np.linalg.norm(v, axis=-1, keepdims=True)
+    redo = ~((n >= _NORM_SAFE[0]) & (n <= _NORM_SAFE[1]))  # also inf and NaN
+    if np.any(redo):
+        m = np.max(np.abs(v), axis=-1, keepdims=True)
+        ok = redo & (m > 0) & np.isfinite(m)
+        with np.errstate(invalid="ignore", divide="ignore", over="ignore", under="ignore"):
+            scaled = m * np.linalg.norm(v / np.where(ok, m, 1.0), axis=-1, keepdims=True)
+        n = np.where(ok, scaled, n)
+    return n
+
+
 def _skew(v):  # (..., 3) -> (..., 3, 3), skew(v) @ x == cross(v, x)
     x, y, z = v[..., 0], v[..., 1], v[..., 2]
     o = np.zeros_like(x)
@@ -29,7 +48,7 @@ def _sinc_terms(t):
     """A = sin(t)/t and B = (1 - cos t)/t^2, exact for every t >= 0 (Taylor below _SMALL)."""
     small = t < _SMALL
     ts = np.where(small, 1.0, t)
-    t2 = t * t
+    t2 = np.where(small, t, 0.0) ** 2  # only used below _SMALL (no overflow for huge t)
     a = np.where(small, 1.0 - t2 / 6.0 + t2 * t2 / 120.0, np.sin(ts) / ts)
     half = np.sin(ts / 2.0) / (ts / 2.0)
     b = np.where(small, 0.5 - t2 / 24.0 + t2 * t2 / 720.0, 0.5 * half * half)
@@ -49,12 +68,18 @@ def axis_angle_to_matrix(aa, *, compat=None):
     aa = C.tail(C.as_float(aa, "aa"), "aa", (3,))
     C.choice(compat, "compat", {None, "manopth", "smplx"})
     if compat is None:
-        t = np.linalg.norm(aa, axis=-1)
+        t = _norm(aa)[..., 0]
         a, b = _sinc_terms(t)
         eye = np.broadcast_to(np.eye(3, dtype=aa.dtype), aa.shape[:-1] + (3, 3))
+        big = t > _NORM_SAFE[1]  # ROT-11: r r^T and t^2 would overflow; use the unit axis k = r / t
+        if np.any(big):
+            k = aa / np.where(big, t, 1.0)[..., None]
+            a = np.where(big, np.sin(t), a)
+            b = np.where(big, 1.0 - np.cos(t), b)
+            aa = np.where(big[..., None], k, aa)
         return (np.cos(t)[..., None, None] * eye + a[..., None, None] * _skew(aa)
                 + b[..., None, None] * (aa[..., :, None] * aa[..., None, :]))
-    t = np.linalg.norm(aa + 1e-8, axis=-1, keepdims=True)
+    t = _norm(aa + 1e-8)
     if compat == "manopth":
         q = np.concatenate([np.cos(t / 2), np.sin(t / 2) * (aa / t)], axis=-1)
         return quaternion_to_matrix(q)
@@ -67,17 +92,18 @@ def axis_angle_to_matrix(aa, *, compat=None):
 def axis_angle_to_quaternion(aa):
     """ROT-4. aa (..., 3) -> q (..., 4) = (cos(t/2), sin(t/2)/t * r), exact near 0."""
     aa = C.tail(C.as_float(aa, "aa"), "aa", (3,))
-    t = np.linalg.norm(aa, axis=-1, keepdims=True)
+    t = _norm(aa)
     small = t < _SMALL
     ts = np.where(small, 1.0, t)
-    k = np.where(small, 0.5 - t * t / 48.0, np.sin(ts / 2.0) / ts)
+    tsm = np.where(small, t, 0.0)
+    k = np.where(small, 0.5 - tsm * tsm / 48.0, np.sin(ts / 2.0) / ts)
     return np.concatenate([np.cos(t / 2.0), k * aa], axis=-1)
 
 
 def quaternion_to_matrix(q):
     """ROT-5. q (..., 4) as (w, x, y, z), normalised first -> R (..., 3, 3)."""
     q = C.tail(C.as_float(q, "q"), "q", (4,))
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    q = q / _norm(q)
     w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
     rows = [
         [w * w + x * x - y * y - z * z, 2 * (x * y - w * z), 2 * (w * y + x * z)],
@@ -113,14 +139,14 @@ def matrix_to_quaternion(R):
     k = np.argmax(np.stack([R[..., 0, 0] + R[..., 1, 1] + R[..., 2, 2], R[..., 0, 0], R[..., 1, 1], R[..., 2, 2]], -1),
                   axis=-1)
     q = np.take_along_axis(cand, k[..., None, None], -2)[..., 0, :]
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    q = q / _norm(q)
     return np.where(q[..., :1] < 0, -q, q)
 
 
 def quaternion_to_axis_angle(q):
     """ROT-8. q (..., 4) (w, x, y, z) -> aa (..., 3) with angle in [0, pi]; Taylor for tiny |v|."""
     q = C.tail(C.as_float(q, "q"), "q", (4,))
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    q = q / _norm(q)
     q = np.where(q[..., :1] < 0, -q, q)
     w, v = q[..., :1], q[..., 1:]
     s = np.linalg.norm(v, axis=-1, keepdims=True)
@@ -166,7 +192,7 @@ def matrix_to_axis_angle(R, *, compat=None):
 
 
 def _normalize(v):  # torch.nn.functional.normalize: v / max(|v|, 1e-12)
-    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), _NORMALIZE_EPS)
+    return v / np.maximum(_norm(v), _NORMALIZE_EPS)
 
 
 def rot6d_to_matrix(x):
