@@ -205,3 +205,19 @@ def real_scalar(value, name: str, *, finite_only: bool = False, positive: bool =
     if nonnegative and not v >= 0:
         raise ValueError(f"{name}: expected a number >= 0, got {v!r}")
     return v
+
+
+def axis_index(axis, ndim: int, name: str = "axis") -> int:
+    """INPUT-8. An int axis valid for `ndim` dimensions (negative counts from the end)."""
+    if isinstance(axis, (bool, np.bool_)) or not isinstance(axis, (int, np.integer)):
+        raise TypeError(f"{name}: expected an int, got {axis!r:.60}")
+    if not -ndim <= axis < ndim:
+        raise ValueError(f"{name}: {axis} is out of range for an array of {ndim} dimensions")
+    return int(axis)
+
+
+def param_dict(params, name: str = "params"):
+    """A mapping of names to arrays (anything with keys() and item access)."""
+    if not hasattr(params, "keys") or not hasattr(params, "__getitem__"):
+        raise TypeError(f"{name}: expected a dict of arrays, got {type(params).__name__}")
+    return params

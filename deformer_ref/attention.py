@@ -14,10 +14,7 @@ __all__ = ["scaled_dot_product_attention", "multi_head_attention"]
 
 def _additive_mask(mask, name):
     """bool mask (True = may not attend) -> 0 / -inf; float mask unchanged."""
-    m = np.asarray(mask)
-    if m.dtype == np.bool_:
-        return np.where(m, -np.inf, 0.0)
-    return C.as_float(m, name)
+    return C.additive_mask(mask, name)  # INPUT-3: bool or float; integer masks are refused
 
 
 _BLOCK = 1 << 17  # score elements per block (1 MB, one core's L2): cache-sized, and no page faults per call
@@ -94,6 +91,7 @@ def multi_head_attention(query, key, value, params, num_heads, *, key_padding_ma
     need_weights=False (torch's flag; the transformer layers use it).
     """
     query = C.tail(C.as_float(query, "query"), "query", ("Lq", "E"))
+    need_weights = C.real_bool(need_weights, "need_weights")
     e = query.shape[-1]
     num_heads = C.positive_int(num_heads, "num_heads")
     if e % num_heads:

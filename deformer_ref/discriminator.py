@@ -43,9 +43,13 @@ def gru(x, params, num_layers, *, bidirectional=False, h0=None):
     x = C.as_float(x, "x")
     if x.ndim != 3:
         raise ValueError(f"x: expected shape (B, T, I), got {tuple(x.shape)}")
+    C.nonempty(x, "x", (0, 1, 2))
     num_layers = C.positive_int(num_layers, "num_layers")
-    dirs = 2 if bidirectional else 1
-    H = C.param(params, "weight_hh_l0").shape[-1]
+    dirs = 2 if C.real_bool(bidirectional, "bidirectional") else 1
+    w_hh0 = C.param(params, "weight_hh_l0")
+    if w_hh0.ndim != 2 or w_hh0.shape[0] != 3 * w_hh0.shape[1] or w_hh0.shape[1] == 0:
+        raise ValueError(f"params['weight_hh_l0']: expected shape (3H, H), got {tuple(w_hh0.shape)}")
+    H = w_hh0.shape[-1]
     B = x.shape[0]
     if h0 is None:
         h0 = np.zeros((num_layers * dirs, B, H), dtype=x.dtype)
@@ -76,6 +80,7 @@ def attention_pool(h, params, num_layers):
     h = C.as_float(h, "h")
     if h.ndim != 3:
         raise ValueError(f"h: expected shape (B, T, F), got {tuple(h.shape)}")
+    C.nonempty(h, "h", (0, 1, 2))
     s = h
     for i in range(C.positive_int(num_layers, "num_layers")):
         s = np.tanh(linear(s, C.param(params, f"attention.{3 * i}.weight"), C.param(params, f"attention.{3 * i}.bias")))
@@ -95,6 +100,8 @@ def motion_discriminator(motion, params, *, num_layers=2, bidirectional=False, f
     motion = C.as_float(motion, "motion")
     if motion.ndim != 3:
         raise ValueError(f"motion: expected shape (B, T, 46), got {tuple(motion.shape)}")
+    C.nonempty(motion, "motion", (0, 1, 2))
+    attention_layers = C.positive_int(attention_layers, "attention_layers")
     C.choice(feature_pool, "feature_pool", {"attention", "concat", "last"})
     out, _ = gru(motion, scope(params, "gru"), num_layers, bidirectional=bidirectional)
     if feature_pool == "attention":

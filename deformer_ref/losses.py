@@ -33,7 +33,7 @@ def max_mse_weights(pred, target):
     s = e.sum(axis=-1, keepdims=True)
     with np.errstate(invalid="ignore", divide="ignore"):
         w = e / s
-    return np.where(s > 0, w, 1.0 / e.shape[-1])
+    return np.where(s == 0, 1.0 / e.shape[-1], w)  # only exact zeros are uniform: NaN propagates (INPUT-5)
 
 
 def max_mse(pred, target, reduction="mean"):
@@ -48,7 +48,7 @@ def max_mse(pred, target, reduction="mean"):
     with np.errstate(invalid="ignore", divide="ignore"):
         r = e / m
         val = m[..., 0] * np.sum(r * r, axis=-1) / np.sum(r, axis=-1)
-    val = np.where(m[..., 0] > 0, val, 0.0)
+    val = np.where(m[..., 0] == 0, 0.0, val)  # only exact zeros give 0: NaN errors give NaN (INPUT-5)
     return float(np.mean(val)) if reduction == "mean" else val
 
 
@@ -67,6 +67,7 @@ def joint2d_loss(pred, gt, weight=1.0):
     0 if no entry is valid. The official weight is lambda_joints2d = 100."""
     pred, gt = C.as_float(pred, "pred"), C.as_float(gt, "gt")
     C.same_shape(pred, gt, "pred", "gt")
+    weight = C.real_scalar(weight, "weight")
     mask = gt > 0
     if not mask.any():
         return 0.0
@@ -76,6 +77,7 @@ def joint2d_loss(pred, gt, weight=1.0):
 def lsgan_generator_loss(d_fake, weight=1.0):
     """LOSS-5. weight * sum((d_fake - 1)^2) / batch, batch = d_fake.shape[0] (official weight 10)."""
     d = C.as_float(d_fake, "d_fake")
+    weight = C.real_scalar(weight, "weight")
     if d.ndim < 1 or d.shape[0] == 0:
         raise ValueError(f"d_fake: expected shape (B, ...), B >= 1, got {tuple(d.shape)}")
     return float(weight) * float(np.sum((d - 1.0) ** 2) / d.shape[0])
@@ -97,6 +99,8 @@ def smooth_loss(theta, lambda_vel=1.0, lambda_acc=1.0):
     lambda_vel * mean_t |theta_{t+1} - theta_t|^2 + lambda_acc * mean_t |theta_{t+2} - 2 theta_{t+1} + theta_t|^2,
     means over t and the leading dims, squared norms over D. A term with too few frames is 0."""
     theta = C.tail(C.as_float(theta, "theta"), "theta", ("T", "D"))
+    lambda_vel = C.real_scalar(lambda_vel, "lambda_vel")
+    lambda_acc = C.real_scalar(lambda_acc, "lambda_acc")
     vel = np.diff(theta, n=1, axis=-2)
     acc = np.diff(theta, n=2, axis=-2)
     v = float(np.mean(np.sum(vel * vel, -1))) if vel.shape[-2] else 0.0
@@ -115,10 +119,31 @@ DYNAMIC_LOSS_LAMBDAS = {"dynamic_verts3d": 1e4, "dynamic_joints3d": 1e4, "dynami
 def _lambdas(defaults, given):
     if given is None:
         return dict(defaults)
+    if not hasattr(given, "items"):
+        raise TypeError(f"lambdas: expected a dict of names to numbers or None, got {type(given).__name__}")
     unknown = set(given) - set(defaults)
     if unknown:
-        raise ValueError(f"lambdas: unknown names {sorted(unknown)}; expected a subset of {sorted(defaults)}")
-    return {**defaults, **given}
+        raise ValueError(f"lambdas: unknown names {sorted(map(str, unknown))}; expected a subset of {sorted(defaults)}")
+    return {**defaults, **{k: None if v is None else C.real_scalar(v, f"lambdas['{k}']") for k, v in given.items()}}
+
+
+def _get(d, key, where):  # d[key] of a pred/gt dict, a ValueError naming it if absent
+    if key not in d:
+        raise ValueError(f"{where}: missing key '{key}' (have: {', '.join(sorted(map(str, d)))})")
+    return d[key]
+
+
+def _dicts(pred, gt):  # INPUT-9: pred a dict or a non-empty list of dicts, gt a dict
+    if not hasattr(gt, "keys"):
+        raise TypeError(f"gt: expected a dict of arrays, got {type(gt).__name__}")
+    preds = pred if isinstance(pred, list) else [pred]
+    if not preds:
+        raise ValueError("pred: expected a dict or a non-empty list of dicts, got an empty list")
+    for i, p in enumerate(preds):
+        if not hasattr(p, "keys"):
+            raise TypeError(f"pred: expected a dict (or a list of dicts) of arrays, got {type(p).__name__}"
+                            + (f" at index {i}" if isinstance(pred, list) else ""))
+    return preds
 
 
 def _base(loss_base):
@@ -135,23 +160,26 @@ def mano_loss(pred, gt, *, lambdas=None, loss_base="maxmse"):
     """
     lam = _lambdas(MANO_LOSS_LAMBDAS, lambdas)
     fn = _base(loss_base)
-    preds = pred if isinstance(pred, list) else [pred]
+    preds = _dicts(pred, gt)
     total, terms = 0.0, {}
     for i, p in enumerate(preds):
         cur = {}
         if lam["verts3d"] is not None and "verts3d" in gt:
-            cur["mano_mesh3d_loss"] = lam["verts3d"] * fn(p["verts3d"], gt["verts3d"])
+            cur["mano_mesh3d_loss"] = lam["verts3d"] * fn(_get(p, "verts3d", "pred"), gt["verts3d"])
         if lam["joints3d"] is not None and "joints3d" in gt:
-            cur["mano_joints3d_loss"] = lam["joints3d"] * fn(p["joints3d"], gt["joints3d"])
+            cur["mano_joints3d_loss"] = lam["joints3d"] * fn(_get(p, "joints3d", "pred"), gt["joints3d"])
         if lam["manopose"] is not None and "mano_pose" in gt:
-            cur["manopose_loss"] = lam["manopose"] * mse(p["mano_pose"], gt["mano_pose"])
+            cur["manopose_loss"] = lam["manopose"] * mse(_get(p, "mano_pose", "pred"), gt["mano_pose"])
         if lam["manoshape"] is not None and "mano_shape" in gt:
-            cur["manoshape_loss"] = lam["manoshape"] * mse(p["mano_shape"], gt["mano_shape"])
+            cur["manoshape_loss"] = lam["manoshape"] * mse(_get(p, "mano_shape", "pred"), gt["mano_shape"])
         if lam["regulshape"]:
-            s = C.as_float(p["mano_shape"], "pred['mano_shape']")
+            s = C.as_float(_get(p, "mano_shape", "pred"), "pred['mano_shape']")
             cur["regul_manoshape_loss"] = lam["regulshape"] * mse(s, np.zeros_like(s))
         if lam["regulpose"]:
-            q = C.as_float(p["mano_pose"], "pred['mano_pose']")[:, 3:]
+            q = C.as_float(_get(p, "mano_pose", "pred"), "pred['mano_pose']")
+            if q.ndim < 2:
+                raise ValueError(f"pred['mano_pose']: expected shape (B, 16, ...) , got {tuple(q.shape)}")
+            q = q[:, 3:]
             cur["regul_manopose_loss"] = lam["regulpose"] * mse(q, np.zeros_like(q))
         total += sum(cur.values())
         if i == len(preds) - 1:
@@ -176,6 +204,8 @@ _DYNAMIC_TERMS = [
 
 def _seq(x, batch, T, name):  # (B*T, ...) or (B, T, ...) -> (B, T, ...)
     x = C.as_float(x, name)
+    if x.ndim < 1:
+        raise ValueError(f"{name}: expected shape ({batch}, {T}, ...) or ({batch * T}, ...), got ()")
     if x.shape[:2] == (batch, T):
         return x
     if x.shape[0] == batch * T:
@@ -195,11 +225,12 @@ def dynamic_mano_loss(pred, gt, batch, T, *, lambdas=None, loss_base="maxmse", t
     (those that are on) and dynamic_mano_total_loss.
     """
     batch, T = C.positive_int(batch, "batch"), C.positive_int(T, "T")
+    temporal_constrained = C.real_bool(temporal_constrained, "temporal_constrained")
     lam = _lambdas(DYNAMIC_LOSS_LAMBDAS, lambdas)
     if not temporal_constrained:
         lam.update(temporal_verts3d=None, temporal_joints3d=None, temporal_manopose=None)
     base = _base(loss_base)
-    preds = pred if isinstance(pred, list) else [pred]
+    preds = _dicts(pred, gt)
     g = {k: _seq(gt[k], batch, T, f"gt['{k}']") for k in ("verts3d", "joints3d", "mano_pose") if k in gt}
     c = T // 2
     total, terms = 0.0, {}
@@ -211,10 +242,11 @@ def dynamic_mano_loss(pred, gt, batch, T, *, lambdas=None, loss_base="maxmse", t
                 continue
             if kind == "dynamic":
                 fw = _seq(p[f"fw_{key}"], batch, T, f"pred['fw_{key}']")
-                bw = _seq(p[f"bw_{key}"], batch, T, f"pred['bw_{key}']")
+                bw = _seq(_get(p, f"bw_{key}", "pred"), batch, T, f"pred['bw_{key}']")
                 cur[name] = lam[lk] * (f(fw[:, :-1], g[key][:, 1:]) + f(bw[:, 1:], g[key][:, :-1]))
             elif kind == "temporal":
-                cur[name] = lam[lk] * (f(p[f"fw_{key}"], p[key]) + f(p[f"bw_{key}"], p[key]))
+                cur[name] = lam[lk] * (f(p[f"fw_{key}"], _get(p, key, "pred"))
+                                       + f(_get(p, f"bw_{key}", "pred"), p[key]))
             else:
                 cur[name] = lam[lk] * f(p[f"t_{key}"], g[key][:, c])
         total += sum(cur.values())

@@ -32,6 +32,15 @@ def procrustes_align(pred, gt, *, scale=True, allow_reflection=True):
     value sign-flipped in s; no 1e-8). scale=False: rigid, aligned = (pred - mean) R^T + mean(gt).
     """
     pred, gt = _pair(pred, gt)
+    scale = C.real_bool(scale, "scale")
+    allow_reflection = C.real_bool(allow_reflection, "allow_reflection")
+    # INPUT-5: a sample with a NaN / inf coordinate gives NaN (the SVD would raise LinAlgError)
+    bad = ~(np.all(np.isfinite(pred), axis=(-2, -1)) & np.all(np.isfinite(gt), axis=(-2, -1)))
+    if np.any(bad):
+        pick = bad[..., None, None]
+        out = procrustes_align(np.where(pick, 0.0, pred), np.where(pick, 0.0, gt), scale=scale,
+                               allow_reflection=allow_reflection)
+        return np.where(pick, np.nan, out)
     eps = 1e-8 if allow_reflection else 0.0
     mg, mp = gt.mean(axis=-2, keepdims=True), pred.mean(axis=-2, keepdims=True)
     g, p = gt - mg, pred - mp
@@ -68,7 +77,10 @@ def pa_mpjpe(pred, gt):
 def root_aligned_mpjpe(pred, gt, root=0):
     """MET-2. mpjpe after subtracting joint `root` (default the wrist, 0) from each."""
     pred, gt = _pair(pred, gt)
-    if not -pred.shape[-2] <= root < pred.shape[-2]:
+    if isinstance(root, (bool, np.bool_)) or not isinstance(root, (int, np.integer)):
+        raise TypeError(f"root: expected an int joint index, got {root!r:.40}")
+    root = int(root) % pred.shape[-2] if -pred.shape[-2] <= root < pred.shape[-2] else root
+    if not 0 <= root < pred.shape[-2]:
         raise ValueError(f"root: expected an index into {pred.shape[-2]} joints, got {root}")
     return mpjpe(pred - pred[..., root:root + 1, :], gt - gt[..., root:root + 1, :])
 
@@ -87,7 +99,7 @@ def pck_auc(pred, gt, thresholds=None, visible=None):
     if th.ndim != 1 or th.size < 2:
         raise ValueError(f"thresholds: expected at least 2 values (1-D), got shape {tuple(th.shape)}")
     d = np.linalg.norm(pred - gt, axis=-1)  # (S, J)
-    vis = np.ones(d.shape, bool) if visible is None else C.exact(np.asarray(visible, bool), "visible", d.shape)
+    vis = np.ones(d.shape, bool) if visible is None else C.as_bool_mask(visible, "visible", d.shape)
     aucs, curves = [], []
     norm = np.trapezoid(np.ones_like(th), th)
     for j in range(d.shape[1]):
@@ -115,6 +127,9 @@ def f_score(pred_verts, gt_verts, threshold):
     for name, a in (("pred_verts", p), ("gt_verts", g)):
         if a.ndim != 2 or a.shape[1] != 3 or a.shape[0] == 0:
             raise ValueError(f"{name}: expected shape (N >= 1, 3), got {tuple(a.shape)}")
+    threshold = C.real_scalar(threshold, "threshold")
+    if not (np.all(np.isfinite(p)) and np.all(np.isfinite(g))) or np.isnan(threshold):
+        return np.nan, np.nan, np.nan  # INPUT-5: NaN propagates (the k-d tree needs finite points)
     d_pg = cKDTree(g).query(p, k=1)[0]
     d_gp = cKDTree(p).query(g, k=1)[0]
     precision = float(np.mean(d_pg < threshold))
@@ -136,7 +151,7 @@ def accel_error(pred, gt, visible=None):
     err = np.linalg.norm(acc(pred) - acc(gt), axis=-1).mean(axis=-1)
     if visible is None:
         return err
-    inv = ~C.exact(np.asarray(visible, bool), "visible", (pred.shape[0],))
+    inv = ~C.as_bool_mask(visible, "visible", (pred.shape[0],))
     keep = ~(inv[:-2] | inv[1:-1] | inv[2:])
     return err[keep]
 

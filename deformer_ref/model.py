@@ -49,14 +49,16 @@ class DeformerConfig:
         for f in ("channels", "roi_res", "num_heads", "spatial_layers", "temporal_layers", "dim_feedforward",
                   "temporal_heads"):
             C.positive_int(getattr(self, f), f"DeformerConfig.{f}")
-        if self.num_joints != 21:
+        if C.positive_int(self.num_joints, "DeformerConfig.num_joints") != 21:
             raise ValueError(f"DeformerConfig.num_joints: the MANO head needs 21 joints, got {self.num_joints}")
         if self.channels % 2 or self.channels % self.num_heads or self.channels % self.temporal_heads:
             raise ValueError(f"DeformerConfig.channels: {self.channels} must be even and divisible by num_heads "
                              f"({self.num_heads}) and temporal_heads ({self.temporal_heads})")
-        object.__setattr__(self, "mano_neurons", tuple(int(n) for n in self.mano_neurons))
-        if not self.mano_neurons:
-            raise ValueError("DeformerConfig.mano_neurons: expected at least one hidden size")
+        neurons = self.mano_neurons
+        if not isinstance(neurons, (tuple, list)) or not neurons:
+            raise ValueError(f"DeformerConfig.mano_neurons: expected a non-empty tuple of positive ints, got {neurons!r:.60}")
+        object.__setattr__(self, "mano_neurons", tuple(C.positive_int(n, f"DeformerConfig.mano_neurons[{i}]")
+                                                       for i, n in enumerate(neurons)))
         C.choice(self.mano_preset, "DeformerConfig.mano_preset", {"deformer_dexycb", "deformer_ho3d"})
         C.choice(self.fusion, "DeformerConfig.fusion", {"center", "all"})
 
@@ -82,9 +84,13 @@ def _mano_models(mano):
         return {mano.side: mano}
     if hasattr(mano, "items"):
         models = dict(mano)
+        if not models:
+            raise ValueError("mano: expected a MANOModel or {'right': MANOModel, 'left': MANOModel}, got an empty dict")
         for k, m in models.items():
-            if k not in ("right", "left") or not isinstance(m, MANOModel):
+            if not isinstance(k, str) or k not in ("right", "left") or not isinstance(m, MANOModel):
                 raise TypeError("mano: expected a MANOModel or {'right': MANOModel, 'left': MANOModel}")
+            if m.side != k:  # INPUT-9: a left model under 'right' would silently mirror every hand
+                raise ValueError(f"mano['{k}']: the model's side is {m.side!r}, it cannot serve the {k!r} key")
         return models
     raise TypeError(f"mano: expected a MANOModel or a mapping, got {type(mano).__name__}")
 
@@ -109,12 +115,10 @@ def _sides(side, B, T, models):
     if side is None:
         default = 0 if "right" in models else 1
         return np.full((B, T), default, dtype=np.int64)
-    s = np.asarray(side)
+    s = C.as_array(side, "side")
     if s.shape != (B, T):
         raise ValueError(f"side: expected shape ({B}, {T}), got {tuple(s.shape)}")
-    if not np.all((s == 0) | (s == 1)):
-        raise ValueError(f"side: expected 0 (right) or 1 (left), got values {np.unique(s).tolist()}")
-    return s.astype(np.int64)
+    return C.as_int_index(s, "side", 0, 2)  # 0 right, 1 left (bool and 0.0 / 1.0 accepted)
 
 
 def forward(features, params, config: DeformerConfig, mano, *, side=None, roots3d=None, mode="eval",
@@ -133,10 +137,12 @@ def forward(features, params, config: DeformerConfig, mano, *, side=None, roots3
     if not isinstance(config, DeformerConfig):
         raise TypeError(f"config: expected a DeformerConfig, got {type(config).__name__}")
     C.choice(mode, "mode", {"eval", "train"})
+    return_intermediates = C.real_bool(return_intermediates, "return_intermediates")
     c, r, J = config.channels, config.roi_res, config.num_joints
     x = C.as_float(features, "features")
     if x.ndim != 5 or x.shape[2:] != (c, r, r):
         raise ValueError(f"features: expected shape (B, T, {c}, {r}, {r}) for this config, got {tuple(x.shape)}")
+    C.nonempty(x, "features", (0, 1))  # INPUT-7: B >= 1, T >= 1
     B, T = x.shape[:2]
     models = _mano_models(mano)
     side = _sides(side, B, T, models)

@@ -30,9 +30,8 @@ def layer_norm(x, weight, bias, eps=1e-5):
 
     x (..., E), weight (E,), bias (E,) -> (..., E).
     """
-    x = C.as_float(x, "x")
-    if x.ndim < 1:
-        raise ValueError(f"x: expected shape (..., E), got {tuple(x.shape)}")
+    x = C.tail(C.as_float(x, "x"), "x", ("E",))
+    eps = C.real_scalar(eps, "eps")
     e = x.shape[-1]
     weight = C.exact(C.as_float(weight, "weight"), "weight", (e,))
     bias = C.exact(C.as_float(bias, "bias"), "bias", (e,))
@@ -50,6 +49,7 @@ def relu(x):
 def leaky_relu(x, negative_slope=0.01):
     """NN-3. x if x >= 0 else negative_slope * x (torch default slope 0.01)."""
     x = C.as_float(x, "x")
+    negative_slope = C.real_scalar(negative_slope, "negative_slope")
     return np.where(x >= 0, x, negative_slope * x)
 
 
@@ -59,7 +59,9 @@ def softmax(x, axis=-1):
     Max-subtracted, so huge inputs do not overflow. A slice that is entirely -inf gives NaN
     (as torch does for a fully masked attention row); +inf entries give NaN too.
     """
-    return softmax_(np.array(C.as_float(x, "x"), dtype=np.float64, copy=True), axis)
+    x = C.as_float(x, "x")
+    C.nonempty(x, "x", C.axis_index(axis, x.ndim, "axis"))
+    return softmax_(np.array(x, dtype=np.float64, copy=True), axis)
 
 
 def softmax_(x, axis=-1):
@@ -120,6 +122,8 @@ def scope(params, prefix):
     """
     if not hasattr(params, "keys"):
         raise TypeError(f"params: expected a dict of arrays, got {type(params).__name__}")
+    if prefix is not None and not isinstance(prefix, str):
+        raise TypeError(f"prefix: expected a str, got {type(prefix).__name__}")
     if prefix in ("", None):
         return dict(params)
     p = prefix.rstrip(".") + "."

@@ -50,6 +50,9 @@ def param_shapes(config) -> dict:
     """PARAM-1. Every official DeformerNet parameter name (no backbone, no buffers) -> shape, in a
     fixed order. Paper scale: 207 tensors, 7,451,733 values (official state_dicts add the buffers
     hand_hm_layer.uu/vv: 209 tensors, 7,453,781 values)."""
+    from .model import DeformerConfig
+    if not isinstance(config, DeformerConfig):
+        raise TypeError(f"config: expected a DeformerConfig, got {type(config).__name__}")
     c, ff, j = config.channels, config.dim_feedforward, config.num_joints
     s = {"hand_query_embed.weight": (1, c)}
     s.update(_stack("hand_transformer.encoder", config.spatial_layers, c, ff, False, False))
@@ -79,6 +82,8 @@ def init_params(config, seed=0) -> dict:
     their layer; LayerNorm weight 1 + 0.1 N(0, 1), bias 0.1 N(0, 1); query embeddings N(0, 1);
     heatmap betas 1 + 0.1 N(0, 1). Post-norm layers keep activations O(1).
     """
+    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed: expected an int >= 0, got {seed!r:.40}")
     rng = np.random.default_rng(seed)
     shapes = param_shapes(config)
     out = {}
@@ -179,5 +184,5 @@ def from_state_dict(state_dict, config) -> dict:
             continue
         if hasattr(v, "detach"):
             v = v.detach().cpu().numpy()
-        params[name] = np.asarray(v, dtype=np.float64)
+        params[name] = C.as_float(v, f"state_dict['{k}']")
     return _checked(params, config, "state_dict")

@@ -15,6 +15,10 @@ def _embed_axis(n, num_pos_feats, temperature, normalize, scale, eps):
     """POS-1/2. (n,) positions 1..n (optionally normalised) -> (n, num_pos_feats), sin/cos interleaved."""
     n = C.positive_int(n, "length")
     f = C.positive_int(num_pos_feats, "num_pos_feats")
+    temperature = C.real_scalar(temperature, "temperature", finite_only=True, positive=True)
+    normalize = C.real_bool(normalize, "normalize")
+    scale = C.real_scalar(scale, "scale", finite_only=True)
+    eps = C.real_scalar(eps, "eps", finite_only=True, nonnegative=True)
     if f % 2:
         raise ValueError(f"num_pos_feats: expected an even number (sin/cos pairs), got {f}")
     pos = np.arange(1, n + 1, dtype=np.float64)

@@ -51,6 +51,7 @@ def encoder_layer(src, params, num_heads, *, pos=None, key_padding_mask=None,
     pre-norm:  y = norm1(x); x = x + attn(q=k=y+pos, v=y); x = x + ffn(norm2(x)).
     """
     src = C.tail(C.as_float(src, "src"), "src", ("L", "E"))
+    normalize_before = C.real_bool(normalize_before, "normalize_before")
     _check_pos(pos, src, "pos", "src")
     attn = scope(params, "self_attn")
     if normalize_before:
@@ -75,6 +76,7 @@ def decoder_layer(tgt, memory, params, num_heads, *, pos=None, query_pos=None,
     """
     tgt = C.tail(C.as_float(tgt, "tgt"), "tgt", ("Lq", "E"))
     memory = C.tail(C.as_float(memory, "memory"), "memory", ("Lk", tgt.shape[-1]))
+    normalize_before = C.real_bool(normalize_before, "normalize_before")
     _check_pos(query_pos, tgt, "query_pos", "tgt")
     _check_pos(pos, memory, "pos", "memory")
     sa, ca = scope(params, "self_attn"), scope(params, "multihead_attn")
@@ -98,6 +100,7 @@ def encoder(src, params, num_layers, num_heads, *, pos=None, key_padding_mask=No
             normalize_before=False):
     """TF-5. layers.{i} applied in turn, then norm.* if params has it. (..., L, E) -> (..., L, E)."""
     num_layers = C.positive_int(num_layers, "num_layers")
+    C.param_dict(params, "params")
     out = src
     for i in range(num_layers):
         out = encoder_layer(out, scope(params, f"layers.{i}"), num_heads, pos=pos,
@@ -116,7 +119,8 @@ def decoder(tgt, memory, params, num_layers, num_heads, *, pos=None, query_pos=N
     else the raw final output.
     """
     num_layers = C.positive_int(num_layers, "num_layers")
-    has_norm = "norm.weight" in params
+    return_intermediate = C.real_bool(return_intermediate, "return_intermediate")
+    has_norm = "norm.weight" in C.param_dict(params, "params")
     if return_intermediate and not has_norm:
         raise ValueError("params: return_intermediate=True needs the decoder's final 'norm.weight'/'norm.bias'")
     out = tgt

@@ -56,7 +56,9 @@ class MANOConfig:
     coord_change: tuple | None = None
 
     def __post_init__(self):
-        C.choice(self.pose_space, "MANOConfig.pose_space", {"axis_angle", "pca", "rotmat"})
+        C.choice(self.pose_space, "MANOConfig.pose_space", {"axis_angle", "pca", "rotmat"})  # INPUT-8: every field
+        C.real_bool(self.flat_hand_mean, "MANOConfig.flat_hand_mean")
+        C.real_bool(self.fix_left_shapedirs, "MANOConfig.fix_left_shapedirs")
         if isinstance(self.ncomps, bool) or not isinstance(self.ncomps, (int, np.integer)) or not 1 <= self.ncomps <= 45:
             raise ValueError(f"MANOConfig.ncomps: expected an int in 1..45, got {self.ncomps!r}")
         C.choice(self.tips, "MANOConfig.tips", {None, *TIPS})
@@ -67,12 +69,11 @@ class MANOConfig:
         C.choice(self.units, "MANOConfig.units", {"m", "mm"})
         C.choice(self.rodrigues, "MANOConfig.rodrigues", set(_RODRIGUES))
         njoints = 16 if self.tips is None else 21
-        if self.center_idx is not None and not (0 <= self.center_idx < njoints):
+        if self.center_idx is not None and (isinstance(self.center_idx, (bool, np.bool_)) or not isinstance(
+                self.center_idx, (int, np.integer)) or not 0 <= self.center_idx < njoints):
             raise ValueError(f"MANOConfig.center_idx: expected None or 0..{njoints - 1}, got {self.center_idx!r}")
         if self.coord_change is not None:
-            m = np.asarray(self.coord_change, dtype=np.float64)
-            if m.shape != (3, 3):
-                raise ValueError(f"MANOConfig.coord_change: expected a 3x3 matrix, got shape {m.shape}")
+            m = C.finite_matrix(self.coord_change, "MANOConfig.coord_change", (3, 3))
             object.__setattr__(self, "coord_change", tuple(map(tuple, m.tolist())))
 
 
@@ -242,7 +243,12 @@ def pca_coefficients(model: MANOModel, hand_pose, ncomps=45, flat_hand_mean=Fals
     is not orthonormal); exact for ncomps = 45.
     """
     hand_pose = C.tail(C.as_float(hand_pose, "hand_pose"), "hand_pose", (45,))
-    comps = model.hands_components[:C.positive_int(ncomps, "ncomps")]
+    if not isinstance(model, MANOModel):
+        raise TypeError(f"model: expected a MANOModel, got {type(model).__name__}")
+    if C.positive_int(ncomps, "ncomps") > 45:
+        raise ValueError(f"ncomps: expected an int in 1..45, got {ncomps}")
+    comps = model.hands_components[:ncomps]
+    flat_hand_mean = C.real_bool(flat_hand_mean, "flat_hand_mean")
     target = hand_pose - (0.0 if flat_hand_mean else model.hands_mean)
     return target @ np.linalg.pinv(comps)
 

@@ -6,6 +6,8 @@ from functools import cached_property
 
 import numpy as np
 
+from .. import _checks as C
+
 NUM_VERTS, NUM_FACES, NUM_JOINTS, NUM_BETAS = 778, 1538, 16, 10
 # MANO kinematic tree: 0 wrist, 1-3 index, 4-6 middle, 7-9 pinky, 10-12 ring, 13-15 thumb
 MANO_PARENTS = np.array([-1, 0, 1, 2, 0, 4, 5, 0, 7, 8, 0, 10, 11, 0, 13, 14], dtype=np.int64)
@@ -58,11 +60,7 @@ class MANOModel:
 
     def __post_init__(self):
         for name, shape in _FLOAT_SHAPES.items():
-            raw = getattr(self, name)
-            try:
-                arr = np.asarray(raw, dtype=np.float64)
-            except (TypeError, ValueError) as exc:
-                raise TypeError(f"MANOModel.{name}: expected a numeric array, got {type(raw).__name__}") from exc
+            arr = C.as_float(getattr(self, name), f"MANOModel.{name}")  # INPUT-1: no complex, bool, str
             if arr.shape != shape:
                 raise ValueError(f"MANOModel.{name}: expected shape {shape}, got {tuple(arr.shape)}")
             if not np.all(np.isfinite(arr)):
@@ -72,7 +70,7 @@ class MANOModel:
         if np.max(np.abs(rows - 1.0)) > 1e-6:
             i = int(np.argmax(np.abs(rows - 1.0)))
             raise ValueError(f"MANOModel.weights: rows must sum to 1, row {i} sums to {rows[i]!r}")
-        parents = np.asarray(self.parents)
+        parents = C.as_array(self.parents, "MANOModel.parents")
         if parents.shape != (NUM_JOINTS,) or not np.issubdtype(parents.dtype, np.integer) and not (
                 np.issubdtype(parents.dtype, np.floating) and np.all(parents == np.round(parents))):
             raise ValueError(f"MANOModel.parents: expected shape ({NUM_JOINTS},) integers, got "
@@ -82,7 +80,7 @@ class MANOModel:
         if parents[0] != -1 or np.any(parents[1:] < 0) or np.any(parents[1:] >= np.arange(1, NUM_JOINTS)):
             raise ValueError(f"MANOModel.parents: expected root -1 and parent < child, got {parents.tolist()}")
         object.__setattr__(self, "parents", _frozen(parents))
-        faces = np.asarray(self.faces)
+        faces = C.as_array(self.faces, "MANOModel.faces")
         if faces.shape != (NUM_FACES, 3) or not np.issubdtype(faces.dtype, np.integer) and not (
                 np.issubdtype(faces.dtype, np.floating) and np.all(faces == np.round(faces))):
             raise ValueError(f"MANOModel.faces: expected shape ({NUM_FACES}, 3) integers, got "
@@ -92,8 +90,8 @@ class MANOModel:
             raise ValueError(f"MANOModel.faces: indices must lie in [0, {NUM_VERTS}), got "
                              f"[{faces.min()}, {faces.max()}]")
         object.__setattr__(self, "faces", _frozen(faces))
-        if self.side not in ("right", "left"):
-            raise ValueError(f"MANOModel.side: expected 'right' or 'left', got {self.side!r}")
+        C.choice(self.side, "MANOModel.side", {"right", "left"})
+        object.__setattr__(self, "side", str(self.side))
 
     @cached_property
     def _lbs_bases(self) -> tuple:

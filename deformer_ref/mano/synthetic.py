@@ -24,8 +24,10 @@ def synthetic(side="right", seed=0) -> MANOModel:
     rows are scaled orthonormal vectors (invertible, not orthonormal) and a hands_mean.
     The left model mirrors the right one in x. Deterministic in (side, seed).
     """
-    if side not in ("right", "left"):
-        raise ValueError(f"side: expected 'right' or 'left', got {side!r}")
+    if not isinstance(side, str) or side not in ("right", "left"):
+        raise ValueError(f"side: expected 'right' or 'left', got {side!r:.40}")
+    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed: expected an int >= 0, got {seed!r:.40}")
     rng = np.random.default_rng(seed)
     J = _JOINTS_RIGHT.copy()
     ends = np.array([J[_CHILD[k]] if k in _CHILD else J[k] + 0.6 * (J[k] - J[MANO_PARENTS[k]])
