@@ -221,3 +221,17 @@ def param_dict(params, name: str = "params"):
     if not hasattr(params, "keys") or not hasattr(params, "__getitem__"):
         raise TypeError(f"{name}: expected a dict of arrays, got {type(params).__name__}")
     return params
+
+
+def as_path(path, name: str = "path") -> str:
+    """A file path (str, bytes or os.PathLike) as str; a TypeError naming `name` otherwise."""
+    import os
+    try:
+        p = os.fspath(path)
+    except TypeError:
+        raise TypeError(f"{name}: expected a file path, got {type(path).__name__}") from None
+    if isinstance(p, bytes):
+        p = os.fsdecode(p)
+    if not p:
+        raise ValueError(f"{name}: expected a file path, got an empty string")
+    return p

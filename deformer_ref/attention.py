@@ -65,6 +65,11 @@ def _sdpa(q, k, v, mask, keep_weights):
     q = C.tail(C.as_float(q, "q"), "q", ("Lq", "d"))
     k = C.tail(C.as_float(k, "k"), "k", ("Lk", q.shape[-1]))
     v = C.tail(C.as_float(v, "v"), "v", (k.shape[-2], "dv"))
+    try:
+        np.broadcast_shapes(q.shape[:-2], k.shape[:-2], v.shape[:-2])
+    except ValueError:
+        raise ValueError(f"q, k, v: batch dims must broadcast, got {tuple(q.shape)}, {tuple(k.shape)}, "
+                         f"{tuple(v.shape)}") from None
     add = None
     if mask is not None:
         add = _additive_mask(mask, "mask")

@@ -34,19 +34,18 @@ def procrustes_align(pred, gt, *, scale=True, allow_reflection=True):
     pred, gt = _pair(pred, gt)
     scale = C.real_bool(scale, "scale")
     allow_reflection = C.real_bool(allow_reflection, "allow_reflection")
-    # INPUT-5: a sample with a NaN / inf coordinate gives NaN (the SVD would raise LinAlgError)
-    bad = ~(np.all(np.isfinite(pred), axis=(-2, -1)) & np.all(np.isfinite(gt), axis=(-2, -1)))
-    if np.any(bad):
-        pick = bad[..., None, None]
-        out = procrustes_align(np.where(pick, 0.0, pred), np.where(pick, 0.0, gt), scale=scale,
-                               allow_reflection=allow_reflection)
-        return np.where(pick, np.nan, out)
     eps = 1e-8 if allow_reflection else 0.0
     mg, mp = gt.mean(axis=-2, keepdims=True), pred.mean(axis=-2, keepdims=True)
     g, p = gt - mg, pred - mp
     sg = np.linalg.norm(g, axis=(-2, -1), keepdims=True) + eps
     sp = np.linalg.norm(p, axis=(-2, -1), keepdims=True) + eps
-    g, p = g / sg, p / sp
+    with np.errstate(invalid="ignore", divide="ignore"):
+        g, p = g / sg, p / sp
+    # INPUT-5: a sample whose normalised points are not finite (a NaN / inf coordinate, or all points
+    # equal without the 1e-8) gives NaN; it is zeroed for the SVD, which would raise LinAlgError
+    bad = ~(np.all(np.isfinite(g), axis=(-2, -1)) & np.all(np.isfinite(p), axis=(-2, -1)))[..., None, None]
+    if np.any(bad):
+        g, p = np.where(bad, 0.0, g), np.where(bad, 0.0, p)
     # orthogonal Procrustes: R minimises |g R - p| (SVD of g^T p), so p R^T is aligned to g
     u, w, vt = np.linalg.svd(np.swapaxes(g, -1, -2) @ p)
     if not allow_reflection:
@@ -58,9 +57,11 @@ def procrustes_align(pred, gt, *, scale=True, allow_reflection=True):
         w[..., -1] *= d
     R = u @ vt
     if not scale:
-        return (pred - mp) @ np.swapaxes(R, -1, -2) + mg
-    s = w.sum(axis=-1)[..., None, None]
-    return (p @ np.swapaxes(R, -1, -2)) * s * sg + mg
+        out = (pred - mp) @ np.swapaxes(R, -1, -2) + mg
+    else:
+        s = w.sum(axis=-1)[..., None, None]
+        out = (p @ np.swapaxes(R, -1, -2)) * s * sg + mg
+    return np.where(bad, np.nan, out) if np.any(bad) else out
 
 
 def mpjpe(pred, gt):

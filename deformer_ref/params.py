@@ -149,13 +149,14 @@ def save_params(params, path) -> None:
         if not isinstance(k, str) or not k:
             raise TypeError(f"params: names must be non-empty strings, got {k!r:.40}")
         arrays[k] = C.as_float(v, f"params['{k}']")
-    _io.save_npz_exact(os.fspath(path), arrays)
+    _io.save_npz_exact(C.as_path(path, "path"), arrays)
 
 
 def load_params(path, config=None) -> dict:
     """PARAM-3. Read params from .npz: a regular file only, no pickles, every member's header and
     size checked before it is read (INPUT-11); checked against config if given."""
-    params = _io.read_npz(os.fspath(path), ValueError, max_bytes=MAX_PARAMS_FILE_BYTES,
+    path = C.as_path(path, "path")
+    params = _io.read_npz(path, ValueError, max_bytes=MAX_PARAMS_FILE_BYTES,
                           max_elements=MAX_PARAM_ELEMENTS, max_total=MAX_PARAMS_TOTAL)
     params = {k: C.as_float(v, f"params file {path}: member '{k}'") for k, v in params.items()}
     return params if config is None else _checked(params, config, f"params file {path}")

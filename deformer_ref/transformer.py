@@ -43,6 +43,16 @@ def _check_pos(pos, x, name, xname):
                              f"got {tuple(p.shape)}")
 
 
+def _check_kpm(mask, x, name):  # INPUT-3: key padding mask (..., L) of x (..., L, E), named for the caller
+    if mask is None:
+        return None
+    m = C.additive_mask(mask, name)
+    if m.shape != x.shape[:-1]:
+        raise ValueError(f"{name}: expected shape {x.shape[:-1]} (batch dims and length of {tuple(x.shape)}), "
+                         f"got {tuple(m.shape)}")
+    return m
+
+
 def encoder_layer(src, params, num_heads, *, pos=None, key_padding_mask=None,
                   normalize_before=False):
     """TF-3. One DETR encoder layer. src (..., L, E), pos like src -> (..., L, E).
@@ -53,6 +63,7 @@ def encoder_layer(src, params, num_heads, *, pos=None, key_padding_mask=None,
     src = C.tail(C.as_float(src, "src"), "src", ("L", "E"))
     normalize_before = C.real_bool(normalize_before, "normalize_before")
     _check_pos(pos, src, "pos", "src")
+    key_padding_mask = _check_kpm(key_padding_mask, src, "key_padding_mask")
     attn = scope(params, "self_attn")
     if normalize_before:
         y = _norm(src, params, "norm1")
@@ -77,6 +88,9 @@ def decoder_layer(tgt, memory, params, num_heads, *, pos=None, query_pos=None,
     tgt = C.tail(C.as_float(tgt, "tgt"), "tgt", ("Lq", "E"))
     memory = C.tail(C.as_float(memory, "memory"), "memory", ("Lk", tgt.shape[-1]))
     normalize_before = C.real_bool(normalize_before, "normalize_before")
+    if memory.shape[:-2] != tgt.shape[:-2]:
+        raise ValueError(f"memory: batch dims must equal tgt's, got {tuple(memory.shape)} and {tuple(tgt.shape)}")
+    memory_key_padding_mask = _check_kpm(memory_key_padding_mask, memory, "memory_key_padding_mask")
     _check_pos(query_pos, tgt, "query_pos", "tgt")
     _check_pos(pos, memory, "pos", "memory")
     sa, ca = scope(params, "self_attn"), scope(params, "multihead_attn")

@@ -9,6 +9,7 @@ import struct
 
 import numpy as np
 
+from .. import _checks as C
 from .. import _io
 from .model import NUM_JOINTS, MANOModel
 
@@ -345,9 +346,9 @@ def load(path, side=None) -> MANOModel:
     pkl does not record it, so it needs side=. Every failure is a MANOLoadError naming the file.
     """
     try:
-        path = os.fspath(path)
-    except TypeError:
-        raise MANOLoadError(f"path: expected a file path, got {type(path).__name__}") from None
+        path = C.as_path(path, "path")
+    except (TypeError, ValueError) as exc:
+        raise MANOLoadError(str(exc)) from None
     if side is not None and side not in ("right", "left"):
         raise MANOLoadError(f"{path}: side: expected 'right', 'left' or None, got {side!r:.40}")
     fh = _io.open_regular(path, MANOLoadError, MAX_FILE_BYTES)
@@ -371,4 +372,4 @@ def save_npz(model: MANOModel, path) -> None:
     bit-exact, side included."""
     if not isinstance(model, MANOModel):
         raise TypeError(f"model: expected a MANOModel, got {type(model).__name__}")
-    _io.save_npz_exact(os.fspath(path), {"side": np.array(model.side), **model.arrays()})
+    _io.save_npz_exact(C.as_path(path, "path"), {"side": np.array(model.side), **model.arrays()})
