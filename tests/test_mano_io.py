@@ -187,13 +187,12 @@ def test_forged_compression_ratio_is_refused(tmp_path):
     with zipfile.ZipFile(path) as zf:
         info = zf.getinfo("extra.npy")
     # patch the declared uncompressed size (local header and central directory) to 30 MB
-    fake = (30 * 2**20).to_bytes(4, "little")
-    for pos in range(len(raw) - 4):
-        if raw[pos:pos + 4] == info.file_size.to_bytes(4, "little") and raw[pos - 4:pos] == \
-                info.compress_size.to_bytes(4, "little"):
-            raw[pos:pos + 4] = fake
+    pair = info.compress_size.to_bytes(4, "little") + info.file_size.to_bytes(4, "little")
+    fake = info.compress_size.to_bytes(4, "little") + (30 * 2**20).to_bytes(4, "little")
+    assert raw.count(pair) >= 1  # the central directory (what zipfile reads)
+    raw = bytearray(bytes(raw).replace(pair, fake))
     path.write_bytes(bytes(raw))
-    _refused(path, "beyond deflate's maximum ratio|exceeds the limit|not a readable")
+    _refused(path, "member 'extra': declared size 31457280 bytes from \\d+ compressed bytes is beyond deflate's")
 
 
 def test_truncated_npz(tmp_path):
