@@ -10,6 +10,7 @@ still name the argument, LinAlgError, KeyError, AttributeError, ...). Complex, o
 bool-for-float and None-for-required inputs must be refused, never silently converted.
 """
 import inspect
+import os
 import re
 import warnings
 
@@ -21,7 +22,7 @@ from hypothesis import strategies as st
 import deformer_ref
 from deformer_ref import (attention, discriminator, fusion, heatmap, losses, mano, metrics, model, nn, params,
                           posenc, rotation, transformer)
-from tests.helpers import layer_params, mha_params, stack_params
+from deformer_ref.golden.builders import layer_params, mha_params, stack_params
 
 # objects of __all__ that are data or types without a call contract of their own
 EXEMPT = {"mano.MANOOutput", "mano.MANOLoadError", "mano.PRESETS", "mano.TIPS", "mano.MANOPTH21_FROM_MANO",
@@ -209,7 +210,13 @@ def resolve(qual):
 
 @pytest.fixture(scope="module")
 def table(tmp_path_factory):
-    return recipes(tmp_path_factory.mktemp("fuzz"))
+    tmp = tmp_path_factory.mktemp("fuzz")
+    cwd = os.getcwd()
+    os.chdir(tmp)  # mutated relative paths ("abc", "1") of the save functions land here
+    try:
+        yield recipes(tmp)
+    finally:
+        os.chdir(cwd)
 
 
 def test_every_public_function_has_a_recipe(table):
