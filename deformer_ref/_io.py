@@ -108,7 +108,8 @@ def read_npz(path, error, *, max_bytes: int, max_elements: int, max_total: int, 
                 where = f"{path}: member '{name}'"
                 if info.file_size > max_bytes * 4 or info.file_size > 64 + max_elements * 16:
                     raise error(f"{where}: declared size {info.file_size} bytes exceeds the limit")
-                if info.compress_type != zipfile.ZIP_STORED and info.file_size > _DEFLATE_MAX_RATIO * info.compress_size + 4096:
+                ratio_cap = _DEFLATE_MAX_RATIO * info.compress_size + 4096
+                if info.compress_type != zipfile.ZIP_STORED and info.file_size > ratio_cap:
                     raise error(f"{where}: declared size {info.file_size} bytes from {info.compress_size} compressed "
                                 f"bytes is beyond deflate's maximum ratio (a zip bomb?)")
                 arr = _read_member(zf, info, where, error, max_elements, name in text_members)

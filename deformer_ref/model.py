@@ -56,7 +56,8 @@ class DeformerConfig:
                              f"({self.num_heads}) and temporal_heads ({self.temporal_heads})")
         neurons = self.mano_neurons
         if not isinstance(neurons, (tuple, list)) or not neurons:
-            raise ValueError(f"DeformerConfig.mano_neurons: expected a non-empty tuple of positive ints, got {neurons!r:.60}")
+            raise ValueError(f"DeformerConfig.mano_neurons: expected a non-empty tuple of positive ints, "
+                             f"got {neurons!r:.60}")
         object.__setattr__(self, "mano_neurons", tuple(C.positive_int(n, f"DeformerConfig.mano_neurons[{i}]")
                                                        for i, n in enumerate(neurons)))
         C.choice(self.mano_preset, "DeformerConfig.mano_preset", {"deformer_dexycb", "deformer_ho3d"})

@@ -4,8 +4,6 @@ Spec: spec/model.md (PARAM-1 .. PARAM-5).
 """
 from __future__ import annotations
 
-import os
-
 import numpy as np
 
 from . import _checks as C

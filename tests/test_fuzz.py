@@ -20,8 +20,12 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import deformer_ref
-from deformer_ref import (attention, discriminator, fusion, heatmap, losses, mano, metrics, model, nn, params,
-                          posenc, rotation, transformer)
+from deformer_ref import (
+    mano,
+    model,
+    params,
+    rotation,
+)
 from deformer_ref.golden.builders import layer_params, mha_params, stack_params
 
 # objects of __all__ that are data or types without a call contract of their own

@@ -11,7 +11,8 @@ import zipfile
 import numpy as np
 import pytest
 
-from deformer_ref import mano, params as P
+from deformer_ref import mano
+from deformer_ref import params as P
 from deformer_ref.mano import io as mio
 from tests.mano_pkl import Ch, Py2Pickler, Select, dumps_official, official_dict
 

@@ -3,8 +3,8 @@ MANO-17..MANO-21): every size is checked before anything is allocated."""
 from __future__ import annotations
 
 import io
-import os
 import pickle
+import pickletools
 import struct
 
 import numpy as np
@@ -21,6 +21,7 @@ MAX_FILE_BYTES = 64 * 2**20
 MAX_ARRAY_ELEMENTS = 2**21          # per array (16 MB as float64)
 MAX_TOTAL_ELEMENTS = 2**23          # per file, every array counted
 _MAX_DEPTH = 8                      # nesting of chumpy records (Select of Ch of ...)
+MAX_PICKLE_OPS = 2**20              # the release pkl has a few hundred opcodes
 
 
 class MANOLoadError(ValueError):
@@ -295,7 +296,21 @@ def _side(path, side, from_file):
     return got
 
 
+def _prescan(path, raw):
+    """MANO-19: walk the opcodes first (no objects built): every counted string / bytes argument
+    must fit in the file, so the unpickler never allocates a length the file does not hold."""
+    try:
+        for i, _ in enumerate(pickletools.genops(raw)):
+            if i >= MAX_PICKLE_OPS:
+                raise MANOLoadError(f"{path}: more than {MAX_PICKLE_OPS} pickle opcodes")
+    except MANOLoadError:
+        raise
+    except (ValueError, EOFError, UnicodeDecodeError, OverflowError, struct.error) as exc:
+        raise MANOLoadError(f"{path}: truncated or corrupt pickle ({type(exc).__name__}: {exc})") from None
+
+
 def _load_pkl(path, raw, side):
+    _prescan(path, raw)
     try:
         d = _RestrictedUnpickler(io.BytesIO(raw), encoding="latin1").load()
     except MANOLoadError as exc:
