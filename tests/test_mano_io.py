@@ -122,6 +122,13 @@ def test_bad_csc_structure_is_refused(tmp_path):
     _refused(_pkl(tmp_path, d), "J_regressor \\(csc _shape\\).*more than the limit")
 
 
+@pytest.mark.parametrize("opcode, proto", [(b"\x8e", 4), (b"\x8d", 4), (b"\x96", 5)])
+def test_counted_pickle_arguments_beyond_the_file_are_refused(tmp_path, opcode, proto):
+    path = tmp_path / "counted.pkl"  # BINBYTES8 / BINUNICODE8 / BYTEARRAY8 claiming 1 TB
+    path.write_bytes(bytes([0x80, proto]) + opcode + (2**40).to_bytes(8, "little") + b"abc")
+    _refused(path, "truncated or corrupt pickle")
+
+
 def test_kintree_table_is_validated(tmp_path):
     d = official_dict(MODEL)
     d["kintree_table"] = d["kintree_table"][:, :15]
@@ -266,11 +273,12 @@ def test_bombs_under_a_memory_limit(tmp_path):
     _pkl(tmp_path, d, "select.pkl")
     chunks = [_npy_header((6 * 2**20,))] + [bytes(2**20)] * 48
     _npz_with(tmp_path, "bomb.npz", "hands_coeffs.npy", chunks, zipfile.ZIP_DEFLATED)
+    (tmp_path / "bytes8.pkl").write_bytes(b"\x80\x04\x8e" + (2**31).to_bytes(8, "little") + b"abc")
     script = textwrap.dedent(f"""
         import os, resource, sys
         resource.setrlimit(resource.RLIMIT_AS, (3 * 2**30, 3 * 2**30))
         from deformer_ref import mano
-        for name in ("stride.pkl", "select.pkl", "bomb.npz"):
+        for name in ("stride.pkl", "select.pkl", "bomb.npz", "bytes8.pkl"):
             try:
                 mano.load(os.path.join({str(tmp_path)!r}, name), side="right")
                 print(name, "LOADED")
@@ -281,8 +289,9 @@ def test_bombs_under_a_memory_limit(tmp_path):
            "PYTHONPATH": os.getcwd() + os.pathsep + os.environ.get("PYTHONPATH", "")}
     res = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env, timeout=120)
     assert res.returncode == 0, res.stderr[-2000:]
-    assert res.stdout.split("\n")[:3] == ["stride.pkl REFUSED True", "select.pkl REFUSED True",
-                                          "bomb.npz REFUSED True"], res.stdout + res.stderr[-2000:]
+    assert res.stdout.split("\n")[:4] == ["stride.pkl REFUSED True", "select.pkl REFUSED True",
+                                          "bomb.npz REFUSED True", "bytes8.pkl REFUSED True"], \
+        res.stdout + res.stderr[-2000:]
 
 
 def test_pickle_protocols_round_trip(tmp_path):
