@@ -26,8 +26,10 @@ def as_array(x, name: str) -> np.ndarray:
         raise TypeError(f"{name}: expected an array, got None")
     if isinstance(x, (str, bytes)):
         raise TypeError(f"{name}: expected an array, got {type(x).__name__} {x!r:.40}")
+    if isinstance(x, np.ma.MaskedArray):  # the data under the mask would be used silently
+        raise TypeError(f"{name}: masked arrays are not supported; fill them (np.ma.filled) first")
     if isinstance(x, np.ndarray):
-        return x
+        return x if type(x) is np.ndarray else np.asarray(x)  # np.matrix & co. as plain arrays
     try:
         return np.asarray(x)
     except ValueError as exc:  # ragged nested lists

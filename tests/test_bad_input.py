@@ -22,6 +22,7 @@ RIGHT, LEFT = mano.synthetic("right", 0), mano.synthetic("left", 0)
     (np.array([1.0, None]), "x: expected a numeric array, got an array of dtype object"),
     (np.array([True, False]), "x: expected a real float array, got bool"),
     ([[1.0, 2.0], [3.0]], "x: expected a rectangular array"),
+    (np.ma.masked_array([1.0, 2.0], mask=[True, False]), "x: masked arrays are not supported"),
 ])
 def test_non_real_inputs_are_refused(bad, match):
     with pytest.raises((TypeError, ValueError), match=match):
@@ -35,6 +36,13 @@ def test_complex_is_refused_everywhere_it_was_dropped():
         mano.MANOModel(**{**RIGHT.arrays(), "v_template": RIGHT.v_template + 0j})
     with pytest.raises(TypeError, match="state_dict\\['a'\\]: complex input"):
         params.from_state_dict({"a": np.zeros(2, complex)}, model.DeformerConfig.tiny())
+
+
+@pytest.mark.filterwarnings("ignore::PendingDeprecationWarning")
+def test_matrix_subclass_is_a_plain_array():
+    m = np.matrix([[1.0, 2.0], [3.0, 4.0]])
+    out = nn.linear(m, np.eye(2))
+    assert type(out) is np.ndarray and np.array_equal(out, np.asarray(m))
 
 
 def test_integers_and_float32_are_cast_exactly():
