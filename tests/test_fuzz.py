@@ -303,7 +303,8 @@ def same(a, b):
     return np.array_equal(np.asarray(a), np.asarray(b), equal_nan=True)
 
 
-FUZZ = settings(max_examples=60, derandomize=True, deadline=None, database=None,
+# FUZZ_EXAMPLES=500 for a deeper local run; the default keeps the file at ~10 s of CPU
+FUZZ = settings(max_examples=int(os.environ.get("FUZZ_EXAMPLES", "60")), derandomize=True, deadline=None, database=None,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
 
 

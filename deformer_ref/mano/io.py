@@ -340,7 +340,7 @@ def _load_npz(path, side):
         p = d["parents"]
         if p.shape != (NUM_JOINTS,):
             raise MANOLoadError(f"{path}: parents: expected shape ({NUM_JOINTS},), got {tuple(p.shape)}")
-        d["kintree_table"] = np.stack([p.astype(np.int64), np.arange(NUM_JOINTS)])
+        d["kintree_table"] = np.stack([p, np.arange(NUM_JOINTS).astype(p.dtype)])  # MANO-20 checks the dtype
     if "f" not in d and "faces" in d:
         d["f"] = d["faces"]
     missing = [k for k in _NEED if k not in d]
