@@ -15,16 +15,8 @@ __all__ = ["scaled_dot_product_attention", "multi_head_attention"]
 
 
 def _additive_mask(mask, name):
-    """ATTN-4. bool mask (True = may not attend) -> 0 / -inf; float mask unchanged (float64).
-
-    Any other dtype is refused, as torch refuses it ("only bool and floating types").
-    """
-    m = np.asarray(mask)
-    if m.dtype == np.bool_:
-        return np.where(m, -np.inf, 0.0)
-    if m.dtype.kind != "f":
-        raise TypeError(f"{name}: expected a bool or float mask, got dtype {m.dtype}")
-    return m.astype(np.float64, copy=False)
+    """bool mask (True = may not attend) -> 0 / -inf; float mask unchanged."""
+    return C.additive_mask(mask, name)  # INPUT-3: bool or float; integer masks are refused
 
 
 def _attend(q, k, v, mask):
@@ -77,6 +69,11 @@ def _sdpa(q, k, v, mask, keep_weights):
     q = C.tail(C.as_float(q, "q"), "q", ("Lq", "d"))
     k = C.tail(C.as_float(k, "k"), "k", ("Lk", q.shape[-1]))
     v = C.tail(C.as_float(v, "v"), "v", (k.shape[-2], "dv"))
+    try:
+        np.broadcast_shapes(q.shape[:-2], k.shape[:-2], v.shape[:-2])
+    except ValueError:
+        raise ValueError(f"q, k, v: batch dims must broadcast, got {tuple(q.shape)}, {tuple(k.shape)}, "
+                         f"{tuple(v.shape)}") from None
     add = None
     if mask is not None:
         add = _additive_mask(mask, "mask")
@@ -104,6 +101,7 @@ def multi_head_attention(query, key, value, params, num_heads, *, key_padding_ma
     """
     self_qk = query is key  # self-attention: q and k read one tensor, so one GEMM projects both
     query = C.tail(C.as_float(query, "query"), "query", ("Lq", "E"))
+    need_weights = C.real_bool(need_weights, "need_weights")
     e = query.shape[-1]
     num_heads = C.positive_int(num_heads, "num_heads")
     if e % num_heads:

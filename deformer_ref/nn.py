@@ -30,9 +30,8 @@ def layer_norm(x, weight, bias, eps=1e-5):
 
     x (..., E), weight (E,), bias (E,) -> (..., E).
     """
-    x = C.as_float(x, "x")
-    if x.ndim < 1:
-        raise ValueError(f"x: expected shape (..., E), got {tuple(x.shape)}")
+    x = C.tail(C.as_float(x, "x"), "x", ("E",))
+    eps = C.real_scalar(eps, "eps")
     e = x.shape[-1]
     weight = C.exact(C.as_float(weight, "weight"), "weight", (e,))
     bias = C.exact(C.as_float(bias, "bias"), "bias", (e,))
@@ -52,6 +51,7 @@ def relu(x):
 def leaky_relu(x, negative_slope=0.01):
     """NN-3. x if x >= 0 else negative_slope * x (torch default slope 0.01)."""
     x = C.as_float(x, "x")
+    negative_slope = C.real_scalar(negative_slope, "negative_slope")
     return np.where(x >= 0, x, negative_slope * x)
 
 
@@ -64,6 +64,7 @@ def softmax(x, axis=-1):
     x (...) -> (...), same shape.
     """
     x = C.as_float(x, "x")
+    C.nonempty(x, "x", C.axis_index(axis, x.ndim, "axis"))
     with np.errstate(invalid="ignore"):  # -inf - (-inf) and inf - inf are NaN, as documented
         e = x - np.max(x, axis=axis, keepdims=True)
     np.exp(e, out=e)
@@ -100,6 +101,8 @@ def scope(params, prefix):
     """
     if not hasattr(params, "keys"):
         raise TypeError(f"params: expected a dict of arrays, got {type(params).__name__}")
+    if prefix is not None and not isinstance(prefix, str):
+        raise TypeError(f"prefix: expected a str, got {type(prefix).__name__}")
     if prefix in ("", None):
         return dict(params)
     p = prefix.rstrip(".") + "."

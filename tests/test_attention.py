@@ -137,11 +137,11 @@ def test_sdpa_is_textbook_and_batch_invariant(rng):  # ATTN-1, ATTN-8
 
 def test_masks_must_be_bool_or_float(rng):  # ATTN-4: integer masks are refused, as torch refuses them
     p, x = mha_params(rng, 8), rng.normal(size=(2, 3, 8))
-    with pytest.raises(TypeError, match=r"key_padding_mask: expected a bool or float mask, got dtype int64"):
+    with pytest.raises(TypeError, match=r"key_padding_mask: integer masks are not supported \(dtype int64\)"):
         A.multi_head_attention(x, x, x, p, 2, key_padding_mask=np.zeros((2, 3), np.int64))
-    with pytest.raises(TypeError, match=r"attn_mask: expected a bool or float mask, got dtype uint8"):
+    with pytest.raises(TypeError, match=r"attn_mask: integer masks are not supported \(dtype uint8\)"):
         A.multi_head_attention(x, x, x, p, 2, attn_mask=np.zeros((3, 3), np.uint8))
-    with pytest.raises(TypeError, match=r"mask: expected a bool or float mask"):
+    with pytest.raises(TypeError, match=r"mask: integer masks are not supported"):
         A.scaled_dot_product_attention(x, x, x, np.zeros((3, 3), np.int32))
     # bool and float masks of the right shape are accepted; float32 is read as float64
     out, _ = A.multi_head_attention(x, x, x, p, 2, key_padding_mask=np.zeros((2, 3), np.float32))

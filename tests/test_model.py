@@ -126,7 +126,7 @@ def test_batch_invariance(mode):  # MODEL-15: one sequence alone vs inside a bat
     side = np.array([[0] * T, [1] * T, [0] * T])
     roots = np.random.default_rng(4).normal(size=(B, T, 3))
     out = model.forward(f, PARAMS, CFG, MODELS, side=side, roots3d=roots, mode=mode, return_intermediates=True)
-    mesh = {k for k in out if "verts3d" in k or "joints3d" in k}  # MANO outputs: whole-batch GEMMs (MANO-17)
+    mesh = {k for k in out if "verts3d" in k or "joints3d" in k}  # MANO outputs: whole-batch GEMMs (MANO-22)
     for i in range(B):
         one = model.forward(f[i:i + 1], PARAMS, CFG, MODELS, side=side[i:i + 1], roots3d=roots[i:i + 1], mode=mode,
                             return_intermediates=True)
