@@ -231,6 +231,20 @@ def _store_dirs(golden_dir, include_large):
     return [(base, False)] + ([(large, True)] if include_large else [])
 
 
+def _open_stores(golden_dir, include_large, rep, opener):
+    """(store, large) per store directory; one that cannot be opened is a single "(store)" error of rep."""
+    for d, large in _store_dirs(golden_dir, include_large):
+        try:
+            st = opener(d)
+        except StoreDamaged as exc:
+            rep.results.append(CaseResult("(store)", "", "error", message=str(exc)))
+            continue
+        if not st.exists:
+            rep.results.append(CaseResult("(store)", "", "error", message=f"store damaged: {d}: no {store.MANIFEST}"))
+            continue
+        yield st, large
+
+
 def _cases_in(st, large, only):
     return [c for c in registry.select(only, include_large=True) if c.large == large]
 
@@ -241,15 +255,7 @@ def verify(golden_dir=None, include_large=None, progress=None) -> Report:
     a damaged store, a registry case missing from the store, or a stored case the registry lacks."""
     rep = Report("deformer_ref (verify)", "verify")
     atol, rtol = VERIFY
-    for d, large in _store_dirs(golden_dir, include_large):
-        try:
-            st = Store(d)
-        except StoreDamaged as exc:
-            rep.results.append(CaseResult("(store)", "", "error", message=str(exc)))
-            continue
-        if not st.exists:
-            rep.results.append(CaseResult("(store)", "", "error", message=f"store damaged: {d}: no {store.MANIFEST}"))
-            continue
+    for st, large in _open_stores(golden_dir, include_large, rep, Store):
         cases = _cases_in(st, large, None)
         known = {c.id for c in registry.CASES}
         for cid in sorted(st.ids() - known):
@@ -285,13 +291,8 @@ def check(backend, *, profile="float32", only=None, golden_dir=None, include_lar
         rep.notes.append(note)
     extra = f" --golden-dir {shlex.quote(str(golden_dir))}" if golden_dir is not None else ""
     try:
-        for d, large in _store_dirs(golden_dir, include_large):
-            try:
-                st = open_store(d)
-            except StoreDamaged as exc:
-                rep.results.append(CaseResult("(store)", "", "error", message=str(exc)))
-                continue
-            cases = [c for c in _cases_in(st, large, only)]
+        for st, large in _open_stores(golden_dir, include_large, rep, open_store):
+            cases = _cases_in(st, large, only)
             for i, c in enumerate(cases):
                 if progress:
                     progress(f"[{i + 1}/{len(cases)}] {c.id}")
