@@ -100,6 +100,8 @@ def conv2d(x, weight, bias=None, stride=1, padding=0):
     (sh, sw), (ph, pw) = _pair(stride, "stride", 1), _pair(padding, "padding", 0)
     N, cin, H, W = x.shape
     cout, _, kh, kw = w.shape
+    if kh < 1 or kw < 1:
+        raise ValueError(f"weight: expected a kernel of at least 1 x 1, got {tuple(w.shape)}")
     Ho, Wo = (H + 2 * ph - kh) // sh + 1, (W + 2 * pw - kw) // sw + 1
     if Ho < 1 or Wo < 1:
         raise ValueError(f"x: spatial size {(H, W)} with padding {(ph, pw)} is smaller than the kernel {(kh, kw)}")
@@ -121,6 +123,13 @@ def conv2d(x, weight, bias=None, stride=1, padding=0):
     return y
 
 
+def _slope(negative_slope):  # BB-12: a real number in [0, 1]
+    v = C.real_scalar(negative_slope, "negative_slope")
+    if not 0.0 <= v <= 1.0:
+        raise ValueError(f"negative_slope: expected a value in [0, 1], got {negative_slope!r}")
+    return v
+
+
 def _bn_affine(running_mean, running_var, weight, bias, eps, c):
     """BB-2 as a per-channel affine map: scale = weight / sqrt(var + eps), shift = bias - mean * scale."""
     m, v, g, b = (C.exact(C.as_float(a, n), n, (c,)) for a, n in
@@ -138,6 +147,7 @@ def batch_norm(x, running_mean, running_var, weight, bias, eps=1e-5):
     x = C.as_float(x, "x")
     if x.ndim < 2:
         raise ValueError(f"x: expected shape (N, C, ...), got {tuple(x.shape)}")
+    eps = C.real_scalar(eps, "eps", finite_only=True, nonnegative=True)
     scale, shift = _bn_affine(running_mean, running_var, weight, bias, eps, x.shape[1])
     shape = (x.shape[1],) + (1,) * (x.ndim - 2)
     y = x * scale.reshape(shape)
@@ -187,6 +197,8 @@ def resize_bilinear(x, size):
     x (N, C, H, W), size int or (oh, ow) -> (N, C, oh, ow).
     """
     x = _nchw(x, "x")
+    if x.shape[2] < 1 or x.shape[3] < 1:
+        raise ValueError(f"x: expected H, W >= 1, got {tuple(x.shape)}")
     oh, ow = _pair(size, "size", 1)
     dt = x.dtype
     h0, h1, a0, a1 = _linear_taps(x.shape[2], oh)
@@ -235,8 +247,7 @@ def bottleneck(x, params, stride, negative_slope=0.01):
     downsample.1.* -> (N, 4P, Ho, Wo).
     """
     s = C.positive_int(stride, "stride")
-    if not 0.0 <= negative_slope <= 1.0:
-        raise ValueError(f"negative_slope: expected a value in [0, 1], got {negative_slope!r}")
+    negative_slope = _slope(negative_slope)
     x = _nchw(x, "x")
     h = _finish_(*_conv_bn(x, params, "conv1", "bn1"), negative_slope)
     h = _finish_(*_conv_bn(h, params, "conv2", "bn2", stride=s, padding=1), negative_slope)
@@ -295,10 +306,9 @@ def fpn(images, params, negative_slope=0.01):
     params: the FPN state_dict names (module docstring); C_out = smooth3.weight.shape[0].
     """
     x = _nchw(images, "images")
-    if x.shape[1] != 3 or x.shape[0] < 1:
-        raise ValueError(f"images: expected shape (N, 3, H, W) with N >= 1, got {tuple(x.shape)}")
+    if x.shape[1] != 3 or x.shape[0] < 1 or x.shape[2] < 1 or x.shape[3] < 1:
+        raise ValueError(f"images: expected shape (N, 3, H, W) with N, H, W >= 1, got {tuple(x.shape)}")
     if not hasattr(params, "keys"):
         raise TypeError(f"params: expected a dict of arrays, got {type(params).__name__}")
-    if not 0.0 <= negative_slope <= 1.0:
-        raise ValueError(f"negative_slope: expected a value in [0, 1], got {negative_slope!r}")
+    negative_slope = _slope(negative_slope)
     return np.concatenate([_fpn_one(x[n:n + 1], params, negative_slope) for n in range(x.shape[0])])

@@ -1,6 +1,6 @@
 """The full Deformer forward from ROI features to meshes, composed of the public components.
 
-Spec: spec/model.md (MODEL-1 .. MODEL-17).
+Spec: spec/model.md (MODEL-1 .. MODEL-18).
 """
 from __future__ import annotations
 
@@ -21,9 +21,6 @@ from .transformer import decoder, encoder_layer
 __all__ = ["DeformerConfig", "forward", "forward_images", "decode_pose6d"]
 
 COORD_CHANGE = np.diag([1.0, -1.0, -1.0])  # utils.get_model: always this matrix
-# frames per spatial-transformer call; results are per frame. One frame keeps every temporary
-# L3-sized (8 frames per call were 10-25% slower at T=7).
-_FRAME_CHUNK = 1
 
 
 @dataclass(frozen=True)
@@ -45,20 +42,23 @@ class DeformerConfig:
     mano_preset: str = "deformer_dexycb"
     fusion: str = "center"
     temporal_heads: int = 8
-    backbone_base: int = 64  # MODEL-15: ResNet-50 stem width of the image backbone (forward_images)
+    backbone_base: int = 64  # MODEL-16: ResNet-50 stem width of the image backbone (forward_images)
 
     def __post_init__(self):
         for f in ("channels", "roi_res", "num_heads", "spatial_layers", "temporal_layers", "dim_feedforward",
                   "temporal_heads"):
             C.positive_int(getattr(self, f), f"DeformerConfig.{f}")
-        if self.num_joints != 21:
+        if C.positive_int(self.num_joints, "DeformerConfig.num_joints") != 21:
             raise ValueError(f"DeformerConfig.num_joints: the MANO head needs 21 joints, got {self.num_joints}")
         if self.channels % 2 or self.channels % self.num_heads or self.channels % self.temporal_heads:
             raise ValueError(f"DeformerConfig.channels: {self.channels} must be even and divisible by num_heads "
                              f"({self.num_heads}) and temporal_heads ({self.temporal_heads})")
-        object.__setattr__(self, "mano_neurons", tuple(int(n) for n in self.mano_neurons))
-        if not self.mano_neurons:
-            raise ValueError("DeformerConfig.mano_neurons: expected at least one hidden size")
+        neurons = self.mano_neurons
+        if not isinstance(neurons, (tuple, list)) or not neurons:
+            raise ValueError(f"DeformerConfig.mano_neurons: expected a non-empty tuple of positive ints, "
+                             f"got {neurons!r:.60}")
+        object.__setattr__(self, "mano_neurons", tuple(C.positive_int(n, f"DeformerConfig.mano_neurons[{i}]")
+                                                       for i, n in enumerate(neurons)))
         C.choice(self.mano_preset, "DeformerConfig.mano_preset", {"deformer_dexycb", "deformer_ho3d"})
         C.choice(self.fusion, "DeformerConfig.fusion", {"center", "all"})
         C.positive_int(self.backbone_base, "DeformerConfig.backbone_base")
@@ -68,7 +68,7 @@ class DeformerConfig:
         """A small configuration for fixtures and fast tests (C=16, 4x4 ROI, 2 + 2 layers, backbone base 2)."""
         base = dict(channels=16, roi_res=4, num_heads=2, spatial_layers=2, temporal_layers=2, dim_feedforward=24,
                     mano_neurons=(32, 16), temporal_heads=4)
-        base["backbone_base"] = 2  # MODEL-15: a narrow ResNet-50 layout (widths 2 .. 64), same names
+        base["backbone_base"] = 2  # MODEL-16: a narrow ResNet-50 layout (widths 2 .. 64), same names
         base.update(overrides)
         return cls(**base)
 
@@ -86,9 +86,13 @@ def _mano_models(mano):
         return {mano.side: mano}
     if hasattr(mano, "items"):
         models = dict(mano)
+        if not models:
+            raise ValueError("mano: expected a MANOModel or {'right': MANOModel, 'left': MANOModel}, got an empty dict")
         for k, m in models.items():
-            if k not in ("right", "left") or not isinstance(m, MANOModel):
+            if not isinstance(k, str) or k not in ("right", "left") or not isinstance(m, MANOModel):
                 raise TypeError("mano: expected a MANOModel or {'right': MANOModel, 'left': MANOModel}")
+            if m.side != k:  # INPUT-9: a left model under 'right' would silently mirror every hand
+                raise ValueError(f"mano['{k}']: the model's side is {m.side!r}, it cannot serve the {k!r} key")
         return models
     raise TypeError(f"mano: expected a MANOModel or a mapping, got {type(mano).__name__}")
 
@@ -113,12 +117,10 @@ def _sides(side, B, T, models):
     if side is None:
         default = 0 if "right" in models else 1
         return np.full((B, T), default, dtype=np.int64)
-    s = np.asarray(side)
+    s = C.as_array(side, "side")
     if s.shape != (B, T):
         raise ValueError(f"side: expected shape ({B}, {T}), got {tuple(s.shape)}")
-    if not np.all((s == 0) | (s == 1)):
-        raise ValueError(f"side: expected 0 (right) or 1 (left), got values {np.unique(s).tolist()}")
-    return s.astype(np.int64)
+    return C.as_int_index(s, "side", 0, 2)  # 0 right, 1 left (bool and 0.0 / 1.0 accepted)
 
 
 def forward(features, params, config: DeformerConfig, mano, *, side=None, roots3d=None, mode="eval",
@@ -137,10 +139,12 @@ def forward(features, params, config: DeformerConfig, mano, *, side=None, roots3
     if not isinstance(config, DeformerConfig):
         raise TypeError(f"config: expected a DeformerConfig, got {type(config).__name__}")
     C.choice(mode, "mode", {"eval", "train"})
+    return_intermediates = C.real_bool(return_intermediates, "return_intermediates")
     c, r, J = config.channels, config.roi_res, config.num_joints
     x = C.as_float(features, "features")
     if x.ndim != 5 or x.shape[2:] != (c, r, r):
         raise ValueError(f"features: expected shape (B, T, {c}, {r}, {r}) for this config, got {tuple(x.shape)}")
+    C.nonempty(x, "features", (0, 1))  # INPUT-7: B >= 1, T >= 1
     B, T = x.shape[:2]
     models = _mano_models(mano)
     side = _sides(side, B, T, models)
@@ -149,32 +153,23 @@ def forward(features, params, config: DeformerConfig, mano, *, side=None, roots3
     inter = {}
     p = params
 
-    # MODEL-3: spatial transformer over the H*W cells (row-major), sine 2D pos on keys; frames are
-    # independent here, so they go through _FRAME_CHUNK at a time (bounds the temporaries)
+    # MODEL-3: spatial transformer over the H*W cells (row-major), sine 2D pos on keys; every frame
+    # is one batch element (attention and the per-element GEMMs never mix frames)
     tokens = x.reshape(B * T, c, r * r).transpose(0, 2, 1)                       # (BT, HW, C)
     pos = sine_2d(r, r, c // 2).reshape(r * r, c)
     inter["spatial_pos"] = pos
-    enc_p = [scope(p, f"hand_transformer.encoder.layers.{i}") for i in range(config.spatial_layers)]
-    dec_p, hm_p = scope(p, "hand_transformer.decoder"), scope(p, "hand_hm_embed")
-    query_pos = C.param(p, "hand_query_embed.weight", (1, c))
-    layers, hs, logits = [[] for _ in range(config.spatial_layers)], [], []
-    for s0 in range(0, B * T, _FRAME_CHUNK):
-        m = tokens[s0:s0 + _FRAME_CHUNK]
-        for i in range(config.spatial_layers):
-            m = encoder_layer(m, enc_p[i], config.num_heads, pos=pos)
-            if return_intermediates:
-                layers[i].append(m)
-        logits.append(mlp(m, hm_p, 3))  # MODEL-4's heatmap MLP on this memory
-        hs.append(decoder(np.zeros((m.shape[0], 1, c), dtype=m.dtype), m, dec_p, config.spatial_layers,
-                          config.num_heads, pos=pos, query_pos=query_pos, return_intermediate=True))
-    for i in range(config.spatial_layers if return_intermediates else 0):
-        inter[f"spatial_encoder.{i}"] = np.concatenate(layers[i]).reshape(B, T, r * r, c)
-    hs = np.concatenate(hs, axis=1)                                               # (L, BT, 1, C)
+    memory = tokens
+    for i in range(config.spatial_layers):
+        memory = encoder_layer(memory, scope(p, f"hand_transformer.encoder.layers.{i}"), config.num_heads, pos=pos)
+        inter[f"spatial_encoder.{i}"] = memory.reshape(B, T, r * r, c)
+    hs = decoder(np.zeros((B * T, 1, c)), memory, scope(p, "hand_transformer.decoder"), config.spatial_layers,
+                 config.num_heads, pos=pos, query_pos=C.param(p, "hand_query_embed.weight", (1, c)),
+                 return_intermediate=True)                                        # (L, BT, 1, C)
     inter["spatial_decoder"] = hs[:, :, 0].reshape(config.spatial_layers, B, T, c)
     frame_feat = hs[-1, :, 0]                                                     # F_t^+ (BT, C)
 
-    # MODEL-4: heatmap branch on the encoder memory (its MLP ran per frame chunk above)
-    logits = np.concatenate(logits).transpose(0, 2, 1).reshape(B * T, J, r, r)
+    # MODEL-4: heatmap branch on the last encoder memory
+    logits = mlp(memory, scope(p, "hand_hm_embed"), 3).transpose(0, 2, 1).reshape(B * T, J, r, r)
     joints2d, heat = spatial_soft_argmax(logits, C.param(p, "hand_hm_layer.betas", (J, 1)))
     inter["heatmap_logits"] = logits.reshape(B, T, J, r, r)
     inter["heatmaps"] = heat.reshape(B, T, J, r, r)
@@ -187,24 +182,25 @@ def forward(features, params, config: DeformerConfig, mano, *, side=None, roots3
         tmem = encoder_layer(tmem, scope(p, f"temporal_hand_transformer_encoder.layers.{i}"), config.temporal_heads,
                              pos=tpos)
         inter[f"temporal_encoder.{i}"] = tmem
-    shape_feat = decoder(np.zeros((B, 1, c), dtype=tmem.dtype), tmem, scope(p, "temporal_hand_transformer_decoder"),
+    shape_feat = decoder(np.zeros((B, 1, c)), tmem, scope(p, "temporal_hand_transformer_decoder"),
                          config.temporal_layers, config.num_heads, pos=tpos,
                          query_pos=C.param(p, "temporal_hand_query_embed.weight", (1, c)))[0, :, 0]
     inter["shape_feature"] = shape_feat
 
     # MODEL-6..8: the Dynamic Fusion Module's regressors
-    h = np.concatenate([tmem.reshape(B * T, c), joints2d.reshape(B * T, 2 * J)], axis=-1)
-    inter["pose_input"] = h.reshape(B, T, -1)
+    # (B, T, .) arrays: each sequence's GEMMs are its own (per-element matmul, MODEL-15)
+    h = np.concatenate([tmem, joints2d.reshape(B, T, 2 * J)], axis=-1)
+    inter["pose_input"] = h
     for i in range(len(config.mano_neurons)):
         h = leaky_relu(linear(h, C.param(p, f"mano_branch.mano_base_layer.{2 * i}.weight"),
                               C.param(p, f"mano_branch.mano_base_layer.{2 * i}.bias")))
-    inter["pose_features"] = h.reshape(B, T, -1)
+    inter["pose_features"] = h
     head = lambda name, v: linear(v, C.param(p, f"mano_branch.{name}.weight"), C.param(p, f"mano_branch.{name}.bias"))  # noqa: E731
     pose6d = head("pose_reg", h).reshape(B, T, 96)
     d_fw = head("fw_dynamic_pose_reg", h).reshape(B, T, 96)
     d_bw = head("bw_dynamic_pose_reg", h).reshape(B, T, 96)
     conf_logits = head("confidence_reg", h).reshape(B, T)
-    shape = head("shape_reg", shape_feat)                                         # (B, 10)
+    shape = head("shape_reg", shape_feat[:, None])[:, 0]                          # (B, 10)
     inter.update(pose6d=pose6d, d_fw=d_fw, d_bw=d_bw, confidence_logits=conf_logits,
                  confidences=fusion_weights(conf_logits))
     shape_bt = np.broadcast_to(shape[:, None], (B, T, 10))
@@ -247,7 +243,7 @@ def forward(features, params, config: DeformerConfig, mano, *, side=None, roots3
 
 def forward_images(images, boxes, params, config: DeformerConfig, mano, *, side=None, roots3d=None, mode="eval",
                    return_intermediates=False) -> dict:
-    """MODEL-16. The official `DeformerNet.net_forward` from pixels: images (B, T, 3, H, W), boxes
+    """MODEL-17. The official `DeformerNet.net_forward` from pixels: images (B, T, 3, H, W), boxes
     (B, T, 4) hand boxes x1 y1 x2 y2 in image pixels -> the outputs of `forward` (MODEL-12/13).
 
     Per frame: P2 = backbone.fpn(image, scope(params, "base_net")) (N, C, ceil(H/4), ceil(W/4)),
@@ -259,8 +255,8 @@ def forward_images(images, boxes, params, config: DeformerConfig, mano, *, side=
     if not isinstance(config, DeformerConfig):
         raise TypeError(f"config: expected a DeformerConfig, got {type(config).__name__}")
     imgs = C.as_float(images, "images")
-    if imgs.ndim != 5 or imgs.shape[2] != 3:
-        raise ValueError(f"images: expected shape (B, T, 3, H, W), got {tuple(imgs.shape)}")
+    if imgs.ndim != 5 or imgs.shape[2] != 3 or 0 in imgs.shape:
+        raise ValueError(f"images: expected shape (B, T, 3, H, W) with B, T, H, W >= 1, got {tuple(imgs.shape)}")
     B, T = imgs.shape[:2]
     bx = C.exact(C.as_float(boxes, "boxes"), "boxes", (B, T, 4))
     if not np.all(np.isfinite(bx)):
@@ -270,7 +266,7 @@ def forward_images(images, boxes, params, config: DeformerConfig, mano, *, side=
     rois = np.empty((B * T, config.channels, r, r), dtype=imgs.dtype)
     p2s = []
     frames, fboxes = imgs.reshape((B * T,) + imgs.shape[2:]), bx.reshape(B * T, 4)
-    for f in range(B * T):  # MODEL-17: one frame at a time (bounded memory; frames are independent)
+    for f in range(B * T):  # MODEL-18: one frame at a time (bounded memory; frames are independent)
         p2 = fpn(frames[f:f + 1], bb)
         if p2.shape[1] != config.channels:
             raise ValueError(f"params: the backbone gives {p2.shape[1]} channels, the config expects {config.channels}")

@@ -4,11 +4,10 @@ Spec: spec/model.md (PARAM-1 .. PARAM-7).
 """
 from __future__ import annotations
 
-import os
-
 import numpy as np
 
 from . import _checks as C
+from . import _io
 
 __all__ = ["param_shapes", "init_params", "load_params", "save_params", "from_state_dict", "IGNORED_PREFIXES"]
 # also public, outside the golden contract: backbone_shapes, init_backbone (PARAM-6)
@@ -86,6 +85,9 @@ def param_shapes(config, backbone=False) -> dict:
     Paper scale: 207 tensors, 7,451,733 values (official state_dicts add the buffers
     hand_hm_layer.uu/vv: 209 tensors, 7,453,781 values). backbone=True appends the `base_net.*`
     names of PARAM-6 (config.backbone_base wide, config.channels out)."""
+    from .model import DeformerConfig
+    if not isinstance(config, DeformerConfig):
+        raise TypeError(f"config: expected a DeformerConfig, got {type(config).__name__}")
     c, ff, j = config.channels, config.dim_feedforward, config.num_joints
     s = {"hand_query_embed.weight": (1, c)}
     s.update(_stack("hand_transformer.encoder", config.spatial_layers, c, ff, False, False))
@@ -146,6 +148,8 @@ def init_params(config, seed=0, backbone=False) -> dict:
     draws the `base_net.*` tensors from the same generator (PARAM-6), after the head, so the head
     is the same with or without them.
     """
+    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed: expected an int >= 0, got {seed!r:.40}")
     rng = np.random.default_rng(seed)
     shapes = param_shapes(config)
     out = {}
@@ -201,15 +205,32 @@ def _checked(params, config, where, backbone=None):
     return out
 
 
+# PARAM-3: read limits (the paper-scale params are 7.45 M values, 60 MB; the largest tensor 305 k)
+MAX_PARAMS_FILE_BYTES = 2**30
+MAX_PARAM_ELEMENTS = 2**25
+MAX_PARAMS_TOTAL = 2**27
+
+
 def save_params(params, path) -> None:
-    """PARAM-3. Write params as an uncompressed .npz (names as keys)."""
-    np.savez(os.fspath(path), **{k: np.asarray(v, dtype=np.float64) for k, v in params.items()})
+    """PARAM-3. Write params as an uncompressed .npz (names as keys) at exactly `path` (no
+    '.npz' appended), atomically (temporary file in the same directory, then os.replace)."""
+    if not hasattr(params, "items"):
+        raise TypeError(f"params: expected a dict of arrays, got {type(params).__name__}")
+    arrays = {}
+    for k, v in params.items():
+        if not isinstance(k, str) or not k:
+            raise TypeError(f"params: names must be non-empty strings, got {k!r:.40}")
+        arrays[k] = C.as_float(v, f"params['{k}']")
+    _io.save_npz_exact(C.as_path(path, "path"), arrays)
 
 
 def load_params(path, config=None) -> dict:
-    """PARAM-3. Read params from .npz (allow_pickle=False); checked against config if given."""
-    with np.load(os.fspath(path), allow_pickle=False) as z:
-        params = {k: np.asarray(z[k], dtype=np.float64) for k in z.files}
+    """PARAM-3. Read params from .npz: a regular file only, no pickles, every member's header and
+    size checked before it is read (INPUT-11); checked against config if given."""
+    path = C.as_path(path, "path")
+    params = _io.read_npz(path, ValueError, max_bytes=MAX_PARAMS_FILE_BYTES,
+                          max_elements=MAX_PARAM_ELEMENTS, max_total=MAX_PARAMS_TOTAL)
+    params = {k: C.as_float(v, f"params file {path}: member '{k}'") for k, v in params.items()}
     return params if config is None else _checked(params, config, f"params file {path}")
 
 
@@ -240,5 +261,5 @@ def from_state_dict(state_dict, config, backbone=None) -> dict:
             continue
         if hasattr(v, "detach"):
             v = v.detach().cpu().numpy()
-        params[name] = np.asarray(v, dtype=np.float64)
+        params[name] = C.as_float(v, f"state_dict['{k}']")
     return _checked(params, config, "state_dict", backbone)

@@ -16,6 +16,7 @@ __all__ = ["roi_align"]
 
 # values gathered per channel chunk (bounds the temporaries for large boxes; results unchanged)
 _CHUNK_VALUES = 1 << 20
+_MAX_SAMPLES = 1 << 22   # ROI-7: samples per box beyond which a box is refused (memory of the taps)
 
 
 def _pair(output_size):  # int or (h, w) -> (oh, ow)
@@ -72,6 +73,9 @@ def _one_box(fmap, box, oh, ow, spatial_scale, sampling_ratio, aligned, pure):
     out = np.zeros((Cn, oh, ow), dtype=dt)
     if gh <= 0 or gw <= 0:                                                   # ROI-6: empty grid
         return out
+    if gh * gw * oh * ow > _MAX_SAMPLES:                                     # ROI-7
+        raise ValueError(f"boxes: a {float(roi_h):.3g} x {float(roi_w):.3g} ROI needs a {gh} x {gw} sampling grid per "
+                         f"bin, more than {_MAX_SAMPLES:,} samples per box (pass a sampling_ratio > 0)")
     count = dt.type(gh * gw)
     # ROI-10: the pure-torch route takes at most H (W) of an adaptive grid's samples per bin axis
     th, tw = (min(gh, H), min(gw, W)) if pure and sampling_ratio <= 0 else (gh, gw)

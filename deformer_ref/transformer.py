@@ -43,6 +43,16 @@ def _check_pos(pos, x, name, xname):
                              f"got {tuple(p.shape)}")
 
 
+def _check_kpm(mask, x, name):  # INPUT-3: key padding mask (..., L) of x (..., L, E), named for the caller
+    if mask is None:
+        return None
+    m = C.additive_mask(mask, name)
+    if m.shape != x.shape[:-1]:
+        raise ValueError(f"{name}: expected shape {x.shape[:-1]} (batch dims and length of {tuple(x.shape)}), "
+                         f"got {tuple(m.shape)}")
+    return m
+
+
 def encoder_layer(src, params, num_heads, *, pos=None, key_padding_mask=None,
                   normalize_before=False):
     """TF-3. One DETR encoder layer. src (..., L, E), pos like src -> (..., L, E).
@@ -51,7 +61,9 @@ def encoder_layer(src, params, num_heads, *, pos=None, key_padding_mask=None,
     pre-norm:  y = norm1(x); x = x + attn(q=k=y+pos, v=y); x = x + ffn(norm2(x)).
     """
     src = C.tail(C.as_float(src, "src"), "src", ("L", "E"))
+    normalize_before = C.real_bool(normalize_before, "normalize_before")
     _check_pos(pos, src, "pos", "src")
+    key_padding_mask = _check_kpm(key_padding_mask, src, "key_padding_mask")
     attn = scope(params, "self_attn")
     if normalize_before:
         y = _norm(src, params, "norm1")
@@ -75,6 +87,10 @@ def decoder_layer(tgt, memory, params, num_heads, *, pos=None, query_pos=None,
     """
     tgt = C.tail(C.as_float(tgt, "tgt"), "tgt", ("Lq", "E"))
     memory = C.tail(C.as_float(memory, "memory"), "memory", ("Lk", tgt.shape[-1]))
+    normalize_before = C.real_bool(normalize_before, "normalize_before")
+    if memory.shape[:-2] != tgt.shape[:-2]:
+        raise ValueError(f"memory: batch dims must equal tgt's, got {tuple(memory.shape)} and {tuple(tgt.shape)}")
+    memory_key_padding_mask = _check_kpm(memory_key_padding_mask, memory, "memory_key_padding_mask")
     _check_pos(query_pos, tgt, "query_pos", "tgt")
     _check_pos(pos, memory, "pos", "memory")
     sa, ca = scope(params, "self_attn"), scope(params, "multihead_attn")
@@ -98,6 +114,7 @@ def encoder(src, params, num_layers, num_heads, *, pos=None, key_padding_mask=No
             normalize_before=False):
     """TF-5. layers.{i} applied in turn, then norm.* if params has it. (..., L, E) -> (..., L, E)."""
     num_layers = C.positive_int(num_layers, "num_layers")
+    C.param_dict(params, "params")
     out = src
     for i in range(num_layers):
         out = encoder_layer(out, scope(params, f"layers.{i}"), num_heads, pos=pos,
@@ -116,7 +133,8 @@ def decoder(tgt, memory, params, num_layers, num_heads, *, pos=None, query_pos=N
     else the raw final output.
     """
     num_layers = C.positive_int(num_layers, "num_layers")
-    has_norm = "norm.weight" in params
+    return_intermediate = C.real_bool(return_intermediate, "return_intermediate")
+    has_norm = "norm.weight" in C.param_dict(params, "params")
     if return_intermediate and not has_norm:
         raise ValueError("params: return_intermediate=True needs the decoder's final 'norm.weight'/'norm.bias'")
     out = tgt

@@ -1,5 +1,5 @@
 """backbone (spec/backbone.md) against direct loops, scipy, and its own composition; forward_images
-(spec/model.md MODEL-16/17) against forward on roi_align(fpn(...))."""
+(spec/model.md MODEL-17/18) against forward on roi_align(fpn(...))."""
 import math
 
 import numpy as np
@@ -183,7 +183,7 @@ def test_fpn_reads_block_counts_and_widths():  # BB-7
         B.fpn(RNG.normal(size=(1, 4, 16, 16)), p)
 
 
-def test_forward_images_is_fpn_roi_then_forward():  # MODEL-16/17
+def test_forward_images_is_fpn_roi_then_forward():  # MODEL-17/18
     cfg = TINY
     params = P.init_params(cfg, 2, backbone=True)
     imgs = RNG.normal(size=(2, 3, 3, 32, 28))
@@ -207,7 +207,7 @@ def test_forward_images_is_fpn_roi_then_forward():  # MODEL-16/17
     assert train["verts3d"].shape == (2, 3, 778, 3)
 
 
-def test_forward_images_errors():  # MODEL-16
+def test_forward_images_errors():  # MODEL-17
     params = P.init_params(TINY, 2, backbone=True)
     m = mano.synthetic("right")
     with pytest.raises(ValueError, match=r"images: expected shape \(B, T, 3, H, W\)"):

@@ -66,7 +66,7 @@ def test_wider_fpn_vs_torch():  # base 8, 64 out (a quarter of the paper's width
     assert _rel(B.fpn(imgs, bb), ref) <= 1e-10
 
 
-def test_forward_images_vs_torch_deformer():  # MODEL-16: backbone -> ROIAlign -> the head, in torch
+def test_forward_images_vs_torch_deformer():  # MODEL-17: backbone -> ROIAlign -> the head, in torch
     cfg = model.DeformerConfig.tiny()
     models = {"right": mano.synthetic("right"), "left": mano.synthetic("left")}
     params = P.init_params(cfg, 4, backbone=True)

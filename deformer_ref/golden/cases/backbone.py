@@ -24,7 +24,7 @@ def _(rng):
 @case("backbone/conv2d_rectangular", "backbone.conv2d", note="BB-1: (kh, kw), stride and padding pairs")
 def _(rng):
     return [normal(rng, 1, 3, 10, 7), normal(rng, 2, 3, 3, 2, scale=0.4), normal(rng, 2)], {
-        "stride": (2, 1), "padding": (1, 0)}
+        "stride": [2, 1], "padding": [1, 0]}
 
 
 @case("backbone/batch_norm_eval", "backbone.batch_norm", note="BB-2: running statistics, eps 1e-5")
@@ -40,13 +40,13 @@ def _(rng):
 
 @case("backbone/resize_bilinear_2x", "backbone.resize_bilinear", note="BB-4: the FPN's exact 2x upsampling")
 def _(rng):
-    return [normal(rng, 1, 3, 4, 5), (8, 10)], {}
+    return [normal(rng, 1, 3, 4, 5), [8, 10]], {}
 
 
 @case("backbone/resize_bilinear_odd_sizes", "backbone.resize_bilinear",
       note="BB-4: non-integer ratios up and down (an odd image gives c_k sizes that are not 2x)")
 def _(rng):
-    return [normal(rng, 2, 2, 5, 7), (9, 4)], {}
+    return [normal(rng, 2, 2, 5, 7), [9, 4]], {}
 
 
 @case("backbone/bottleneck_downsample_stride2", "backbone.bottleneck",

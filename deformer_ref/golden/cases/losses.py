@@ -12,7 +12,8 @@ def _(rng):
     return [normal(rng, 2, 3, 50, 3, scale=0.01), normal(rng, 2, 3, 50, 3, scale=0.01)], {}
 
 
-@case("losses/max_mse_none_with_zero_error", "losses.max_mse", note="LOSS-1: a sample with zero error gives 0")
+@case("losses/max_mse_none_with_zero_error", "losses.max_mse", note="LOSS-1: a sample with zero error gives 0",
+      erratum="E-8")
 def _(rng):
     t = normal(rng, 3, 21, 3)
     p = t + normal(rng, 3, 21, 3, scale=0.1)
@@ -58,7 +59,7 @@ def _(rng):
     return [normal(rng, 3, 2), normal(rng, 5, 2)], {}
 
 
-@case("losses/smooth_loss", "losses.smooth_loss")
+@case("losses/smooth_loss", "losses.smooth_loss", erratum="E-6")
 def _(rng):
     return [np.cumsum(normal(rng, 2, 7, 48, scale=0.1), axis=1)], {"lambda_vel": 1.0, "lambda_acc": 10.0}
 
