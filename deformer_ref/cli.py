@@ -105,12 +105,46 @@ def _cmd_calibrate(args) -> int:
 
 def _cmd_mutants(args) -> int:
     from .golden import runner
-    rows = runner.mutants(args.dir, golden_dir=args.golden_dir, profile=args.profile)
+    rows = runner.mutants(None, golden_dir=args.golden_dir, profile=args.profile, invariants=args.invariants,
+                          hypothesis_profile=args.hypothesis_profile, extra_dirs=args.dir or ())
     for name, killed, what, evidence, _ in rows:
-        print(f"{'killed  ' if killed else 'SURVIVED'} {name:<32} {what}" + (f"  <- {evidence[0]}" if evidence else ""))
+        print(f"{'killed  ' if killed else 'SURVIVED'} {name:<36} {what}" + (f"  <- {', '.join(evidence)}" if evidence else ""))
     k = sum(r[1] for r in rows)
-    print(f"kill rate: {k}/{len(rows)}" + (f" = {100 * k / len(rows):.0f}%" if rows else ""))
+    by = " by the invariants alone" if args.invariants else ""
+    print(f"kill rate{by}: {k}/{len(rows)}" + (f" = {100 * k / len(rows):.0f}%" if rows else ""))
     return 0 if rows and k == len(rows) else 1
+
+
+def _cmd_invariants(args) -> int:
+    from .golden import runner
+    try:
+        runner.load_backend(args.backend)
+    except (ImportError, AttributeError) as exc:
+        print(f"cannot load backend {args.backend!r}: {exc}", file=sys.stderr)
+        return 2
+    try:
+        from .golden import invariants
+    except ImportError as exc:  # hypothesis is the `test` extra
+        print(f"the invariant suite needs hypothesis (pip install deformer-ref[test]): {exc}", file=sys.stderr)
+        return 2
+    prog = _progress(args.quiet)
+    rep = invariants.run(args.backend, only=args.only, profile=args.profile,
+                         hypothesis_profile=args.hypothesis_profile, progress=prog)
+    _done(prog)
+    for r in rep.results:
+        if r.status in ("fail", "error"):
+            print(f"FAIL {r.id} {r.name}: {r.message}".rstrip())
+            if r.example:
+                print("     " + r.example.replace("\n", "\n     "))
+            print(f"     repro: deformer-ref invariants {args.backend} --profile {args.profile} --only {r.id}")
+    if args.report:
+        with open(args.report, "w") as fh:
+            fh.write(rep.to_json() if args.report.endswith(".json") else rep.to_markdown())
+    print(f"deformer-ref invariants {args.backend} ({args.profile}, {args.hypothesis_profile}): {rep.summary()}")
+    if not rep.results:
+        print(f"no invariant matches {args.only!r}", file=sys.stderr)
+        return 2
+    return 0 if rep.ok else 1
 
 
 def _cmd_check(args) -> int:
@@ -167,9 +201,12 @@ def build_parser() -> argparse.ArgumentParser:
     cal.add_argument("--out", help="write the table (e.g. spec/tolerances.md)")
     common(cal)
     cal.set_defaults(func=_cmd_calibrate)
-    m = gs.add_parser("mutants", help="run every one-bug backend in DIR and print the kill rate")
-    m.add_argument("--dir", default="tests/mutants")
+    m = gs.add_parser("mutants", help="run the one-bug backends (deformer_ref.golden.mutants) and print the kill rate")
+    m.add_argument("--dir", action="append", help="also the mutant_*.py files of DIR (repeatable)")
     m.add_argument("--profile", default="float32")
+    m.add_argument("--invariants", action="store_true", help="run the invariant suite alone instead of the golden cases")
+    m.add_argument("--hypothesis-profile", default="fast", choices=["ci", "fast", "long"],
+                   help="with --invariants (default fast: ci without shrinking)")
     common(m)
     m.set_defaults(func=_cmd_mutants)
 
@@ -180,6 +217,17 @@ def build_parser() -> argparse.ArgumentParser:
     ch.add_argument("--report", help="write a report: FILE.md or FILE.json")
     common(ch)
     ch.set_defaults(func=_cmd_check)
+
+    iv = sub.add_parser("invariants", help="run the hypothesis invariant suite (spec/invariants.md) on BACKEND")
+    iv.add_argument("backend")
+    iv.add_argument("--only", help="ids (INV-7), names, components or called functions; fnmatch, comma-separated")
+    iv.add_argument("--profile", default="float32", choices=["float32", "float64"], help="tolerances (default float32)")
+    iv.add_argument("--hypothesis-profile", default="ci", choices=["ci", "fast", "long"],
+                    help="ci: derandomized, few examples, failures shrunk (default); fast: ci without shrinking; "
+                         "long: a long random search")
+    iv.add_argument("--report", help="write a report: FILE.md or FILE.json")
+    iv.add_argument("-q", "--quiet", action="store_true", help="no progress output")
+    iv.set_defaults(func=_cmd_invariants)
     return p
 
 

@@ -13,7 +13,7 @@ from deformer_ref import cli, golden
 from deformer_ref.golden import registry, runner, store
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-MUTANTS = ROOT / "tests" / "mutants"
+MUTANT_NAMES = sorted(name for name, _, _ in runner.load_mutants())  # deformer_ref.golden.mutants
 
 
 def test_verify_passes():
@@ -92,17 +92,44 @@ def test_float32_backend_fails_float64_profile():
     assert rep.failed
 
 
-@pytest.mark.parametrize("name", sorted(p.stem[len("mutant_"):] for p in MUTANTS.glob("mutant_*.py")))
+@pytest.mark.parametrize("name", MUTANT_NAMES)
 def test_every_mutant_is_caught(name):
-    backend = dict((n, be) for n, be, _ in runner.load_mutants(MUTANTS))[name]
+    backend = dict((n, be) for n, be, _ in runner.load_mutants())[name]
     rep = golden.check(backend, profile="float32")
     assert rep.failed, f"mutant {name} survived the float32 profile"
 
 
-def test_mutant_catalogue_size_and_cli_kill_rate(capsys):
-    assert len(list(MUTANTS.glob("mutant_*.py"))) >= 20
-    assert cli.main(["golden", "mutants", "--dir", str(MUTANTS)]) == 0
-    assert "kill rate: " in capsys.readouterr().out
+def test_mutant_catalogue_is_a_package_and_extra_dirs_load(tmp_path):
+    import importlib
+    import deformer_ref.golden.mutants as pkg
+    assert len(MUTANT_NAMES) >= 40
+    mod = importlib.import_module("deformer_ref.golden.mutants.mutant_layer_norm_unbiased")
+    assert mod.BACKEND.nn.layer_norm is not pkg._base.F32.nn.layer_norm  # the one replaced function
+    assert runner.load_mutants(pathlib.Path(pkg.__file__).parent) == runner.load_mutants()
+    (tmp_path / "mutant_relu_shifted.py").write_text(
+        '"""relu shifted by 1e-3."""\nimport numpy as np\n'
+        "from deformer_ref.golden.mutants._base import mutate\n"
+        "BACKEND = mutate(**{'nn.relu': lambda x: np.maximum(x, 0) + 1e-3})\n")
+    modules = set(sys.modules)
+    [(name, be, what)] = runner.load_mutants(tmp_path)
+    assert (name, what) == ("relu_shifted", "relu shifted by 1e-3.") and set(sys.modules) == modules
+    assert golden.check(be, profile="float32", only="nn/relu").failed == ["nn/relu"]
+
+
+def test_cli_kill_rate(capsys):
+    assert cli.main(["golden", "mutants"]) == 0
+    out = capsys.readouterr().out
+    assert f"kill rate: {len(MUTANT_NAMES)}/{len(MUTANT_NAMES)}" in out and "SURVIVED" not in out
+
+
+def test_cli_mutants_extra_dir_survivor_fails_the_run(tmp_path, capsys, monkeypatch):
+    (tmp_path / "mutant_no_bug.py").write_text(  # a "mutant" without a bug survives, so the run fails
+        '"""not a bug."""\nfrom deformer_ref.golden.mutants._base import mutate\nBACKEND = mutate()\n')
+    original = runner.load_mutants
+    monkeypatch.setattr(runner, "load_mutants", lambda d=None: [] if d is None else original(d))  # extra dir only
+    assert cli.main(["golden", "mutants", "--dir", str(tmp_path)]) == 1
+    out = capsys.readouterr().out
+    assert "SURVIVED no_bug" in out and "kill rate: 0/1" in out
 
 
 def test_report_contents_and_skips():
@@ -121,7 +148,7 @@ def test_report_contents_and_skips():
 
 def test_model_case_names_first_failing_intermediate():
     import types
-    from tests.mutants.mutant_leaky_slope_02 import BACKEND as leaky
+    from deformer_ref.golden.mutants.mutant_leaky_slope_02 import BACKEND as leaky
 
     def fwd(*a, **k):  # a model whose pose features go wrong: LeakyReLU 0.2 inside the MANO head
         from deformer_ref.nn import leaky_relu
@@ -135,14 +162,16 @@ def test_model_case_names_first_failing_intermediate():
     be = types.SimpleNamespace(model=types.SimpleNamespace(forward=fwd))
     rep = golden.check(be, profile="float32", only="model/tiny_eval_intermediates")
     assert rep.failed and "first failing intermediate: pose_features" in rep.results[0].first_failure
-    assert leaky is not None
+    rep = golden.check(leaky, profile="float32", only="nn/leaky_relu*,nn/relu*")  # the mutant alone: one function
+    assert rep.failed and all(c.startswith("nn/leaky_relu") for c in rep.failed)
+    assert rep.passed and all(c.startswith("nn/relu") for c in rep.passed)
 
 
 def test_cli_exit_codes(tmp_path, capsys):
     assert cli.main(["check", "deformer_ref", "--profile", "float64", "--only", "nn/*", "-q",
                      "--report", str(tmp_path / "r.json")]) == 0
     assert json.loads((tmp_path / "r.json").read_text())["failed"] == []
-    assert cli.main(["check", "tests.mutants.mutant_layer_norm_unbiased:BACKEND", "--only", "nn/layer_norm", "-q"]) == 1
+    assert cli.main(["check", "deformer_ref.golden.mutants.mutant_layer_norm_unbiased:BACKEND", "--only", "nn/layer_norm", "-q"]) == 1
     assert cli.main(["check", "no_such_module"]) == 2
     assert cli.main(["check", "deformer_ref", "--only", "zzz_no_case"]) == 2
     assert cli.main(["golden", "show", "nn/zzz"]) == 2
@@ -156,7 +185,7 @@ def test_python_m_and_plugin(tmp_path):
     assert out.returncode == 0 and deformer_ref.__version__ in out.stdout
     (tmp_path / "test_empty.py").write_text("def test_nothing():\n    assert True\n")
     run = subprocess.run([sys.executable, "-m", "pytest", "-p", "no:cacheprovider", str(tmp_path / "test_empty.py"),
-                          "--deformer-backend=tests.mutants.mutant_quaternion_xyzw:BACKEND", "-k", "quaternion",
+                          "--deformer-backend=deformer_ref.golden.mutants.mutant_quaternion_xyzw:BACKEND", "-k", "quaternion",
                           "--rootdir", str(tmp_path)], capture_output=True, text=True, cwd=ROOT)
     assert run.returncode == 1 and "golden[rotation/matrix_to_quaternion]" in run.stdout, run.stdout[-2000:]
     run = subprocess.run([sys.executable, "-m", "pytest", "-p", "no:cacheprovider", str(tmp_path / "test_empty.py"),

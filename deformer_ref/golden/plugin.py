@@ -3,7 +3,9 @@
   pytest --deformer-backend=pkg.module:attr [--deformer-profile float32] [--deformer-invariants] [-k ...]
 
 adds one test per golden case (id "golden[component/case]") and, with --deformer-invariants,
-the hypothesis invariant suite of deformer_ref.golden.invariants run against the backend.
+one test per invariant of deformer_ref.golden.invariants (id "invariant[INV-n:name]"; -k selects
+by id, name or component; --deformer-only-invariants PATTERN keeps only matching invariants,
+--deformer-hypothesis-profile ci|long picks the hypothesis settings).
 """
 from __future__ import annotations
 
@@ -17,6 +19,10 @@ def pytest_addoption(parser):
                 help="tolerance profile (default float32)")
     g.addoption("--deformer-invariants", action="store_true", help="also run the invariant suite on the backend")
     g.addoption("--deformer-golden-dir", default=None, help="golden store (default: the packaged one)")
+    g.addoption("--deformer-hypothesis-profile", default="ci", choices=["ci", "fast", "long"],
+                help="invariants: ci = derandomized, few examples (default); long = a long random search")
+    g.addoption("--deformer-only-invariants", default=None, metavar="PATTERN",
+                help="invariants: only ids / names / components matching PATTERN (fnmatch, comma-separated)")
 
 
 class GoldenItem(pytest.Item):
@@ -47,12 +53,25 @@ class GoldenItem(pytest.Item):
 
 
 class InvariantItem(pytest.Item):
-    def __init__(self, *, fn, backend, **kw):
+    def __init__(self, *, inv, backend, profile, hypothesis_profile, **kw):
         super().__init__(**kw)
-        self.fn, self.backend = fn, backend
+        self.inv, self.backend, self.profile, self.hypothesis_profile = inv, backend, profile, hypothesis_profile
+        self.extra_keyword_matches.update({inv.id, inv.name, inv.component, "invariants"})
 
     def runtest(self):
-        self.fn(self.backend)
+        from .invariants import _core
+        try:
+            _core.run_one(self.inv, self.backend, _core.Ctx(self.profile), self.hypothesis_profile)
+        except _core.Unsupported as exc:
+            pytest.skip(str(exc))
+
+    def repr_failure(self, excinfo):
+        exc = excinfo.value
+        if isinstance(exc, AssertionError):
+            notes = "\n".join(getattr(exc, "__notes__", []))
+            return (f"{self.inv.id} {self.inv.name}: {exc}\n{notes}\n  repro: deformer-ref invariants "
+                    f"{self.config.getoption('deformer_backend')} --profile {self.profile} --only {self.inv.id}")
+        return super().repr_failure(excinfo)
 
     def reportinfo(self):
         return "invariants", None, self.name
@@ -71,8 +90,11 @@ def pytest_collection_modifyitems(session, config, items):
                                   golden_dir=gdir) for c in registry.select()]
     if config.getoption("deformer_invariants"):
         from . import invariants  # needs hypothesis (the `test` extra)
-        new += [InvariantItem.from_parent(session, name=f"invariant[{name}]", fn=fn, backend=backend)
-                for name, fn in invariants.INVARIANTS.items()]
+        proxy = invariants.Proxy(backend, label=spec)
+        iprof = "float64" if profile == "float64" else "float32"
+        new += [InvariantItem.from_parent(session, name=f"invariant[{inv.item_name}]", inv=inv, backend=proxy,
+                                          profile=iprof, hypothesis_profile=config.getoption("deformer_hypothesis_profile"))
+                for inv in invariants.select(config.getoption("deformer_only_invariants"))]
     kw = config.getoption("keyword")
     if kw:
         from _pytest.mark import KeywordMatcher

@@ -463,34 +463,56 @@ def calibrate(backends, golden_dir=None, out=None, progress=None) -> str:
 
 
 # ----------------------------------------------------------------------------------------- mutants
-def load_mutants(directory):
-    """Every mutant_*.py in `directory` (a package of one-bug backends) -> [(name, BACKEND, what)].
+MUTANTS_PACKAGE = "deformer_ref.golden.mutants"
 
-    The directory is imported as the package `deformer_ref_mutants`, so mutants may share helpers
-    by relative imports; `what` is the first line of each module's docstring.
+
+def _mutant_row(mod, name):
+    return name, mod.BACKEND, (mod.__doc__ or "").strip().splitlines()[0]
+
+
+def load_mutants(directory=None):
+    """The one-bug backends -> [(name, BACKEND, what)]; `what` is the first docstring line.
+
+    directory=None: the packaged catalogue (deformer_ref.golden.mutants, imported normally, so it
+    works from an installed wheel). A directory: its mutant_*.py files, each loaded as a standalone
+    module (not entered in sys.modules; use absolute imports such as
+    `from deformer_ref.golden.mutants._base import mutate`). A directory that is the packaged one
+    gives the packaged catalogue.
     """
-    directory = pathlib.Path(directory).resolve()
-    pkg = "deformer_ref_mutants"
-    if pkg not in sys.modules or list(getattr(sys.modules[pkg], "__path__", [])) != [str(directory)]:
-        for k in [k for k in sys.modules if k == pkg or k.startswith(pkg + ".")]:
-            del sys.modules[k]
-        spec = importlib.util.spec_from_file_location(pkg, directory / "__init__.py",
-                                                      submodule_search_locations=[str(directory)])
-        mod = importlib.util.module_from_spec(spec)
-        sys.modules[pkg] = mod
-        spec.loader.exec_module(mod)
+    import pkgutil
+    pkg = importlib.import_module(MUTANTS_PACKAGE)
+    pkg_dir = pathlib.Path(pkg.__file__).resolve().parent
+    if directory is None or pathlib.Path(directory).resolve() == pkg_dir:
+        names = sorted(m.name for m in pkgutil.iter_modules([str(pkg_dir)]) if m.name.startswith("mutant_"))
+        return [_mutant_row(importlib.import_module(f"{MUTANTS_PACKAGE}.{n}"), n[len("mutant_"):]) for n in names]
     out = []
-    for f in sorted(directory.glob("mutant_*.py")):
-        mod = importlib.import_module(f"{pkg}.{f.stem}")
-        out.append((f.stem[len("mutant_"):], mod.BACKEND, (mod.__doc__ or "").strip().splitlines()[0]))
+    for f in sorted(pathlib.Path(directory).glob("mutant_*.py")):
+        spec = importlib.util.spec_from_file_location(f"deformer_ref_extra_mutant_{f.stem}", f)
+        mod = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(mod)
+        out.append(_mutant_row(mod, f.stem[len("mutant_"):]))
     return out
 
 
-def mutants(directory, golden_dir=None, profile="float32"):
-    """[(name, killed, what, evidence)] for every mutant backend in `directory`."""
+def mutants(directory=None, golden_dir=None, profile="float32", *, invariants=False, hypothesis_profile="ci",
+            extra_dirs=()):
+    """[(name, killed, what, evidence, seconds)] for every mutant (packaged, or `directory`, plus extra_dirs).
+
+    invariants=False: the golden check under `profile`; evidence = the failed case ids.
+    invariants=True: the invariant suite alone; evidence = "INV-n:name" of each invariant that failed.
+    """
     rows = []
-    for name, be, what in load_mutants(directory):
+    catalogue = load_mutants(directory)
+    for d in extra_dirs:
+        catalogue += load_mutants(d)
+    for name, be, what in catalogue:
         t = time.perf_counter()
-        rep = check(be, profile=profile, golden_dir=golden_dir)
-        rows.append((name, bool(rep.failed), what, rep.failed[:3], time.perf_counter() - t))
+        if invariants:
+            from .invariants import run as run_invariants
+            rep = run_invariants(be, profile=profile, hypothesis_profile=hypothesis_profile)
+            evidence = [f"{r.id}:{r.name}" for r in rep.results if r.status in ("fail", "error")]
+        else:
+            rep = check(be, profile=profile, golden_dir=golden_dir)
+            evidence = rep.failed[:3]
+        rows.append((name, bool(evidence), what, evidence, time.perf_counter() - t))
     return rows

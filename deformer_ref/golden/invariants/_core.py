@@ -1,0 +1,264 @@
+"""The invariant registry, the backend proxy, the tolerance context, hypothesis profiles and run().
+
+An invariant (spec/invariants.md, INV-n) is a hypothesis test `body(be, ctx, **drawn)`: `be` is a
+proxy of the backend (attribute or dict layout), `ctx` the tolerance context of the profile.
+"""
+from __future__ import annotations
+
+import fnmatch
+import json
+import time
+import traceback
+from dataclasses import asdict, dataclass, field
+
+from hypothesis import HealthCheck, Phase, given, settings
+from hypothesis import strategies as st
+
+__all__ = ["Invariant", "INVARIANTS", "invariant", "run", "InvariantReport", "InvariantResult", "PROFILES",
+           "HYPOTHESIS_PROFILES", "Unsupported"]
+
+# ------------------------------------------------------------------------------------ settings
+_QUIET = [HealthCheck.too_slow, HealthCheck.data_too_large, HealthCheck.filter_too_much,
+          HealthCheck.large_base_example]
+_BASE = dict(deadline=None, database=None, suppress_health_check=_QUIET, report_multiple_bugs=False)
+HYPOTHESIS_PROFILES = {
+    # CI: the same examples on every run (derandomized), small, no deadline (shared 2-core runners);
+    # a failure is shrunk to a small example that the report prints
+    "ci": dict(_BASE, max_examples=12, derandomize=True, print_blob=False),
+    # ci without the shrink phase: for catalogue runs (golden mutants --invariants) where only
+    # "caught or not" matters
+    "fast": dict(_BASE, max_examples=12, derandomize=True, print_blob=False,
+                 phases=[Phase.explicit, Phase.reuse, Phase.generate]),
+    # local: a long random search; a failure prints its shrunk example and a reproduce blob
+    "long": dict(_BASE, max_examples=400, derandomize=False, print_blob=True),
+}
+for _name, _kw in HYPOTHESIS_PROFILES.items():
+    settings.register_profile(f"deformer-{_name}", **_kw)
+
+# Tolerance profiles: every bound is written for float32 backends; float64 divides it by 1e6
+# (float64 eps / float32 eps ~ 2e-9, the rest is headroom for conditioning).
+PROFILES = {"float32": 1.0, "float64": 1e-6}
+
+
+class Unsupported(BaseException):
+    """The backend lacks a function or raised NotImplementedError: the invariant is skipped.
+
+    A BaseException, so hypothesis propagates it at once instead of shrinking it as a failure."""
+
+
+class Ctx:
+    """Tolerances of one profile: ctx.tol(x) is x for float32 and x * 1e-6 for float64."""
+
+    def __init__(self, profile):
+        if profile not in PROFILES:
+            raise ValueError(f"profile: expected one of {sorted(PROFILES)}, got {profile!r}")
+        self.profile, self.factor = profile, PROFILES[profile]
+
+    def tol(self, x):
+        return x * self.factor
+
+    def __repr__(self):
+        return f"<{self.profile}>"
+
+
+def _child(obj, name):
+    if isinstance(obj, dict):
+        return obj.get(name)
+    return getattr(obj, name, None)
+
+
+class Proxy:
+    """be.losses.max_mse(...) on a module/namespace backend or a dict backend {"losses": {"max_mse": fn}}.
+
+    A missing function or a NotImplementedError raises Unsupported (the invariant is skipped)."""
+
+    def __init__(self, obj, path="", label=None):
+        self._obj, self._path, self._label = obj, path, label
+
+    def __getattr__(self, name):
+        if name.startswith("_"):  # pretty-printer hooks (_repr_pretty_) and dunders are not backend names
+            raise AttributeError(name)
+        path = f"{self._path}.{name}" if self._path else name
+        child = None if self._obj is None else _child(self._obj, name)
+        return Proxy(child, path, self._label)
+
+    def __call__(self, *args, **kwargs):
+        if self._obj is None or not callable(self._obj):
+            raise Unsupported(f"backend has no {self._path}")
+        try:
+            return self._obj(*args, **kwargs)
+        except NotImplementedError as exc:
+            raise Unsupported(f"{self._path} raised NotImplementedError: {exc}") from None
+
+    def has(self, path):
+        obj = self._obj
+        for part in path.split("."):
+            obj = None if obj is None else _child(obj, part)
+        return obj is not None and callable(obj)
+
+    def __repr__(self):  # hypothesis prints the proxy in every falsifying example: keep it short
+        return f"<backend {self._label}>"
+
+
+# ------------------------------------------------------------------------------------ registry
+@dataclass(frozen=True)
+class Invariant:
+    id: str                 # "INV-7"
+    name: str               # "attention_key_padding"
+    component: str          # "attention"
+    calls: tuple            # backend functions it needs, e.g. ("attention.multi_head_attention",)
+    strategies: dict        # name -> hypothesis strategy
+    body: object            # body(be, ctx, **drawn)
+    examples: float = 1.0   # max_examples factor (expensive invariants run fewer)
+    doc: str = ""
+
+    @property
+    def item_name(self):
+        return f"{self.id}:{self.name}"
+
+    def matches(self, pattern):
+        """One pattern or comma-separated ones: fnmatch on the id, name, component, "INV-n:name" and the
+        called functions; without wildcards an id matches exactly (INV-1 is not INV-12), the others by substring."""
+        keys = (self.id, self.name, self.component, self.item_name) + self.calls
+        for p in filter(None, (x.strip() for x in pattern.split(","))):
+            if any(ch in p for ch in "*?["):
+                if any(fnmatch.fnmatchcase(k, p) for k in keys):
+                    return True
+            elif p == self.id or any(p in k for k in (self.name, self.component) + self.calls):
+                return True
+        return False
+
+
+INVARIANTS: dict = {}   # id -> Invariant, in INV order
+
+
+def invariant(inv_id, name, component, calls, *, examples=1.0, **strategies):
+    """Register body(be, ctx, **drawn) as invariant `inv_id`; strategies are keyword hypothesis strategies."""
+    def deco(body):
+        if inv_id in INVARIANTS:
+            raise ValueError(f"duplicate invariant id {inv_id}")
+        INVARIANTS[inv_id] = Invariant(inv_id, name, component, tuple(calls), strategies, body, examples,
+                                       (body.__doc__ or "").strip())
+        return body
+    return deco
+
+
+def select(only=None):
+    invs = sorted(INVARIANTS.values(), key=lambda i: int(i.id.split("-")[1]))
+    return [i for i in invs if only is None or i.matches(only)]
+
+
+# -------------------------------------------------------------------------------------- report
+@dataclass
+class InvariantResult:
+    id: str
+    name: str
+    component: str
+    status: str            # "pass" | "fail" | "skip" | "error"
+    message: str = ""
+    example: str = ""      # hypothesis' shrunk falsifying example
+    seconds: float = 0.0
+    calls: tuple = ()
+
+
+@dataclass
+class InvariantReport:
+    backend: str
+    profile: str
+    hypothesis_profile: str
+    results: list = field(default_factory=list)
+
+    def _ids(self, *status):
+        return [r.id for r in self.results if r.status in status]
+
+    @property
+    def passed(self):
+        return self._ids("pass")
+
+    @property
+    def failed(self):
+        return self._ids("fail", "error")
+
+    @property
+    def skipped(self):
+        return self._ids("skip")
+
+    @property
+    def ok(self):
+        return bool(self.passed) and not self.failed
+
+    def summary(self):
+        return f"{len(self.passed)} passed, {len(self.failed)} failed, {len(self.skipped)} skipped"
+
+    def to_json(self):
+        return json.dumps({"backend": self.backend, "profile": self.profile,
+                           "hypothesis_profile": self.hypothesis_profile, "summary": self.summary(),
+                           "passed": self.passed, "failed": self.failed, "skipped": self.skipped,
+                           "results": [asdict(r) for r in self.results]}, indent=1, sort_keys=True)
+
+    def to_markdown(self):
+        lines = [f"# deformer-ref invariants: {self.backend}", "",
+                 (f"Profile {self.profile}, hypothesis profile {self.hypothesis_profile}: **{self.summary()}**. "
+                  "The invariants are defined in spec/invariants.md."), "",
+                 "| id | name | component | status | seconds | detail |", "|---|---|---|---|---|---|"]
+        for r in self.results:
+            detail = (r.message.splitlines() or [""])[0].replace("|", "\\|")[:160]
+            lines.append(f"| {r.id} | {r.name} | {r.component} | {r.status} | {r.seconds:.2f} | {detail} |")
+        for r in self.results:
+            if r.status in ("fail", "error"):
+                lines += ["", f"## {r.id} {r.name}: {r.status}", "", "```", r.message.strip(), r.example.strip(),
+                          "```", f"repro: `deformer-ref invariants BACKEND --profile {self.profile} --only {r.id}`"]
+        skipped = [r for r in self.results if r.status == "skip"]
+        if skipped:
+            lines += ["", "## Skipped", ""] + [f"- {r.id} {r.name}: {r.message}" for r in skipped]
+        return "\n".join(lines) + "\n"
+
+
+# ----------------------------------------------------------------------------------------- run
+def hypothesis_settings(hypothesis_profile="ci", examples=1.0):
+    if hypothesis_profile not in HYPOTHESIS_PROFILES:
+        raise ValueError(f"hypothesis_profile: expected one of {sorted(HYPOTHESIS_PROFILES)}, "
+                         f"got {hypothesis_profile!r}")
+    kw = dict(HYPOTHESIS_PROFILES[hypothesis_profile])
+    kw["max_examples"] = max(3, round(kw["max_examples"] * examples))
+    return settings(**kw)
+
+
+def run_one(inv, be, ctx, hypothesis_profile="ci"):
+    """Run one invariant; raises AssertionError (with the shrunk example in __notes__) or Unsupported."""
+    missing = [c for c in inv.calls if not be.has(c)]
+    if missing:
+        raise Unsupported(f"backend has no {', '.join(missing)}")
+    test = given(be=st.just(be), ctx=st.just(ctx), **inv.strategies)(inv.body)
+    hypothesis_settings(hypothesis_profile, inv.examples)(test)()
+
+
+def run(backend, only=None, profile="float32", hypothesis_profile="ci", progress=None) -> InvariantReport:
+    """Run the invariants (those matching `only`) on `backend` (an object, module or dict, or a
+    'pkg.module:attr' string) -> InvariantReport (.passed / .failed / .skipped, .to_markdown(), .to_json())."""
+    from ..runner import load_backend
+    name = backend if isinstance(backend, str) else getattr(backend, "__name__", type(backend).__name__)
+    be = Proxy(load_backend(backend), label=name)
+    ctx = Ctx(profile)
+    hypothesis_settings(hypothesis_profile)  # validate before running anything
+    rep = InvariantReport(name, profile, hypothesis_profile)
+    invs = select(only)
+    for k, inv in enumerate(invs):
+        if progress:
+            progress(f"[{k + 1}/{len(invs)}] {inv.item_name}")
+        t = time.perf_counter()
+        res = InvariantResult(inv.id, inv.name, inv.component, "pass", calls=inv.calls)
+        try:
+            run_one(inv, be, ctx, hypothesis_profile)
+        except Unsupported as exc:
+            res.status, res.message = "skip", str(exc)
+        except AssertionError as exc:
+            res.status, res.message = "fail", f"{type(exc).__name__}: {exc}".strip()
+            res.example = "\n".join(getattr(exc, "__notes__", []))
+        except Exception as exc:  # a backend that crashes on valid input fails the invariant
+            res.status = "error"
+            res.message = f"{type(exc).__name__}: {exc}\n" + "".join(traceback.format_exception_only(exc))[-400:]
+            res.example = "\n".join(getattr(exc, "__notes__", []))
+        res.seconds = time.perf_counter() - t
+        rep.results.append(res)
+    return rep

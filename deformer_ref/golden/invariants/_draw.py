@@ -1,0 +1,49 @@
+"""Hypothesis strategies shared by the invariants: bounded float32-representable arrays, shapes, params."""
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
+
+__all__ = ["floats", "arrays", "seeds", "a64", "close", "dyadic"]
+
+seeds = st.integers(0, 2 ** 32 - 1)  # seeds of numpy RNGs that fill big parameter dicts only
+
+
+def floats(lo, hi):
+    """Floats in [lo, hi] that are exact in float32, so a float32 backend sees the same input
+    (bounds rounded inwards to float32)."""
+    lo32, hi32 = np.float32(lo), np.float32(hi)
+    if lo32 < lo:
+        lo32 = np.nextafter(lo32, np.float32(np.inf))
+    if hi32 > hi:
+        hi32 = np.nextafter(hi32, np.float32(-np.inf))
+    return st.floats(float(lo32), float(hi32), allow_nan=False, allow_infinity=False, width=32)
+
+
+def arrays(shape, lo=-1.0, hi=1.0):
+    """float64 arrays of `shape` (a tuple or a strategy of tuples) with elements in [lo, hi]."""
+    return hnp.arrays(np.float64, shape, elements=floats(lo, hi))
+
+
+def dyadic(shape, k=1024, denom=64):
+    """Arrays of multiples of 1/denom in [-k/denom, k/denom]: sums with dyadic offsets stay exact in float32."""
+    return hnp.arrays(np.int64, shape, elements=st.integers(-k, k)).map(lambda a: a / denom)
+
+
+def a64(x):
+    return np.asarray(x, dtype=np.float64)
+
+
+def close(got, want, atol, rtol=0.0, what=""):
+    """assert_allclose with a message naming the quantity and the worst element."""
+    got, want = a64(got), a64(want)
+    if got.shape != want.shape:
+        raise AssertionError(f"{what}: shape {got.shape}, expected {want.shape}")
+    err = np.abs(got - want)
+    allowed = atol + rtol * np.abs(want)
+    bad = ~(err <= allowed)
+    if np.any(bad):
+        i = np.unravel_index(np.argmax(np.where(np.isnan(err), np.inf, err - allowed)), err.shape)
+        raise AssertionError(f"{what}: {int(bad.sum())} of {err.size} elements off; worst at {list(map(int, i))}: "
+                             f"got {got[i]!r}, expected {want[i]!r} (|err| {err[i]:.3g} > {allowed[i]:.3g})")

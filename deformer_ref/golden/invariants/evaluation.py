@@ -1,0 +1,181 @@
+"""INV-36..42: metrics and the model (spec/invariants.md)."""
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import assume
+from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
+
+from ..builders import synthetic_model
+from ._core import invariant
+from ._draw import a64, arrays, close, dyadic, floats, seeds
+from .geometry import rodrigues
+
+_DIAG = np.array([1.0, -1.0, -1.0])
+
+
+# ------------------------------------------------------------------------------------- metrics
+def _points(data, n_max=21):
+    gt = data.draw(arrays((data.draw(st.integers(4, n_max), label="N"), 3), -1, 1), label="gt")
+    sv = np.linalg.svd(gt - gt.mean(0), compute_uv=False)
+    assume(sv[2] >= 0.1 * np.sqrt(len(gt)) * 0.3)  # not (nearly) planar: the fit is unique, reflections too
+    return gt
+
+
+def _similarity(data):
+    aa = data.draw(arrays((3,), -3, 3), label="rotation aa")
+    R = rodrigues(aa)
+    if data.draw(st.booleans(), label="reflect"):
+        R = R * np.array([-1.0, 1.0, 1.0])  # det -1
+    return data.draw(floats(0.3, 3.0), label="scale"), R, data.draw(arrays((3,), -2, 2), label="translation")
+
+
+@invariant("INV-36", "procrustes_undoes_similarity_transforms", "metrics",
+           ["metrics.procrustes_align", "metrics.pa_mpjpe"], data=st.data())
+def _(be, ctx, data):
+    """MET-1/2: for pred = s gt R^T + t (R orthogonal, reflections included) procrustes_align(pred, gt) = gt
+    and pa_mpjpe = 0; pa_mpjpe(s p R^T + t, gt) = pa_mpjpe(p, gt) for any p (HO3D/DexYCB default)."""
+    gt = _points(data)
+    s, R, t = _similarity(data)
+    close(be.metrics.procrustes_align(s * gt @ R.T + t, gt), gt, ctx.tol(2e-5) + 1e-7,
+          what="aligned similarity image")  # + 1e-7: the official +1e-8 on the norms
+    p = gt + data.draw(arrays(gt.shape, -0.2, 0.2), label="noise")
+    close(be.metrics.pa_mpjpe(s * p @ R.T + t, gt), be.metrics.pa_mpjpe(p, gt), ctx.tol(2e-5) + 1e-7,
+          what="pa_mpjpe after a similarity transform of pred")
+    if np.linalg.det(R) > 0:
+        close(be.metrics.procrustes_align(s * gt @ R.T + t, gt, allow_reflection=False), gt, ctx.tol(2e-5),
+              what="proper similarity with allow_reflection=False")
+        close(be.metrics.procrustes_align(gt @ R.T + t, gt, scale=False), gt, ctx.tol(2e-5),
+              what="rigid motion with scale=False")
+
+
+@invariant("INV-37", "mpjpe_mean_distance_and_invariances", "metrics",
+           ["metrics.mpjpe", "metrics.root_aligned_mpjpe", "metrics.pa_mpjpe"], data=st.data(), k=floats(0.1, 10))
+def _(be, ctx, data, k):
+    """MET-2: mpjpe = mean_i |p_i - g_i| per sample, invariant to a common translation, |k|-homogeneous;
+    root_aligned_mpjpe ignores separate translations of pred and gt; pa_mpjpe <= mpjpe."""
+    lead = data.draw(st.sampled_from([(), (2,)]), label="batch")
+    n = data.draw(st.integers(1, 21), label="N")
+    p, g = data.draw(arrays(lead + (n, 3), -1, 1), label="pred"), data.draw(arrays(lead + (n, 3), -1, 1), label="gt")
+    t1, t2 = data.draw(arrays((3,), -2, 2), label="t1"), data.draw(arrays((3,), -2, 2), label="t2")
+    m = a64(be.metrics.mpjpe(p, g))
+    close(m, np.linalg.norm(p - g, axis=-1).mean(-1), ctx.tol(1e-6), rtol=ctx.tol(1e-5), what="mpjpe")
+    close(be.metrics.mpjpe(p + t1, g + t1), m, ctx.tol(2e-6), rtol=ctx.tol(1e-5), what="common translation")
+    close(be.metrics.mpjpe(k * p, k * g), k * m, ctx.tol(1e-6), rtol=ctx.tol(2e-5), what="scaling")
+    root = data.draw(st.integers(0, n - 1), label="root")
+    ra = a64(be.metrics.root_aligned_mpjpe(p, g, root=root))
+    close(be.metrics.root_aligned_mpjpe(p + t1, g + t2, root=root), ra, ctx.tol(2e-6), rtol=ctx.tol(1e-5),
+          what="root-aligned after separate translations")
+    close(ra, np.linalg.norm((p - p[..., root:root + 1, :]) - (g - g[..., root:root + 1, :]), axis=-1).mean(-1),
+          ctx.tol(2e-6), rtol=ctx.tol(1e-5), what="root_aligned_mpjpe")
+    if n >= 4:
+        assert np.all(a64(be.metrics.pa_mpjpe(p, g)) <= m + ctx.tol(1e-5)), "pa_mpjpe above mpjpe"
+
+
+@invariant("INV-38", "pck_curve_and_auc", "metrics", ["metrics.pck_auc"], data=st.data())
+def _(be, ctx, data):
+    """MET-3: on exactly representable distances the curve is mean_j mean_s [d <= th] (non-strict), monotone,
+    in [0, 1]; auc = trapezoid(curve, th) / (th_max - th_min) in [0, 1]; a perfect prediction gives 1s."""
+    S, J = data.draw(st.integers(1, 4), label="S"), data.draw(st.integers(1, 5), label="J")
+    gt = data.draw(dyadic((S, J, 3), k=64, denom=16), label="gt")
+    off = data.draw(hnp.arrays(np.int64, (S, J), elements=st.integers(0, 12)), label="offset / 64")
+    pred = gt.copy()
+    pred[..., 0] += off / 64.0          # distance exactly off / 64
+    nth = data.draw(st.integers(2, 12), label="n thresholds")
+    th = np.arange(nth) / 64.0          # thresholds on the same grid, distances equal to some of them
+    auc, curve = be.metrics.pck_auc(pred, gt, thresholds=th)
+    curve = a64(curve)
+    d = off / 64.0
+    want = np.mean(d[:, :, None] <= th, axis=0).mean(0)
+    close(curve, want, ctx.tol(1e-7), what="PCK curve (d <= th)")
+    assert np.all(np.diff(curve) >= -ctx.tol(1e-7)), "PCK curve not monotone"
+    close(float(auc), np.trapezoid(want, th) / (th[-1] - th[0]), ctx.tol(1e-6), what="AUC")
+    assert -ctx.tol(1e-7) <= float(auc) <= 1 + ctx.tol(1e-7), f"AUC {auc} outside [0, 1]"
+    auc1, curve1 = be.metrics.pck_auc(gt, gt, thresholds=th)
+    close([float(auc1)], [1.0], ctx.tol(1e-7), what="AUC of a perfect prediction")
+    close(curve1, np.ones(nth), ctx.tol(1e-7), what="curve of a perfect prediction (threshold 0 included)")
+
+
+@invariant("INV-39", "f_score_strict_threshold", "metrics", ["metrics.f_score"], data=st.data())
+def _(be, ctx, data):
+    """MET-4: precision/recall count d < th strictly; F = 2PR/(P+R) in [0, 1]; f(X, X, th > 0) = 1. On points
+    of a unit grid shifted by exactly th (<= 1/4) for a subset, P = R = the fraction not shifted."""
+    n = data.draw(st.integers(1, 10), label="N")
+    cells = data.draw(st.lists(st.tuples(*[st.integers(-4, 4)] * 3), min_size=n, max_size=n, unique=True),
+                      label="grid points")
+    gt = np.array(cells, dtype=np.float64)
+    th = data.draw(st.sampled_from([0.0625, 0.125, 0.25]), label="threshold")
+    shift = np.array(data.draw(st.lists(st.booleans(), min_size=n, max_size=n), label="shifted"))
+    pred = gt.copy()
+    pred[shift, 0] += th
+    f, pr, rc = map(float, be.metrics.f_score(pred, gt, th))
+    frac = float(np.mean(~shift))
+    close([pr, rc], [frac, frac], ctx.tol(1e-7), what="precision, recall (points at exactly th are misses)")
+    close(f, frac, ctx.tol(1e-7), what="F")
+    close(list(map(float, be.metrics.f_score(gt, gt, th))), [1.0, 1.0, 1.0], ctx.tol(1e-7), what="f(X, X)")
+
+
+@invariant("INV-40", "accel_error_constant_velocity_and_visibility", "metrics", ["metrics.accel_error"],
+           data=st.data())
+def _(be, ctx, data):
+    """MET-5: acceleration error is 0 for pred = gt + a + b t (constant velocity offset); with visible, an
+    index t is kept iff frames t, t+1, t+2 are all visible, and invisible frames do not matter."""
+    T, J = data.draw(st.integers(3, 8), label="T"), data.draw(st.integers(1, 4), label="J")
+    gt = data.draw(arrays((T, J, 3), -1, 1), label="gt")
+    a, b = data.draw(arrays((J, 3), -1, 1), label="a"), data.draw(arrays((J, 3), -0.2, 0.2), label="b")
+    err = a64(be.metrics.accel_error(gt + a + np.arange(T)[:, None, None] * b, gt))
+    close(err, np.zeros(T - 2), ctx.tol(2e-6), what="accel error of a constant-velocity offset")
+    pred = gt + data.draw(arrays((T, J, 3), -0.3, 0.3), label="noise")
+    vis = np.array(data.draw(st.lists(st.booleans(), min_size=T, max_size=T), label="visible"))
+    full = a64(be.metrics.accel_error(pred, gt))
+    keep = vis[:-2] & vis[1:-1] & vis[2:]
+    got = a64(be.metrics.accel_error(pred, gt, visible=vis))
+    close(got, full[keep], ctx.tol(1e-6), what="accel error with visibility vs kept indices")
+    moved = np.where(vis[:, None, None], pred, pred + 5.0)
+    close(be.metrics.accel_error(moved, gt, visible=vis), got, ctx.tol(1e-6), what="after changing invisible frames")
+
+
+# --------------------------------------------------------------------------------------- model
+def _model_setup(data):
+    from ...model import DeformerConfig
+    from ...params import init_params
+    cfg = DeformerConfig.tiny()
+    B, T = 2, data.draw(st.integers(1, 3), label="T")
+    feats = data.draw(arrays((B, T, cfg.channels, cfg.roi_res, cfg.roi_res), -2, 2), label="features")
+    params = init_params(cfg, seed=data.draw(seeds, label="params seed"))
+    mano = {"right": synthetic_model("right"), "left": synthetic_model("left")}
+    side = np.repeat(np.array(data.draw(st.lists(st.integers(0, 1), min_size=B, max_size=B), label="side"))[:, None],
+                     T, axis=1)
+    roots = data.draw(arrays((B, T, 3), -0.5, 0.5), label="roots3d")
+    return cfg, feats, params, mano, side, roots
+
+
+_MODEL_KEYS = ("joints2d", "verts3d", "joints3d", "mano_shape", "mano_pose", "confidences")
+
+
+@invariant("INV-41", "model_batch_is_one_sequence_at_a_time", "model", ["model.forward"], examples=0.4,
+           data=st.data())
+def _(be, ctx, data):
+    """MODEL-2..12: sequences of a batch do not interact: forward on (B, T) equals forward on each sequence
+    (its side and roots3d included) for every eval output."""
+    cfg, f, p, mano, side, roots = _model_setup(data)
+    out = {k: a64(v) for k, v in be.model.forward(f, p, cfg, mano, side=side, roots3d=roots).items() if k in _MODEL_KEYS}
+    for b in range(f.shape[0]):
+        one = be.model.forward(f[b:b + 1], p, cfg, mano, side=side[b:b + 1], roots3d=roots[b:b + 1])
+        for k, v in out.items():
+            close(one[k], v[b:b + 1], ctx.tol(2e-5), what=f"sequence {b}: {k}")
+
+
+@invariant("INV-42", "model_roots3d_translate_the_mesh", "model", ["model.forward"], examples=0.4, data=st.data())
+def _(be, ctx, data):
+    """MODEL-12 (eval path): verts3d and joints3d get roots3d[:, T//2] added before the coordinate change
+    diag(1, -1, -1): shifting roots3d by r shifts them by r[:, T//2] * (1, -1, -1); nothing else moves."""
+    cfg, f, p, mano, side, roots = _model_setup(data)
+    r = data.draw(arrays(roots.shape, -0.5, 0.5), label="shift")
+    a = be.model.forward(f, p, cfg, mano, side=side, roots3d=roots)
+    b = be.model.forward(f, p, cfg, mano, side=side, roots3d=roots + r)
+    c = f.shape[1] // 2
+    for k in ("verts3d", "joints3d"):
+        close(b[k], a64(a[k]) + (r[:, c] * _DIAG)[:, None, :], ctx.tol(2e-5), what=f"{k} after shifting roots3d")
+    for k in ("joints2d", "mano_shape", "mano_pose", "confidences"):
+        close(b[k], a[k], ctx.tol(1e-6), what=f"{k} after shifting roots3d")

@@ -1,0 +1,166 @@
+"""INV-15..20: heatmap and rotation (spec/invariants.md)."""
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import assume
+from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
+
+from ._core import invariant
+from ._draw import a64, arrays, close, floats
+
+
+# ------------------------------------------------------------------------------------- heatmap
+def _grid(data):
+    lead = data.draw(st.sampled_from([(), (2,)]), label="batch")
+    J, H, W = (data.draw(st.integers(1, n), label=s) for n, s in ((3, "J"), (8, "H"), (8, "W")))
+    return lead, J, H, W
+
+
+@invariant("INV-15", "soft_argmax_one_hot_peak_and_roi", "heatmap", ["heatmap.spatial_soft_argmax"], data=st.data())
+def _(be, ctx, data):
+    """HM-3/4: a one-hot logit times a large beta lands on its pixel centre ((c + 0.5)/W, (r + 0.5)/H);
+    beta = 0 gives (0.5, 0.5); any coordinates lie in [0.5/W, 1 - 0.5/W] x [0.5/H, 1 - 0.5/H]."""
+    lead, J, H, W = _grid(data)
+    r = data.draw(hnp.arrays(np.int64, lead + (J,), elements=st.integers(0, H - 1)), label="peak row")
+    c = data.draw(hnp.arrays(np.int64, lead + (J,), elements=st.integers(0, W - 1)), label="peak column")
+    logits = np.zeros(lead + (J, H, W))
+    idx = np.indices(lead + (J,))
+    logits[(*idx, r, c)] = 1.0
+    coords = a64(be.heatmap.spatial_soft_argmax(logits, np.full(J, 80.0))[0])
+    close(coords, np.stack([(c + 0.5) / W, (r + 0.5) / H], -1), ctx.tol(1e-6), what="coords of a one-hot peak")
+    close(be.heatmap.spatial_soft_argmax(logits, np.zeros(J))[0], np.full(lead + (J, 2), 0.5), ctx.tol(1e-6),
+          what="coords with beta = 0")
+    x = data.draw(arrays(lead + (J, H, W), -30, 30), label="logits")
+    u = a64(be.heatmap.spatial_soft_argmax(x, data.draw(arrays((J,), 0, 4), label="betas"))[0])
+    lo, hi = np.array([0.5 / W, 0.5 / H]), np.array([1 - 0.5 / W, 1 - 0.5 / H])
+    assert np.all(u >= lo - ctx.tol(1e-6)) and np.all(u <= hi + ctx.tol(1e-6)), f"coords outside the ROI: {u}"
+
+
+@invariant("INV-16", "soft_argmax_expectation_and_beta", "heatmap", ["heatmap.spatial_soft_argmax"],
+           data=st.data(), a=floats(0.25, 4.0))
+def _(be, ctx, data, a):
+    """HM-1..3: heatmaps are distributions over H x W; coords are the expected pixel centres under them;
+    beta multiplies the logits before the softmax: f(a x, beta) = f(x, a beta); betas (J,) == (J, 1)."""
+    lead, J, H, W = _grid(data)
+    x = data.draw(arrays(lead + (J, H, W), -5, 5), label="logits")
+    beta = data.draw(arrays((J,), 0.1, 3), label="betas")
+    coords, heat = map(a64, be.heatmap.spatial_soft_argmax(x, beta))
+    assert np.all(heat >= 0), "negative heatmap value"
+    close(heat.sum((-1, -2)), np.ones(lead + (J,)), ctx.tol(1e-5), what="heatmap sums")
+    u = np.sum(heat * ((np.arange(W) + 0.5) / W), (-1, -2))
+    v = np.sum(heat * ((np.arange(H)[:, None] + 0.5) / H), (-1, -2))
+    close(coords, np.stack([u, v], -1), ctx.tol(1e-6), what="coords vs expectation of pixel centres")
+    c2, h2 = map(a64, be.heatmap.spatial_soft_argmax(a * x, beta))
+    c3, h3 = map(a64, be.heatmap.spatial_soft_argmax(x, (a * beta)[:, None]))
+    close(c2, c3, ctx.tol(1e-6), what="f(a x, beta) vs f(x, a beta[:, None])")
+    close(h2, h3, ctx.tol(1e-6), what="heatmaps of f(a x, beta) vs f(x, a beta[:, None])")
+
+
+# ------------------------------------------------------------------------------------ rotation
+def _skew(v):
+    z = np.zeros(v.shape[:-1])
+    return np.stack([np.stack([z, -v[..., 2], v[..., 1]], -1), np.stack([v[..., 2], z, -v[..., 0]], -1),
+                     np.stack([-v[..., 1], v[..., 0], z], -1)], -2)
+
+
+def _sinc_terms(t):  # A = sin t / t, B = (1 - cos t) / t^2, Taylor below 1e-3 (float64 reference)
+    small = t < 1e-3
+    ts = np.where(small, 1.0, t)
+    A = np.where(small, 1 - t ** 2 / 6 + t ** 4 / 120, np.sin(ts) / ts)
+    B = np.where(small, 0.5 - t ** 2 / 24 + t ** 4 / 720, (1 - np.cos(ts)) / ts ** 2)
+    return A, B
+
+
+def rodrigues(aa):  # (..., 3) -> (..., 3, 3), float64 reference for the invariants
+    aa = a64(aa)
+    A, B = _sinc_terms(np.linalg.norm(aa, axis=-1))
+    K = _skew(aa)
+    return np.eye(3) + A[..., None, None] * K + B[..., None, None] * (K @ K)
+
+
+_unit = arrays((3,), -1, 1).filter(lambda v: np.linalg.norm(v) >= 0.1).map(lambda v: v / np.linalg.norm(v))
+_HARD_ANGLES = [0.0, 1e-12, 1e-8, 1e-6, 1e-4, 1e-3, np.pi / 2, np.pi - 1e-4, np.pi - 1e-6, np.pi]
+_angles = st.one_of(floats(0.0, float(np.pi)), st.sampled_from(_HARD_ANGLES))
+# the numerically hard corners of common ports: 0, smplx's NaN point (aa + 1e-8 = 0), half turns
+_CORNERS = [np.zeros(3), np.full(3, -1e-8), np.array([np.pi, 0, 0]), np.array([0, 0, -np.pi])]
+
+
+def _axis_angle(n):
+    one = st.one_of(st.builds(lambda k, t: k * t, _unit, _angles), arrays((3,), -4, 4), st.sampled_from(_CORNERS))
+    return st.lists(one, min_size=1, max_size=n).map(np.stack)
+
+
+def _orthonormal(R, ctx, what):
+    close(R @ np.swapaxes(R, -1, -2), np.broadcast_to(np.eye(3), R.shape), ctx.tol(1e-5), what=f"{what}: R R^T")
+    close(np.linalg.det(R), np.ones(R.shape[:-2]), ctx.tol(1e-5), what=f"{what}: det R")
+
+
+@invariant("INV-17", "axis_angle_to_matrix_rotation_about_the_axis", "rotation", ["rotation.axis_angle_to_matrix"],
+           aa=_axis_angle(6))
+def _(be, ctx, aa):
+    """ROT-1: R(aa) is finite and orthonormal with det +1, fixes the axis (R aa = aa), has
+    (R - R^T)/2 = sin(t) [k]x and trace 1 + 2 cos t, including near 0, at smplx's NaN point and at pi."""
+    R = a64(be.rotation.axis_angle_to_matrix(aa))
+    assert np.all(np.isfinite(R)), f"non-finite matrix for aa = {aa[~np.isfinite(R).all((-1, -2))]}"
+    _orthonormal(R, ctx, "axis_angle_to_matrix")
+    close(np.einsum("...ij,...j->...i", R, aa), aa, ctx.tol(1e-5), what="R aa = aa")
+    t = np.linalg.norm(aa, axis=-1)
+    A, _ = _sinc_terms(t)
+    close((R - np.swapaxes(R, -1, -2)) / 2, _skew(aa * A[:, None]), ctx.tol(2e-6), what="skew part sin(t) [k]x")
+    close(np.trace(R, axis1=-2, axis2=-1), 1 + 2 * np.cos(t), ctx.tol(1e-5), what="trace")
+
+
+@invariant("INV-18", "matrix_axis_angle_round_trips", "rotation", ["rotation.matrix_to_axis_angle"],
+           axes=st.lists(_unit, min_size=1, max_size=6), data=st.data())
+def _(be, ctx, axes, data):
+    """ROT-8: matrix_to_axis_angle inverts ROT-1 on rotations: R(aa(R)) = R for every angle in [0, pi]
+    (0 and pi included), |aa| <= pi, and aa(R(aa)) = aa for angles below 3 rad (unique there)."""
+    k = np.stack(axes)
+    t = np.array([data.draw(_angles, label=f"angle {i}") for i in range(len(k))])
+    aa = k * t[:, None]
+    R = rodrigues(aa)
+    got = a64(be.rotation.matrix_to_axis_angle(R))
+    assert np.all(np.isfinite(got)), f"non-finite axis-angle for angles {t}"
+    assert np.all(np.linalg.norm(got, axis=-1) <= np.pi + ctx.tol(1e-6)), "angle above pi"
+    close(rodrigues(got), R, ctx.tol(1e-5), what="R(matrix_to_axis_angle(R))")
+    u = t < 3.0
+    close(got[u], aa[u], ctx.tol(1e-6), rtol=ctx.tol(1e-5), what="matrix_to_axis_angle(R(aa)) for angles < 3")
+
+
+@invariant("INV-19", "rot6d_gram_schmidt_columns", "rotation", ["rotation.rot6d_to_matrix", "rotation.matrix_to_rot6d"],
+           x=hnp.arrays(np.float64, (4, 6), elements=floats(-2, 2)))
+def _(be, ctx, x):
+    """ROT-7/10: R = rot6d_to_matrix(a1, a2) is a rotation with first column a1/|a1| and second column in
+    span(a1, a2) on a2's side; matrix_to_rot6d(R) = its first two columns and maps back to R."""
+    a1, a2 = x[:, :3], x[:, 3:]
+    assume(np.all(np.linalg.norm(a1, axis=-1) >= 0.1))
+    perp = a2 - np.sum(a1 * a2, -1, keepdims=True) / np.sum(a1 * a1, -1, keepdims=True) * a1
+    assume(np.all(np.linalg.norm(a1, axis=-1) >= 0.1) and np.all(np.linalg.norm(perp, axis=-1) >= 0.1))
+    R = a64(be.rotation.rot6d_to_matrix(x))
+    _orthonormal(R, ctx, "rot6d_to_matrix")
+    close(R[..., :, 0], a1 / np.linalg.norm(a1, axis=-1, keepdims=True), ctx.tol(1e-6), what="first column")
+    close(R[..., :, 1], perp / np.linalg.norm(perp, axis=-1, keepdims=True), ctx.tol(1e-5), what="second column")
+    six = a64(be.rotation.matrix_to_rot6d(R))
+    close(six, np.concatenate([R[..., :, 0], R[..., :, 1]], -1), ctx.tol(1e-7), what="matrix_to_rot6d(R)")
+    close(be.rotation.rot6d_to_matrix(six), R, ctx.tol(1e-5), what="rot6d_to_matrix(matrix_to_rot6d(R))")
+
+
+@invariant("INV-20", "quaternion_consistency", "rotation",
+           ["rotation.matrix_to_quaternion", "rotation.quaternion_to_matrix", "rotation.axis_angle_to_quaternion"],
+           axes=st.lists(_unit, min_size=1, max_size=6), data=st.data(), scale=floats(0.1, 10))
+def _(be, ctx, axes, data, scale):
+    """ROT-4..6: q(R) is a unit (w, x, y, z) = +-(cos t/2, sin t/2 k) with w >= 0; quaternion_to_matrix
+    inverts it and ignores the norm; axis_angle_to_quaternion(aa) = +-q(R(aa))."""
+    k = np.stack(axes)
+    t = np.array([data.draw(_angles, label=f"angle {i}") for i in range(len(k))])
+    aa = k * t[:, None]
+    want = np.concatenate([np.cos(t / 2)[:, None], np.sin(t / 2)[:, None] * k], -1)
+    q = a64(be.rotation.matrix_to_quaternion(rodrigues(aa)))
+    sign = np.where(np.sum(q * want, -1) < 0, -1.0, 1.0)[:, None]
+    close(q * sign, want, ctx.tol(2e-6), what="matrix_to_quaternion vs (cos t/2, sin t/2 k)")
+    assert np.all(q[:, 0] >= -ctx.tol(1e-7)), f"w < 0: {q[:, 0]}"
+    close(be.rotation.quaternion_to_matrix(scale * q), rodrigues(aa), ctx.tol(1e-5), what="quaternion_to_matrix(s q)")
+    qa = a64(be.rotation.axis_angle_to_quaternion(aa))
+    sign = np.where(np.sum(qa * want, -1) < 0, -1.0, 1.0)[:, None]
+    close(qa * sign, want, ctx.tol(2e-6), what="axis_angle_to_quaternion")

@@ -1,0 +1,318 @@
+"""INV-1..14: nn, attention, transformer, posenc (spec/invariants.md)."""
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import assume
+from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
+
+from ..builders import layer_params, stack_params
+from ._core import invariant
+from ._draw import a64, arrays, close, dyadic, floats, seeds
+
+_shapes = hnp.array_shapes(min_dims=1, max_dims=3, min_side=1, max_side=6)
+
+
+# ------------------------------------------------------------------------------------------ nn
+@invariant("INV-1", "softmax_distribution_shift", "nn", ["nn.softmax"],
+           data=st.data(), shape=_shapes, m=st.integers(-256, 256))
+def _(be, ctx, data, shape, m):
+    """NN-4: softmax is a distribution along `axis`, unchanged by a (large) offset, log w = x + const."""
+    axis = data.draw(st.integers(-len(shape), len(shape) - 1), label="axis")
+    x = data.draw(dyadic(shape), label="x")
+    w = a64(be.nn.softmax(x, axis=axis))
+    assert np.all(w >= 0), "negative weight"
+    close(w.sum(axis), np.ones(w.sum(axis).shape), ctx.tol(1e-5), what="sum over axis")
+    close(be.nn.softmax(x + 256.0 * m, axis=axis), w, ctx.tol(2e-6), what=f"softmax(x + {256 * m})")
+    spread = np.ptp(np.log(w) - x, axis=axis)
+    assert np.all(spread <= ctx.tol(1e-4)), f"log w - x not constant along axis: spread {spread.max():.3g}"
+
+
+def _ln_rows(data, nmin=2):
+    n = data.draw(st.integers(nmin, 48), label="N")
+    x = data.draw(arrays((data.draw(st.integers(1, 3), label="rows"), n), -10, 10), label="x")
+    assume(np.all(x.var(-1) >= 1.0))  # eps = 1e-5 is then a < 1e-5 relative effect
+    return n, x
+
+
+@invariant("INV-2", "layer_norm_shift_scale", "nn", ["nn.layer_norm"],
+           data=st.data(), a=floats(0.25, 8.0), c=floats(-100, 100))
+def _(be, ctx, data, a, c):
+    """NN-2: LN(a x + c; eps a^2) = LN(x; eps) exactly for a > 0; LN(x; w, b) = w LN(x; 1, 0) + b."""
+    n, x = _ln_rows(data)
+    w = data.draw(arrays((n,), -2, 2), label="weight")
+    b = data.draw(arrays((n,), -2, 2), label="bias")
+    y = a64(be.nn.layer_norm(x, w, b))
+    close(be.nn.layer_norm(a * x + c, w, b, eps=1e-5 * a * a), y, ctx.tol(5e-4), what="LN(a x + c; eps a^2)")
+    close(y, w * a64(be.nn.layer_norm(x, np.ones(n), np.zeros(n))) + b, ctx.tol(1e-5), what="w LN + b")
+
+
+@invariant("INV-3", "layer_norm_moments", "nn", ["nn.layer_norm"], data=st.data())
+def _(be, ctx, data):
+    """NN-2: with unit weight and zero bias each row has mean 0 and mean square v / (v + eps) (biased v)."""
+    n, x = _ln_rows(data)
+    y = a64(be.nn.layer_norm(x, np.ones(n), np.zeros(n)))
+    close(y.mean(-1), np.zeros(len(x)), ctx.tol(1e-5), what="row mean")
+    v = x.var(-1)
+    close((y ** 2).mean(-1), v / (v + 1e-5), ctx.tol(1e-5), rtol=ctx.tol(1e-4), what="row mean square")
+
+
+@invariant("INV-4", "relu_leaky_relu_parts", "nn", ["nn.relu", "nn.leaky_relu"],
+           x=arrays(_shapes, -100, 100), s=floats(0.0, 1.0))
+def _(be, ctx, x, s):
+    """NN-3: relu(x) - relu(-x) = x; leaky_relu(x, s) = relu(x) - s relu(-x); default s = 0.01."""
+    r, rn = a64(be.nn.relu(x)), a64(be.nn.relu(-x))
+    close(r - rn, x, ctx.tol(1e-6), what="relu(x) - relu(-x)")
+    close(be.nn.leaky_relu(x, s), r - s * rn, ctx.tol(1e-5), what=f"leaky_relu(x, {s})")
+    close(be.nn.leaky_relu(x), r - 0.01 * rn, ctx.tol(1e-5), what="leaky_relu(x) (default slope)")
+
+
+# ----------------------------------------------------------------------------------- attention
+def _qkv(data, lq_max=5, lk_max=6):
+    lead = data.draw(st.sampled_from([(), (2,)]), label="batch")
+    d = data.draw(st.integers(1, 8), label="d")
+    lq, lk = data.draw(st.integers(1, lq_max), label="Lq"), data.draw(st.integers(1, lk_max), label="Lk")
+    q = data.draw(arrays(lead + (lq, d), -2, 2), label="q")
+    k = data.draw(arrays(lead + (lk, d), -2, 2), label="k")
+    v = data.draw(arrays(lead + (lk, data.draw(st.integers(1, 4), label="dv")), -3, 3), label="v")
+    return q, k, v
+
+
+@invariant("INV-5", "sdpa_rows_softmax_of_scaled_scores", "attention", ["attention.scaled_dot_product_attention"],
+           data=st.data())
+def _(be, ctx, data):
+    """ATTN-1: weights = softmax_j(q_i . k_j / sqrt(d)) (rows sum to 1, log-ratios = score differences); out = w v."""
+    q, k, v = _qkv(data)
+    out, w = map(a64, be.attention.scaled_dot_product_attention(q, k, v))
+    assert np.all(w >= 0), "negative attention weight"
+    close(w.sum(-1), np.ones(w.shape[:-1]), ctx.tol(1e-5), what="row sums of the weights")
+    s = q @ np.swapaxes(k, -1, -2) / np.sqrt(q.shape[-1])
+    spread = np.ptp(np.log(w) - s, axis=-1)
+    assert np.all(spread <= ctx.tol(1e-3)), f"log w - q.k/sqrt(d) not constant over keys: spread {spread.max():.3g}"
+    close(out, w @ v, ctx.tol(1e-5), what="out = w @ v")
+
+
+@invariant("INV-6", "sdpa_permutation_and_mask", "attention", ["attention.scaled_dot_product_attention"],
+           data=st.data())
+def _(be, ctx, data):
+    """ATTN-1/4: permuting keys+values permutes weight columns and keeps out; permuting queries permutes rows;
+    masked keys (bool True) get weight 0 and their values do not matter."""
+    q, k, v = _qkv(data)
+    lq, lk = q.shape[-2], k.shape[-2]
+    pk = np.array(data.draw(st.permutations(range(lk)), label="key permutation"))
+    pq = np.array(data.draw(st.permutations(range(lq)), label="query permutation"))
+    mask = data.draw(hnp.arrays(bool, (lq, lk)), label="mask")
+    mask[:, 0] = False  # every row keeps a key (a fully masked row is NaN by ATTN-4)
+    sdpa = be.attention.scaled_dot_product_attention
+    out, w = map(a64, sdpa(q, k, v, mask))
+    out2, w2 = map(a64, sdpa(q[..., pq, :], k[..., pk, :], v[..., pk, :], mask[pq][:, pk]))
+    close(out2, out[..., pq, :], ctx.tol(1e-5), what="out after permuting queries, keys and values")
+    close(w2, w[..., pq, :][..., :, pk], ctx.tol(1e-6), what="weights after permutation")
+    assert np.all(np.abs(w[..., mask]) <= ctx.tol(1e-7)), "a masked key got weight"
+    v3 = np.where(mask.all(0)[:, None], 100.0 + v, v)  # change values no query may see
+    close(sdpa(q, k, v3, mask)[0], out, ctx.tol(1e-5), what="out after changing masked-out values")
+
+
+def _mha_params(data, e, scale=0.4):
+    return {"in_proj_weight": data.draw(arrays((3 * e, e), -scale, scale), label="in_proj_weight"),
+            "in_proj_bias": data.draw(arrays((3 * e,), -0.2, 0.2), label="in_proj_bias"),
+            "out_proj.weight": data.draw(arrays((e, e), -scale, scale), label="out_proj.weight"),
+            "out_proj.bias": data.draw(arrays((e,), -0.2, 0.2), label="out_proj.bias")}
+
+
+def _heads_e(data):
+    h = data.draw(st.integers(1, 3), label="num_heads")
+    return h, h * data.draw(st.integers(1, 3), label="head_dim")
+
+
+@invariant("INV-7", "mha_key_padding_mask", "attention", ["attention.multi_head_attention"], data=st.data())
+def _(be, ctx, data):
+    """ATTN-2/4: a padded key (key_padding_mask True) gets weight 0 and attention equals attention over the kept keys."""
+    h, e = _heads_e(data)
+    B, lq, lk = data.draw(st.integers(1, 2), label="B"), data.draw(st.integers(1, 4), label="Lq"), \
+        data.draw(st.integers(2, 6), label="Lk")
+    q, kv = data.draw(arrays((B, lq, e), -2, 2), label="query"), data.draw(arrays((B, lk, e), -2, 2), label="key")
+    val = data.draw(arrays((B, lk, e), -2, 2), label="value")
+    pad = data.draw(hnp.arrays(bool, (B, lk)), label="key_padding_mask")
+    pad[:, 0] = False
+    p = _mha_params(data, e)
+    out, w = map(a64, be.attention.multi_head_attention(q, kv, val, p, h, key_padding_mask=pad))
+    assert np.all(np.abs(w[np.broadcast_to(pad[:, None, :], w.shape)]) <= ctx.tol(1e-7)), "a padded key got weight"
+    for b in range(B):
+        keep = ~pad[b]
+        o1, w1 = map(a64, be.attention.multi_head_attention(q[b:b + 1], kv[b:b + 1, keep], val[b:b + 1, keep], p, h))
+        close(out[b:b + 1], o1, ctx.tol(2e-5), what=f"sequence {b}: out vs attention over the kept keys")
+        close(w[b:b + 1][..., keep], w1, ctx.tol(1e-6), what=f"sequence {b}: weights of the kept keys")
+
+
+def _ref_sdpa(q, k, v):  # float64 reference of ATTN-1 for INV-8
+    s = q @ np.swapaxes(k, -1, -2) / np.sqrt(q.shape[-1])
+    w = np.exp(s - s.max(-1, keepdims=True))
+    w /= w.sum(-1, keepdims=True)
+    return w @ v, w
+
+
+@invariant("INV-8", "mha_identity_projections_are_per_head_sdpa", "attention", ["attention.multi_head_attention"],
+           data=st.data())
+def _(be, ctx, data):
+    """ATTN-2: with in_proj = [I; I; I], out_proj = I and zero biases, MHA = concat over heads of
+    softmax(q_h k_h^T / sqrt(E/h)) v_h; the returned weights are the mean over heads."""
+    h, e = _heads_e(data)
+    lq, lk = data.draw(st.integers(1, 4), label="Lq"), data.draw(st.integers(1, 5), label="Lk")
+    q, k = data.draw(arrays((lq, e), -2, 2), label="query"), data.draw(arrays((lk, e), -2, 2), label="key")
+    v = data.draw(arrays((lk, e), -2, 2), label="value")
+    p = {"in_proj_weight": np.tile(np.eye(e), (3, 1)), "in_proj_bias": np.zeros(3 * e),
+         "out_proj.weight": np.eye(e), "out_proj.bias": np.zeros(e)}
+    out, w = map(a64, be.attention.multi_head_attention(q[None], k[None], v[None], p, h))
+    d = e // h
+    parts = [_ref_sdpa(q[:, i * d:(i + 1) * d], k[:, i * d:(i + 1) * d], v[:, i * d:(i + 1) * d]) for i in range(h)]
+    close(out[0], np.concatenate([o for o, _ in parts], -1), ctx.tol(2e-5), what="out vs per-head SDPA")
+    close(w[0], np.mean([x for _, x in parts], 0), ctx.tol(2e-6), what="weights vs mean of per-head weights")
+
+
+# --------------------------------------------------------------------------------- transformer
+def _layer_setup(data, decoder):
+    h, e = _heads_e(data)
+    ff = data.draw(st.integers(1, 12), label="dim_feedforward")
+    p = layer_params(np.random.default_rng(data.draw(seeds, label="params seed")), e, ff, decoder)
+    return h, e, p
+
+
+@invariant("INV-9", "layers_on_constant_sequences_ignore_pos", "transformer",
+           ["transformer.encoder_layer", "transformer.decoder_layer"], examples=0.7, data=st.data())
+def _(be, ctx, data):
+    """TF-1: positions enter queries and keys only; on a constant sequence (identical value rows) every
+    attention returns that value, so the layer output does not depend on pos / query_pos."""
+    pre = data.draw(st.booleans(), label="normalize_before")
+    h, e, p = _layer_setup(data, decoder=False)
+    L = data.draw(st.integers(1, 5), label="L")
+    row = data.draw(arrays((1, 1, e), -2, 2), label="row")
+    src = np.repeat(row, L, axis=1)
+    pos = data.draw(arrays((1, L, e), -3, 3), label="pos")
+    base = a64(be.transformer.encoder_layer(src, p, h, normalize_before=pre))
+    close(be.transformer.encoder_layer(src, p, h, pos=pos, normalize_before=pre), base, ctx.tol(5e-5),
+          what="encoder_layer(constant src, pos) vs pos=None")
+    pd = layer_params(np.random.default_rng(data.draw(seeds, label="decoder seed")), e, p["linear1.weight"].shape[0],
+                      True)
+    Lq = data.draw(st.integers(1, 4), label="Lq")
+    tgt = np.repeat(data.draw(arrays((1, 1, e), -2, 2), label="tgt row"), Lq, axis=1)
+    qpos = data.draw(arrays((1, Lq, e), -3, 3), label="query_pos")
+    db = a64(be.transformer.decoder_layer(tgt, src, pd, h, normalize_before=pre))
+    close(be.transformer.decoder_layer(tgt, src, pd, h, pos=pos, query_pos=qpos, normalize_before=pre), db,
+          ctx.tol(5e-5), what="decoder_layer(constant tgt and memory, pos, query_pos) vs no positions")
+
+
+def _unit_norm_image(y, w, b, what, ctx):
+    z = (a64(y) - b) / w
+    close(z.mean(-1), np.zeros(z.shape[:-1]), ctx.tol(1e-4), what=f"{what}: row mean of (out - b) / w")
+    ms = (z ** 2).mean(-1)  # = v / (v + eps) <= 1; 2e-3 is the eps / v slack for v >= 5e-3 (not rounding)
+    assert np.all(ms >= 1 - 2e-3) and np.all(ms <= 1 + ctx.tol(1e-4)), f"{what}: row mean square of (out - b) / w: {ms}"
+
+
+@invariant("INV-10", "post_norm_output_normalised_pre_norm_shift_equivariant", "transformer",
+           ["transformer.encoder_layer", "transformer.decoder_layer"], examples=0.7, data=st.data(),
+           c=floats(-5, 5))
+def _(be, ctx, data, c):
+    """TF-3/TF-4: post-norm (normalize_before=False) layers end in their last LayerNorm, so (out - b)/w has
+    row mean 0 and mean square ~1; pre-norm layers are x + f(LN(x)), so f(x + c) = f(x) + c."""
+    h, e, p = _layer_setup(data, decoder=False)
+    pd = layer_params(np.random.default_rng(data.draw(seeds, label="decoder seed")), e, p["linear1.weight"].shape[0],
+                      True)
+    assume(e >= 2)
+    L, Lq = data.draw(st.integers(1, 5), label="L"), data.draw(st.integers(1, 4), label="Lq")
+    src = data.draw(arrays((1, L, e), -2, 2), label="src")
+    tgt = data.draw(arrays((1, Lq, e), -2, 2), label="tgt")
+    pos = data.draw(arrays((1, L, e), -1, 1), label="pos")
+    enc, dec = be.transformer.encoder_layer, be.transformer.decoder_layer
+    _unit_norm_image(enc(src, p, h, pos=pos), p["norm2.weight"], p["norm2.bias"], "post-norm encoder_layer", ctx)
+    _unit_norm_image(dec(tgt, src, pd, h, pos=pos), pd["norm3.weight"], pd["norm3.bias"], "post-norm decoder_layer",
+                     ctx)
+    y = a64(enc(src, p, h, pos=pos, normalize_before=True))
+    close(enc(src + c, p, h, pos=pos, normalize_before=True), y + c, ctx.tol(1e-4), what="pre-norm encoder f(x + c)")
+    y = a64(dec(tgt, src, pd, h, pos=pos, normalize_before=True))
+    close(dec(tgt + c, src, pd, h, pos=pos, normalize_before=True), y + c, ctx.tol(1e-4),
+          what="pre-norm decoder f(tgt + c)")
+
+
+@invariant("INV-11", "decoder_intermediates_are_prefix_decoders", "transformer", ["transformer.decoder"],
+           examples=0.7, data=st.data())
+def _(be, ctx, data):
+    """TF-6: return_intermediate stacks norm(output of layer i), which is the decoder cut after layer i."""
+    h, e = _heads_e(data)
+    n = data.draw(st.integers(1, 3), label="num_layers")
+    pre = data.draw(st.booleans(), label="normalize_before")
+    p = stack_params(np.random.default_rng(data.draw(seeds, label="params seed")), e, 6, n, decoder=True)
+    tgt = data.draw(arrays((1, data.draw(st.integers(1, 3), label="Lq"), e), -2, 2), label="tgt")
+    mem = data.draw(arrays((1, data.draw(st.integers(1, 4), label="L"), e), -2, 2), label="memory")
+    stack = a64(be.transformer.decoder(tgt, mem, p, n, h, normalize_before=pre, return_intermediate=True))
+    if stack.shape[0] != n:
+        raise AssertionError(f"return_intermediate: expected {n} stacked outputs, got shape {stack.shape}")
+    for i in range(n):
+        cut = {k: v for k, v in p.items() if not k.startswith("layers.") or int(k.split(".")[1]) <= i}
+        ref = a64(be.transformer.decoder(tgt, mem, cut, i + 1, h, normalize_before=pre))
+        close(stack[i], ref[-1], ctx.tol(5e-5), what=f"intermediate {i} vs the decoder cut after layer {i}")
+
+
+@invariant("INV-12", "encoder_permutation_and_padding", "transformer", ["transformer.encoder"], examples=0.7,
+           data=st.data())
+def _(be, ctx, data):
+    """TF-5/ATTN-4: the encoder is permutation-equivariant over tokens (src, pos, mask permuted together),
+    and padded tokens do not influence the others."""
+    h, e = _heads_e(data)
+    n = data.draw(st.integers(1, 2), label="num_layers")
+    p = stack_params(np.random.default_rng(data.draw(seeds, label="params seed")), e, 6, n,
+                     norm=data.draw(st.booleans(), label="final norm"))
+    L = data.draw(st.integers(2, 6), label="L")
+    src, pos = data.draw(arrays((1, L, e), -2, 2), label="src"), data.draw(arrays((1, L, e), -1, 1), label="pos")
+    pad = data.draw(hnp.arrays(bool, (1, L)), label="key_padding_mask")
+    pad[0, 0] = False
+    perm = np.array(data.draw(st.permutations(range(L)), label="permutation"))
+    enc = be.transformer.encoder
+    out = a64(enc(src, p, n, h, pos=pos, key_padding_mask=pad))
+    close(enc(src[:, perm], p, n, h, pos=pos[:, perm], key_padding_mask=pad[:, perm]), out[:, perm], ctx.tol(5e-5),
+          what="encoder of permuted tokens")
+    other = np.where(pad[..., None], src + 3.0, src)
+    keep = ~pad[0]
+    close(a64(enc(other, p, n, h, pos=pos, key_padding_mask=pad))[:, keep], out[:, keep], ctx.tol(5e-5),
+          what="unpadded outputs after changing padded tokens")
+
+
+# -------------------------------------------------------------------------------------- posenc
+def _pairs_unit(pe, ctx, what):
+    close(pe[..., 0::2] ** 2 + pe[..., 1::2] ** 2, np.ones(pe[..., 0::2].shape), ctx.tol(1e-5),
+          what=f"{what}: sin^2 + cos^2 of channel pairs (2i, 2i+1)")
+
+
+_pos_kw = st.fixed_dictionaries({"num_pos_feats": st.integers(1, 8).map(lambda f: 2 * f),
+                                 "normalize": st.booleans(), "temperature": st.sampled_from([10.0, 1e4])})
+
+
+@invariant("INV-13", "sine_2d_row_column_blocks", "posenc", ["posenc.sine_2d"],
+           hgt=st.integers(1, 8), wid=st.integers(1, 8), kw=_pos_kw)
+def _(be, ctx, hgt, wid, kw):
+    """POS-3: channels [0, F) depend on the row only, [F, 2F) on the column only; sine_2d(W, H) is the
+    transpose with the blocks swapped; channel pairs are (sin, cos) of one angle."""
+    pe = a64(be.posenc.sine_2d(hgt, wid, **kw))
+    f = kw["num_pos_feats"]
+    if pe.shape != (hgt, wid, 2 * f):
+        raise AssertionError(f"shape {pe.shape}, expected {(hgt, wid, 2 * f)}")
+    close(pe[:, :, :f], np.broadcast_to(pe[:, :1, :f], pe[:, :, :f].shape), ctx.tol(1e-6), what="y block along columns")
+    close(pe[:, :, f:], np.broadcast_to(pe[:1, :, f:], pe[:, :, f:].shape), ctx.tol(1e-6), what="x block along rows")
+    tr = a64(be.posenc.sine_2d(wid, hgt, **kw)).transpose(1, 0, 2)
+    close(np.concatenate([tr[..., f:], tr[..., :f]], -1), pe, ctx.tol(1e-6), what="sine_2d(W, H) transposed, swapped")
+    _pairs_unit(pe, ctx, "sine_2d")
+
+
+@invariant("INV-14", "sine_1d_pairs_and_first_frequency", "posenc", ["posenc.sine_1d"],
+           length=st.integers(1, 12), kw=_pos_kw)
+def _(be, ctx, length, kw):
+    """POS-1/2/4: channel pairs (2i, 2i+1) are (sin, cos) of p / T^(2i/F); the first pair is (sin p, cos p)
+    with p = k (or k / (L + 1e-6) * 2 pi normalised), k = 1..L; every value in [-1, 1]."""
+    pe = a64(be.posenc.sine_1d(length, **kw))
+    if pe.shape != (length, kw["num_pos_feats"]):
+        raise AssertionError(f"shape {pe.shape}, expected {(length, kw['num_pos_feats'])}")
+    _pairs_unit(pe, ctx, "sine_1d")
+    k = np.arange(1, length + 1.0)
+    p = k / (length + 1e-6) * 2 * np.pi if kw["normalize"] else k
+    close(pe[:, :2], np.stack([np.sin(p), np.cos(p)], -1), ctx.tol(2e-6), what="first channel pair")
+    assert np.all(np.abs(pe) <= 1 + ctx.tol(1e-6)), "a value outside [-1, 1]"
