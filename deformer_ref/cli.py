@@ -106,7 +106,7 @@ def _cmd_calibrate(args) -> int:
 def _cmd_mutants(args) -> int:
     from .golden import runner
     rows = runner.mutants(None, golden_dir=args.golden_dir, profile=args.profile, invariants=args.invariants,
-                          hypothesis_profile=args.hypothesis_profile, extra_dirs=args.dir or ())
+                          hypothesis_profile=args.hypothesis_profile, extra_dirs=args.dir or (), only=args.only)
     for name, killed, what, evidence, _ in rows:
         print(f"{'killed  ' if killed else 'SURVIVED'} {name:<36} {what}" + (f"  <- {', '.join(evidence)}" if evidence else ""))
     k = sum(r[1] for r in rows)
@@ -207,6 +207,7 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--invariants", action="store_true", help="run the invariant suite alone instead of the golden cases")
     m.add_argument("--hypothesis-profile", default="fast", choices=["ci", "fast", "long"],
                    help="with --invariants (default fast: ci without shrinking)")
+    m.add_argument("--only", help="with --invariants: only the invariants matching PATTERN (as `invariants --only`)")
     common(m)
     m.set_defaults(func=_cmd_mutants)
 

@@ -14,6 +14,10 @@ from deformer_ref.golden import registry, runner, store
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 MUTANT_NAMES = sorted(name for name, _, _ in runner.load_mutants())  # deformer_ref.golden.mutants
+# bugs no stored case exercises (the invariants catch them: tests/test_invariants.py); adding a golden
+# case for one removes it from here
+GOLDEN_BLIND = {"encoder_mask_ignored": "no encoder case with a key_padding_mask",
+                "sine_temperature_ignored": "every posenc case uses the default temperature"}
 
 
 def test_verify_passes():
@@ -92,11 +96,22 @@ def test_float32_backend_fails_float64_profile():
     assert rep.failed
 
 
-@pytest.mark.parametrize("name", MUTANT_NAMES)
+def _mutated_components(backend):  # only these cases call a replaced function: the verdict is the full check's
+    return ",".join(sorted({path.split(".")[0] + "/*" for path in backend._mutated}))
+
+
+@pytest.mark.parametrize("name", [n for n in MUTANT_NAMES if n not in GOLDEN_BLIND])
 def test_every_mutant_is_caught(name):
     backend = dict((n, be) for n, be, _ in runner.load_mutants())[name]
-    rep = golden.check(backend, profile="float32")
+    rep = golden.check(backend, profile="float32", only=_mutated_components(backend))
     assert rep.failed, f"mutant {name} survived the float32 profile"
+
+
+@pytest.mark.parametrize("name", sorted(GOLDEN_BLIND))
+def test_golden_blind_mutants_pass_the_golden_cases(name):  # the gap the invariants close
+    backend = dict((n, be) for n, be, _ in runner.load_mutants())[name]
+    rep = golden.check(backend, profile="float32", only=_mutated_components(backend))
+    assert rep.passed and not rep.failed, f"{name} is now caught by {rep.failed}: remove it from GOLDEN_BLIND"
 
 
 def test_mutant_catalogue_is_a_package_and_extra_dirs_load(tmp_path):
@@ -116,10 +131,17 @@ def test_mutant_catalogue_is_a_package_and_extra_dirs_load(tmp_path):
     assert golden.check(be, profile="float32", only="nn/relu").failed == ["nn/relu"]
 
 
-def test_cli_kill_rate(capsys):
-    assert cli.main(["golden", "mutants"]) == 0
+def test_cli_kill_rate(capsys, monkeypatch):
+    rows = {n: r for n, *r in runner.load_mutants()}
+    pick = [("leaky_slope_02", *rows["leaky_slope_02"]), ("encoder_mask_ignored", *rows["encoder_mask_ignored"])]
+    monkeypatch.setattr(runner, "load_mutants", lambda d=None: list(pick))  # two mutants keep this test fast
+    assert cli.main(["golden", "mutants"]) == 1
     out = capsys.readouterr().out
-    assert f"kill rate: {len(MUTANT_NAMES)}/{len(MUTANT_NAMES)}" in out and "SURVIVED" not in out
+    assert "killed   leaky_slope_02" in out and "SURVIVED encoder_mask_ignored" in out and "kill rate: 1/2" in out
+    assert cli.main(["golden", "mutants", "--invariants", "--only", "nn,transformer.encoder"]) == 0
+    out = capsys.readouterr().out
+    assert "INV-4:relu_leaky_relu_parts" in out and "INV-12:encoder_permutation_and_padding" in out
+    assert "kill rate by the invariants alone: 2/2" in out
 
 
 def test_cli_mutants_extra_dir_survivor_fails_the_run(tmp_path, capsys, monkeypatch):

@@ -33,6 +33,13 @@ CATCHES = {
     "INV-35": "attention_pool_uniform", "INV-36": "procrustes_forced_det", "INV-37": "mpjpe_rmse",
     "INV-38": "auc_strict", "INV-39": "fscore_non_strict", "INV-40": "accel_no_visibility",
     "INV-41": "model_side_from_first", "INV-42": "model_roots_after_coord_change",
+    "INV-43": "mano_posedirs_column_major", "INV-44": "mano_centre_with_trans", "INV-45": "ffn_gelu",
+}
+# more one-bug backends caught by the sub-checks added to an invariant
+ALSO_CATCHES = {
+    "INV-3": "layer_norm_eps_outside_sqrt", "INV-8": "mha_no_out_proj_bias", "INV-14": "sine_temperature_ignored",
+    "INV-33": "gru_bidirectional_halves_swapped", "INV-38": "pck_pooled_keypoints",
+    "INV-39": "fscore_precision_recall_swapped", "INV-40": "accel_squared_norm",
 }
 MUTANTS = {name: be for name, be, _ in runner.load_mutants()}
 
@@ -66,9 +73,10 @@ def test_oracle_passes_the_float64_profile_where_cheap():
     assert rep.passed and rep.failed == [], rep.to_markdown()
 
 
-@pytest.mark.parametrize("inv_id", sorted(CATCHES, key=lambda s: int(s.split("-")[1])))
-def test_each_invariant_catches_its_mutant(inv_id):
-    rep = invariants.run(MUTANTS[CATCHES[inv_id]], only=inv_id, hypothesis_profile="fast")
+@pytest.mark.parametrize("inv_id,mutant", sorted(list(CATCHES.items()) + list(ALSO_CATCHES.items()),
+                                                  key=lambda kv: (int(kv[0].split("-")[1]), kv[1])))
+def test_each_invariant_catches_its_mutant(inv_id, mutant):
+    rep = invariants.run(MUTANTS[mutant], only=inv_id, hypothesis_profile="fast")
     assert rep.failed == [inv_id], rep.to_markdown()
 
 

@@ -495,11 +495,12 @@ def load_mutants(directory=None):
 
 
 def mutants(directory=None, golden_dir=None, profile="float32", *, invariants=False, hypothesis_profile="ci",
-            extra_dirs=()):
+            extra_dirs=(), only=None):
     """[(name, killed, what, evidence, seconds)] for every mutant (packaged, or `directory`, plus extra_dirs).
 
     invariants=False: the golden check under `profile`; evidence = the failed case ids.
-    invariants=True: the invariant suite alone; evidence = "INV-n:name" of each invariant that failed.
+    invariants=True: the invariant suite alone (those matching `only`); evidence = "INV-n:name" of each
+    invariant that failed.
     """
     rows = []
     catalogue = load_mutants(directory)
@@ -509,7 +510,7 @@ def mutants(directory=None, golden_dir=None, profile="float32", *, invariants=Fa
         t = time.perf_counter()
         if invariants:
             from .invariants import run as run_invariants
-            rep = run_invariants(be, profile=profile, hypothesis_profile=hypothesis_profile)
+            rep = run_invariants(be, only=only, profile=profile, hypothesis_profile=hypothesis_profile)
             evidence = [f"{r.id}:{r.name}" for r in rep.results if r.status in ("fail", "error")]
         else:
             rep = check(be, profile=profile, golden_dir=golden_dir)

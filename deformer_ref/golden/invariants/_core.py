@@ -117,14 +117,15 @@ class Invariant:
         return f"{self.id}:{self.name}"
 
     def matches(self, pattern):
-        """One pattern or comma-separated ones: fnmatch on the id, name, component, "INV-n:name" and the
-        called functions; without wildcards an id matches exactly (INV-1 is not INV-12), the others by substring."""
+        """One pattern or comma-separated ones: with wildcards fnmatch on the id, name, component, "INV-n:name"
+        and the called functions; without, the id and component match exactly (INV-1 is not INV-12), the name
+        by substring, and a dotted pattern (fusion.fuse) by substring of the called functions."""
         keys = (self.id, self.name, self.component, self.item_name) + self.calls
         for p in filter(None, (x.strip() for x in pattern.split(","))):
             if any(ch in p for ch in "*?["):
                 if any(fnmatch.fnmatchcase(k, p) for k in keys):
                     return True
-            elif p == self.id or any(p in k for k in (self.name, self.component) + self.calls):
+            elif p in (self.id, self.component) or p in self.name or ("." in p and any(p in c for c in self.calls)):
                 return True
         return False
 

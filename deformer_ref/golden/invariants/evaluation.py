@@ -74,8 +74,8 @@ def _(be, ctx, data, k):
 
 @invariant("INV-38", "pck_curve_and_auc", "metrics", ["metrics.pck_auc"], data=st.data())
 def _(be, ctx, data):
-    """MET-3: on exactly representable distances the curve is mean_j mean_s [d <= th] (non-strict), monotone,
-    in [0, 1]; auc = trapezoid(curve, th) / (th_max - th_min) in [0, 1]; a perfect prediction gives 1s."""
+    """MET-3: on exactly representable distances the curve is mean_j mean_s [d <= th] (non-strict; with
+    visible: over each keypoint's visible samples, keypoints without any left out), monotone, in [0, 1]; auc = trapezoid(curve, th) / (th_max - th_min) in [0, 1]; a perfect prediction gives 1s."""
     S, J = data.draw(st.integers(1, 4), label="S"), data.draw(st.integers(1, 5), label="J")
     gt = data.draw(dyadic((S, J, 3), k=64, denom=16), label="gt")
     off = data.draw(hnp.arrays(np.int64, (S, J), elements=st.integers(0, 12)), label="offset / 64")
@@ -90,6 +90,13 @@ def _(be, ctx, data):
     close(curve, want, ctx.tol(1e-7), what="PCK curve (d <= th)")
     assert np.all(np.diff(curve) >= -ctx.tol(1e-7)), "PCK curve not monotone"
     close(float(auc), np.trapezoid(want, th) / (th[-1] - th[0]), ctx.tol(1e-6), what="AUC")
+    vis = data.draw(hnp.arrays(bool, (S, J)), label="visible")
+    vis[0, 0] = True
+    per_joint = [np.mean(d[vis[:, j], j][:, None] <= th, axis=0) for j in range(J) if vis[:, j].any()]
+    auc_v, curve_v = be.metrics.pck_auc(pred, gt, thresholds=th, visible=vis)
+    close(curve_v, np.mean(per_joint, 0), ctx.tol(1e-7), what="curve with visible (per-keypoint mean)")
+    close(float(auc_v), np.trapezoid(np.mean(per_joint, 0), th) / (th[-1] - th[0]), ctx.tol(1e-6),
+          what="AUC with visible")
     assert -ctx.tol(1e-7) <= float(auc) <= 1 + ctx.tol(1e-7), f"AUC {auc} outside [0, 1]"
     auc1, curve1 = be.metrics.pck_auc(gt, gt, thresholds=th)
     close([float(auc1)], [1.0], ctx.tol(1e-7), what="AUC of a perfect prediction")
@@ -99,7 +106,8 @@ def _(be, ctx, data):
 @invariant("INV-39", "f_score_strict_threshold", "metrics", ["metrics.f_score"], data=st.data())
 def _(be, ctx, data):
     """MET-4: precision/recall count d < th strictly; F = 2PR/(P+R) in [0, 1]; f(X, X, th > 0) = 1. On points
-    of a unit grid shifted by exactly th (<= 1/4) for a subset, P = R = the fraction not shifted."""
+    of a unit grid shifted by exactly th (<= 1/4) for a subset, plus far extra predictions, precision =
+    unshifted / predicted points and recall = unshifted / gt points."""
     n = data.draw(st.integers(1, 10), label="N")
     cells = data.draw(st.lists(st.tuples(*[st.integers(-4, 4)] * 3), min_size=n, max_size=n, unique=True),
                       label="grid points")
@@ -108,23 +116,36 @@ def _(be, ctx, data):
     shift = np.array(data.draw(st.lists(st.booleans(), min_size=n, max_size=n), label="shifted"))
     pred = gt.copy()
     pred[shift, 0] += th
+    extra = data.draw(st.integers(0, 3), label="far predicted points")
+    pred = np.concatenate([pred, np.full((extra, 3), 50.0) + np.arange(extra)[:, None]])
     f, pr, rc = map(float, be.metrics.f_score(pred, gt, th))
-    frac = float(np.mean(~shift))
-    close([pr, rc], [frac, frac], ctx.tol(1e-7), what="precision, recall (points at exactly th are misses)")
-    close(f, frac, ctx.tol(1e-7), what="F")
+    hit = float(np.sum(~shift))
+    P, R = hit / len(pred), hit / n
+    close([pr, rc], [P, R], ctx.tol(1e-7), what="precision (of pred), recall (of gt); points at exactly th miss")
+    close(f, 0.0 if P + R == 0 else 2 * P * R / (P + R), ctx.tol(1e-7), what="F")
     close(list(map(float, be.metrics.f_score(gt, gt, th))), [1.0, 1.0, 1.0], ctx.tol(1e-7), what="f(X, X)")
 
 
 @invariant("INV-40", "accel_error_constant_velocity_and_visibility", "metrics", ["metrics.accel_error"],
            data=st.data())
 def _(be, ctx, data):
-    """MET-5: acceleration error is 0 for pred = gt + a + b t (constant velocity offset); with visible, an
+    """MET-5: acceleration error is 0 for pred = gt + a + b t (constant velocity offset), (d, 2d, d) / J
+    around a one-frame impulse d on one of J joints (mean over joints of |a_pred - a_gt|); with visible, an
     index t is kept iff frames t, t+1, t+2 are all visible, and invisible frames do not matter."""
     T, J = data.draw(st.integers(3, 8), label="T"), data.draw(st.integers(1, 4), label="J")
     gt = data.draw(arrays((T, J, 3), -1, 1), label="gt")
     a, b = data.draw(arrays((J, 3), -1, 1), label="a"), data.draw(arrays((J, 3), -0.2, 0.2), label="b")
     err = a64(be.metrics.accel_error(gt + a + np.arange(T)[:, None, None] * b, gt))
     close(err, np.zeros(T - 2), ctx.tol(2e-6), what="accel error of a constant-velocity offset")
+    t0, j0 = data.draw(st.integers(0, T - 1), label="impulse frame"), data.draw(st.integers(0, J - 1), label="joint")
+    delta = data.draw(st.integers(1, 64), label="impulse * 64") / 64.0
+    imp = gt.copy()
+    imp[t0, j0, 0] += delta
+    want = np.zeros(T - 2)
+    for k, coef in ((t0 - 2, 1.0), (t0 - 1, 2.0), (t0, 1.0)):  # a_k = x_k - 2 x_{k+1} + x_{k+2}
+        if 0 <= k < T - 2:
+            want[k] = coef * delta / J
+    close(be.metrics.accel_error(imp, gt), want, ctx.tol(2e-6), what="accel error of a one-frame impulse")
     pred = gt + data.draw(arrays((T, J, 3), -0.3, 0.3), label="noise")
     vis = np.array(data.draw(st.lists(st.booleans(), min_size=T, max_size=T), label="visible"))
     full = a64(be.metrics.accel_error(pred, gt))

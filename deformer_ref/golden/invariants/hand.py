@@ -138,3 +138,44 @@ def _(be, ctx, side, fingers, betas, g, trans, tips, order):
     order16 = list(range(16)) if order == "mano16" else [0, 13, 14, 15, 1, 2, 3, 4, 5, 6, 10, 11, 12, 7, 8, 9]
     rest = [s for s in range(21) if s not in slots]
     close(j[rest], j16[order16], ctx.tol(1e-6), what="non-tip joints vs joints16")
+
+
+@invariant("INV-43", "mano_pose_blend_shapes_row_major_r_minus_i", "mano", ["mano.forward"], examples=0.7,
+           side=_sides, fingers=_fingers, betas=_betas)
+def _(be, ctx, side, fingers, betas):
+    """MANO-7/8: with every skinning weight on the root and no global rotation the skinning is the identity,
+    so vertices = v_template + shapedirs beta + posedirs vec(R_1 - I, ..., R_15 - I), R_k - I flattened
+    row-major (the zero pose adds nothing)."""
+    model = synthetic_model(side)
+    w = np.zeros_like(model.weights)
+    w[:, 0] = 1.0
+    rooted = dataclasses.replace(model, weights=w)
+    v = _fwd(be, rooted, np.concatenate([np.zeros(3), fingers]), betas)[0]
+    R = rodrigues(fingers.reshape(15, 3))
+    want = model.v_template + model.shapedirs @ betas + model.posedirs @ (R - np.eye(3)).reshape(135)
+    close(v, want, ctx.tol(_M), what="root-skinned vertices vs v_shaped + posedirs vec(R - I)")
+
+
+@invariant("INV-44", "mano_centring_units_and_coord_change", "mano", ["mano.forward"], examples=0.7,
+           side=_sides, fingers=_fingers, betas=_betas, trans=_trans, data=st.data())
+def _(be, ctx, side, fingers, betas, trans, data):
+    """MANO-10: center_idx c subtracts joint c when trans is None (manopth mode), but not when a non-zero trans
+    is given (then trans is added); center_mode "always" centres, then adds trans; units "mm" multiply
+    the metres result by 1000; coord_change M maps every point x to x @ M (last)."""
+    from hypothesis import assume
+    assume(np.any(trans != 0))
+    c = data.draw(st.integers(0, 20), label="center_idx")
+    M = data.draw(arrays((3, 3), -1, 1), label="coord_change")
+    model, pose = synthetic_model(side), np.concatenate([np.zeros(3), fingers])
+    base = _fwd(be, model, pose, betas)[:3]
+    root = base[1][c]
+
+    def check(cfg, tr, want, what, tol=ctx.tol(_M)):
+        got = _fwd(be, model, pose, betas, tr, cfg)[:3]
+        for name, g, w in zip(("vertices", "joints", "joints16"), got, want):
+            close(g, w, tol, what=f"{what}: {name}")
+    check(MANOConfig(center_idx=c), None, [x - root for x in base], f"center_idx={c}, trans None")
+    check(MANOConfig(center_idx=c), trans, [x + trans for x in base], f"center_idx={c}, non-zero trans (manopth)")
+    check(MANOConfig(center_idx=c, center_mode="always"), trans, [x - root + trans for x in base], "center_mode always")
+    check(MANOConfig(units="mm"), trans, [1000 * (x + trans) for x in base], "units mm", tol=1000 * ctx.tol(_M))
+    check(MANOConfig(coord_change=M), trans, [(x + trans) @ M for x in base], "coord_change")

@@ -47,14 +47,17 @@ def _(be, ctx, data, a, c):
     close(y, w * a64(be.nn.layer_norm(x, np.ones(n), np.zeros(n))) + b, ctx.tol(1e-5), what="w LN + b")
 
 
-@invariant("INV-3", "layer_norm_moments", "nn", ["nn.layer_norm"], data=st.data())
-def _(be, ctx, data):
-    """NN-2: with unit weight and zero bias each row has mean 0 and mean square v / (v + eps) (biased v)."""
+@invariant("INV-3", "layer_norm_moments", "nn", ["nn.layer_norm"], data=st.data(),
+           scale=st.sampled_from([1 / 64, 1 / 8, 1.0, 8.0]), eps=st.sampled_from([1e-5, 1e-3, 0.1]))
+def _(be, ctx, data, scale, eps):
+    """NN-2: with unit weight and zero bias each row has mean 0 and mean square v / (v + eps), v the
+    biased variance and eps inside the square root (rows of variance 2.4e-4 .. 6e3, eps drawn)."""
     n, x = _ln_rows(data)
-    y = a64(be.nn.layer_norm(x, np.ones(n), np.zeros(n)))
+    x = x * scale  # a power of two: exact
+    y = a64(be.nn.layer_norm(x, np.ones(n), np.zeros(n), eps=eps))
     close(y.mean(-1), np.zeros(len(x)), ctx.tol(1e-5), what="row mean")
     v = x.var(-1)
-    close((y ** 2).mean(-1), v / (v + 1e-5), ctx.tol(1e-5), rtol=ctx.tol(1e-4), what="row mean square")
+    close((y ** 2).mean(-1), v / (v + eps), ctx.tol(1e-5), rtol=ctx.tol(1e-4), what=f"row mean square (eps {eps})")
 
 
 @invariant("INV-4", "relu_leaky_relu_parts", "nn", ["nn.relu", "nn.leaky_relu"],
@@ -145,29 +148,38 @@ def _(be, ctx, data):
         close(w[b:b + 1][..., keep], w1, ctx.tol(1e-6), what=f"sequence {b}: weights of the kept keys")
 
 
-def _ref_sdpa(q, k, v):  # float64 reference of ATTN-1 for INV-8
-    s = q @ np.swapaxes(k, -1, -2) / np.sqrt(q.shape[-1])
-    w = np.exp(s - s.max(-1, keepdims=True))
-    w /= w.sum(-1, keepdims=True)
-    return w @ v, w
+def _ref_mha(q, k, v, p, h, mask):  # float64 reference of ATTN-2 for INV-8: (Lq, E) -> out, mean weights
+    e = q.shape[-1]
+    W, b = p["in_proj_weight"], p["in_proj_bias"]
+    Q, K, V = (x @ W[i * e:(i + 1) * e].T + b[i * e:(i + 1) * e] for i, x in enumerate((q, k, v)))
+    d = e // h
+    outs, ws = [], []
+    for i in range(h):
+        sl = slice(i * d, (i + 1) * d)
+        s = Q[:, sl] @ K[:, sl].T / np.sqrt(d) + mask
+        w = np.exp(s - s.max(-1, keepdims=True))
+        w /= w.sum(-1, keepdims=True)
+        outs.append(w @ V[:, sl])
+        ws.append(w)
+    return np.concatenate(outs, -1) @ p["out_proj.weight"].T + p["out_proj.bias"], np.mean(ws, 0)
 
 
-@invariant("INV-8", "mha_identity_projections_are_per_head_sdpa", "attention", ["attention.multi_head_attention"],
+@invariant("INV-8", "mha_factorises_into_per_head_sdpa", "attention", ["attention.multi_head_attention"],
            data=st.data())
 def _(be, ctx, data):
-    """ATTN-2: with in_proj = [I; I; I], out_proj = I and zero biases, MHA = concat over heads of
-    softmax(q_h k_h^T / sqrt(E/h)) v_h; the returned weights are the mean over heads."""
+    """ATTN-2/3: MHA = out_proj(concat over heads of softmax(Q_h K_h^T / sqrt(E/h) + attn_mask) V_h) with
+    [Q; K; V] = in_proj rows [W_q; W_k; W_v] and their biases; the weights returned are the mean over heads."""
     h, e = _heads_e(data)
     lq, lk = data.draw(st.integers(1, 4), label="Lq"), data.draw(st.integers(1, 5), label="Lk")
     q, k = data.draw(arrays((lq, e), -2, 2), label="query"), data.draw(arrays((lk, e), -2, 2), label="key")
     v = data.draw(arrays((lk, e), -2, 2), label="value")
-    p = {"in_proj_weight": np.tile(np.eye(e), (3, 1)), "in_proj_bias": np.zeros(3 * e),
-         "out_proj.weight": np.eye(e), "out_proj.bias": np.zeros(e)}
-    out, w = map(a64, be.attention.multi_head_attention(q[None], k[None], v[None], p, h))
-    d = e // h
-    parts = [_ref_sdpa(q[:, i * d:(i + 1) * d], k[:, i * d:(i + 1) * d], v[:, i * d:(i + 1) * d]) for i in range(h)]
-    close(out[0], np.concatenate([o for o, _ in parts], -1), ctx.tol(2e-5), what="out vs per-head SDPA")
-    close(w[0], np.mean([x for _, x in parts], 0), ctx.tol(2e-6), what="weights vs mean of per-head weights")
+    p = _mha_params(data, e, scale=0.6)
+    mask = data.draw(st.one_of(st.none(), arrays((lq, lk), -3, 3)), label="attn_mask (float, added)")
+    kw = {} if mask is None else {"attn_mask": mask}
+    out, w = map(a64, be.attention.multi_head_attention(q[None], k[None], v[None], p, h, **kw))
+    ro, rw = _ref_mha(q, k, v, p, h, 0.0 if mask is None else mask)
+    close(out[0], ro, ctx.tol(2e-5), what="out vs out_proj(concat of per-head SDPA)")
+    close(w[0], rw, ctx.tol(2e-6), what="weights vs the mean of per-head weights")
 
 
 # --------------------------------------------------------------------------------- transformer
@@ -307,7 +319,7 @@ def _(be, ctx, hgt, wid, kw):
            length=st.integers(1, 12), kw=_pos_kw)
 def _(be, ctx, length, kw):
     """POS-1/2/4: channel pairs (2i, 2i+1) are (sin, cos) of p / T^(2i/F); the first pair is (sin p, cos p)
-    with p = k (or k / (L + 1e-6) * 2 pi normalised), k = 1..L; every value in [-1, 1]."""
+    with p = k (or k / (L + 1e-6) * 2 pi normalised), k = 1..L, the second of p / T^(2/F); values in [-1, 1]."""
     pe = a64(be.posenc.sine_1d(length, **kw))
     if pe.shape != (length, kw["num_pos_feats"]):
         raise AssertionError(f"shape {pe.shape}, expected {(length, kw['num_pos_feats'])}")
@@ -315,4 +327,58 @@ def _(be, ctx, length, kw):
     k = np.arange(1, length + 1.0)
     p = k / (length + 1e-6) * 2 * np.pi if kw["normalize"] else k
     close(pe[:, :2], np.stack([np.sin(p), np.cos(p)], -1), ctx.tol(2e-6), what="first channel pair")
+    f = kw["num_pos_feats"]
+    if f >= 4:
+        a = p / kw["temperature"] ** (2 / f)
+        close(pe[:, 2:4], np.stack([np.sin(a), np.cos(a)], -1), ctx.tol(2e-6), what="second pair: p / T^(2/F)")
     assert np.all(np.abs(pe) <= 1 + ctx.tol(1e-6)), "a value outside [-1, 1]"
+
+
+def _sub(params, prefix):
+    return {k[len(prefix):]: v for k, v in params.items() if k.startswith(prefix)}
+
+
+@invariant("INV-45", "layers_are_their_tf3_tf4_compositions", "transformer",
+           ["transformer.encoder_layer", "transformer.decoder_layer", "attention.multi_head_attention",
+            "nn.layer_norm", "nn.linear", "nn.relu"], examples=0.7, data=st.data())
+def _(be, ctx, data):
+    """TF-1..4: encoder_layer and decoder_layer equal the DETR compositions of the backend's own
+    multi_head_attention, layer_norm, linear and relu (post-norm and pre-norm, positions on q and k only)."""
+    pre = data.draw(st.booleans(), label="normalize_before")
+    h, e, p = _layer_setup(data, decoder=False)
+    pd = layer_params(np.random.default_rng(data.draw(seeds, label="decoder seed")), e, p["linear1.weight"].shape[0],
+                      True)
+    L, Lq = data.draw(st.integers(1, 4), label="L"), data.draw(st.integers(1, 3), label="Lq")
+    src, pos = data.draw(arrays((1, L, e), -2, 2), label="src"), data.draw(arrays((1, L, e), -1, 1), label="pos")
+    tgt, qpos = data.draw(arrays((1, Lq, e), -2, 2), label="tgt"), data.draw(arrays((1, Lq, e), -1, 1), label="qpos")
+    nn, mha = be.nn, be.attention.multi_head_attention
+
+    def ln(x, prm, name):
+        return a64(nn.layer_norm(x, prm[f"{name}.weight"], prm[f"{name}.bias"]))
+
+    def ffn(x, prm):
+        y = nn.relu(nn.linear(x, prm["linear1.weight"], prm["linear1.bias"]))
+        return a64(nn.linear(y, prm["linear2.weight"], prm["linear2.bias"]))
+
+    def att(q, k, v, prm, name):
+        return a64(mha(q, k, v, _sub(prm, name + "."), h)[0])
+
+    if pre:
+        y = ln(src, p, "norm1")
+        x = src + att(y + pos, y + pos, y, p, "self_attn")
+        enc = x + ffn(ln(x, p, "norm2"), p)
+        y = ln(tgt, pd, "norm1")
+        x = tgt + att(y + qpos, y + qpos, y, pd, "self_attn")
+        y = ln(x, pd, "norm2")
+        x = x + att(y + qpos, src + pos, src, pd, "multihead_attn")
+        dec = x + ffn(ln(x, pd, "norm3"), pd)
+    else:
+        x = ln(src + att(src + pos, src + pos, src, p, "self_attn"), p, "norm1")
+        enc = ln(x + ffn(x, p), p, "norm2")
+        x = ln(tgt + att(tgt + qpos, tgt + qpos, tgt, pd, "self_attn"), pd, "norm1")
+        x = ln(x + att(x + qpos, src + pos, src, pd, "multihead_attn"), pd, "norm2")
+        dec = ln(x + ffn(x, pd), pd, "norm3")
+    close(be.transformer.encoder_layer(src, p, h, pos=pos, normalize_before=pre), enc, ctx.tol(5e-5),
+          what="encoder_layer vs its TF-3 composition")
+    close(be.transformer.decoder_layer(tgt, src, pd, h, pos=pos, query_pos=qpos, normalize_before=pre), dec,
+          ctx.tol(5e-5), what="decoder_layer vs its TF-4 composition")

@@ -165,7 +165,7 @@ def _gru_setup(data, layers=(1, 2)):
 @invariant("INV-33", "gru_causal_and_h_n_is_last_output", "discriminator", ["discriminator.gru"], data=st.data())
 def _(be, ctx, data):
     """DISC-1: a unidirectional GRU's output at t depends on x_0..x_t only (and h0); h_n of the last layer is
-    the output at the last step."""
+    the output at the last step; bidirectional = [forward, the *_reverse weights run on reversed time]."""
     B, T, I, H, L, p = _gru_setup(data)
     x = data.draw(arrays((B, T, I), -2, 2), label="x")
     h0 = data.draw(arrays((L, B, H), -1, 1), label="h0")
@@ -176,6 +176,15 @@ def _(be, ctx, data):
     out2, _ = map(a64, be.discriminator.gru(x2, p, L, h0=h0))
     close(out2[:, :s + 1], out[:, :s + 1], ctx.tol(1e-6), what=f"outputs up to t = {s} after changing later inputs")
     close(hn[-1], out[:, -1], ctx.tol(1e-7), what="h_n[-1] vs outputs[:, -1]")
+    pb = gru_params(np.random.default_rng(data.draw(seeds, label="bidirectional seed")), I, H, 1, True)
+    hb = data.draw(arrays((2, B, H), -1, 1), label="h0 (bidirectional)")
+    ob, hnb = map(a64, be.discriminator.gru(x, pb, 1, bidirectional=True, h0=hb))
+    of, hf = map(a64, be.discriminator.gru(x, {k: v for k, v in pb.items() if "reverse" not in k}, 1, h0=hb[:1]))
+    rev = {k.replace("_reverse", ""): v for k, v in pb.items() if "reverse" in k}
+    orv, hr = map(a64, be.discriminator.gru(x[:, ::-1], rev, 1, h0=hb[1:]))
+    close(ob, np.concatenate([of, orv[:, ::-1]], -1), ctx.tol(1e-6),
+          what="bidirectional outputs vs [forward GRU, reverse-param GRU on reversed time]")
+    close(hnb, np.concatenate([hf, hr]), ctx.tol(1e-6), what="bidirectional h_n vs [forward, backward] final states")
 
 
 @invariant("INV-34", "gru_gates_reset_and_update", "discriminator", ["discriminator.gru"], data=st.data())

@@ -12,4 +12,5 @@ def mutate(**replacements):
     for path, fn in replacements.items():
         comp, name = path.split(".")
         setattr(getattr(be, comp), name, F32._wrap(fn))
+    be._mutated = tuple(sorted(replacements))  # the replaced functions ("component.name")
     return be
