@@ -75,7 +75,9 @@ def _(be, ctx, data, k):
 @invariant("INV-38", "pck_curve_and_auc", "metrics", ["metrics.pck_auc"], data=st.data())
 def _(be, ctx, data):
     """MET-3: on exactly representable distances the curve is mean_j mean_s [d <= th] (non-strict; with
-    visible: over each keypoint's visible samples, keypoints without any left out), monotone, in [0, 1]; auc = trapezoid(curve, th) / (th_max - th_min) in [0, 1]; a perfect prediction gives 1s."""
+    visible: over each keypoint's visible samples, keypoints without any left out), monotone, in [0, 1];
+    auc = trapezoid(curve, th) / (th_max - th_min) in [0, 1]; the default thresholds are
+    linspace(0, 0.05, 100); a perfect prediction gives 1s."""
     S, J = data.draw(st.integers(1, 4), label="S"), data.draw(st.integers(1, 5), label="J")
     gt = data.draw(dyadic((S, J, 3), k=64, denom=16), label="gt")
     off = data.draw(hnp.arrays(np.int64, (S, J), elements=st.integers(0, 12)), label="offset / 64")
@@ -98,6 +100,14 @@ def _(be, ctx, data):
     close(float(auc_v), np.trapezoid(np.mean(per_joint, 0), th) / (th[-1] - th[0]), ctx.tol(1e-6),
           what="AUC with visible")
     assert -ctx.tol(1e-7) <= float(auc) <= 1 + ctx.tol(1e-7), f"AUC {auc} outside [0, 1]"
+    d_m = off / 64.0 * 0.0625  # the default thresholds linspace(0, 0.05, 100): distances of 0 .. 0.0117 m
+    pm = gt.copy()
+    pm[..., 0] += d_m
+    auc_d, curve_d = be.metrics.pck_auc(pm, gt)
+    th_d = np.linspace(0.0, 0.05, 100)
+    want_d = np.mean(d_m[:, :, None] <= th_d, axis=0).mean(0)
+    close(curve_d, want_d, ctx.tol(1e-7), what="curve with the default thresholds (distances >= 3e-5 off them)")
+    close(float(auc_d), np.trapezoid(want_d, th_d) / 0.05, ctx.tol(1e-6), what="AUC with the default thresholds")
     auc1, curve1 = be.metrics.pck_auc(gt, gt, thresholds=th)
     close([float(auc1)], [1.0], ctx.tol(1e-7), what="AUC of a perfect prediction")
     close(curve1, np.ones(nth), ctx.tol(1e-7), what="curve of a perfect prediction (threshold 0 included)")

@@ -49,8 +49,9 @@ def _(be, ctx, side, fingers, betas, g, trans):
 @invariant("INV-22", "mano_bone_lengths_pose_invariant", "mano", ["mano.forward"], examples=0.7,
            side=_sides, fingers=_fingers, betas=_betas, g=_orient)
 def _(be, ctx, side, fingers, betas, g):
-    """MANO-7/8: joints16 are the rest joints J(beta) moved by rigid bone transforms, so every bone length
-    |J_k - J_parent(k)| is the rest one for any pose; transforms are [R | joints16] with R a rotation."""
+    """MANO-5/7/8: joints16 are the rest joints J(beta) moved by rigid bone transforms, so every bone length
+    |J_k - J_parent(k)| is the rest one for any pose; transforms are [R | joints16] with R a rotation;
+    a batch of poses (betas broadcast) gives each pose's result."""
     model = synthetic_model(side)
     rest = _fwd(be, model, np.zeros(48), betas)[2]
     _, _, j16, G = _fwd(be, model, np.concatenate([g, fingers]), betas)
@@ -61,12 +62,17 @@ def _(be, ctx, side, fingers, betas, g):
     close(G[:, :3, 3], j16, ctx.tol(_M), what="transforms' translations vs joints16")
     close(G[:, :3, :3] @ np.swapaxes(G[:, :3, :3], -1, -2), np.broadcast_to(np.eye(3), (16, 3, 3)), ctx.tol(1e-5),
           what="transforms' rotations orthonormal")
+    both = np.stack([np.zeros(48), np.concatenate([g, fingers])])  # a batch is its poses one at a time
+    vb, jb, j16b, _ = _fwd(be, model, both, betas)
+    close(j16b[1], j16, ctx.tol(_M), what="batched joints16 vs one pose")
+    close(j16b[0], rest, ctx.tol(_M), what="batched rest joints16 vs one pose")
 
 
 @invariant("INV-23", "mano_rest_pose_and_linear_shape", "mano", ["mano.forward"], examples=0.7,
            side=_sides, fingers=_fingers, b1=_betas, b2=_betas, lam=st.sampled_from([0.25, 0.5, 2.0, -1.0]))
 def _(be, ctx, side, fingers, b1, b2, lam):
-    """MANO-7/8: at the zero pose (flat hand) v = v_template + shapedirs beta and joints16 = J_regressor v;
+    """MANO-5/7/8: at the zero pose (flat hand) v = v_template + shapedirs beta and joints16 = J_regressor v;
+    betas None is zeros;
     for any fixed pose vertices and joints are affine in beta: f(b1 + l (b2 - b1)) = f(b1) + l (f(b2) - f(b1))."""
     model = synthetic_model(side)
     v, _, j16, _ = _fwd(be, model, np.zeros(48), b1)
@@ -75,6 +81,8 @@ def _(be, ctx, side, fingers, b1, b2, lam):
     close(j16, model.J_regressor @ vs, ctx.tol(_M), what="rest joints16 vs J_regressor v_shaped")
     pose = np.concatenate([np.zeros(3), fingers])
     f1, f2, fm = (_fwd(be, model, pose, b) for b in (b1, b2, b1 + lam * (b2 - b1)))
+    close(_fwd(be, model, pose, None)[0], _fwd(be, model, pose, np.zeros(10))[0], ctx.tol(1e-7),
+          what="betas None vs zeros")
     for i, name in enumerate(("vertices", "joints", "joints16")):
         close(fm[i], f1[i] + lam * (f2[i] - f1[i]), ctx.tol(3 * _M), what=f"{name} affine in beta")
 
@@ -113,7 +121,8 @@ def _(be, ctx, fingers, betas, g, trans, flat):
            side=_sides, g=_orient, data=st.data(), flat=st.booleans(), betas=_betas)
 def _(be, ctx, side, g, data, flat, betas):
     """MANO-6: pca pose (g, c) with k components is the axis-angle pose (g, c @ hands_components[:k]),
-    hands_mean added after the basis in both (unless flat_hand_mean)."""
+    hands_mean added after the basis in both (unless flat_hand_mean); the rotmat pose of the resulting
+    rotations (mean included, used as given) is the same hand."""
     k = data.draw(st.sampled_from([1, 6, 10, 45]), label="ncomps")
     c = data.draw(arrays((k,), -1.5, 1.5), label="coefficients")
     model = synthetic_model(side)
@@ -123,6 +132,11 @@ def _(be, ctx, side, g, data, flat, betas):
     b = _fwd(be, model, np.concatenate([g, c @ model.hands_components[:k]]), betas, None, aa)
     for i, name in enumerate(("vertices", "joints", "joints16")):
         close(a[i], b[i], ctx.tol(_M), what=f"{name}: pca vs axis-angle")
+    hand = c @ model.hands_components[:k] + (0.0 if flat else model.hands_mean)
+    rot = rodrigues(np.concatenate([g, hand]).reshape(16, 3))
+    r = _fwd(be, model, rot, betas, None, dataclasses.replace(pca, pose_space="rotmat"))
+    for i, name in enumerate(("vertices", "joints", "joints16")):
+        close(r[i], b[i], ctx.tol(_M), what=f"{name}: rotmat (used as given, no mean) vs axis-angle")
 
 
 @invariant("INV-26", "mano_fingertips_are_documented_vertices", "mano", ["mano.forward"], examples=0.7,

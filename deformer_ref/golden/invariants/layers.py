@@ -24,7 +24,8 @@ def _(be, ctx, data, shape, m):
     assert np.all(w >= 0), "negative weight"
     close(w.sum(axis), np.ones(w.sum(axis).shape), ctx.tol(1e-5), what="sum over axis")
     close(be.nn.softmax(x + 256.0 * m, axis=axis), w, ctx.tol(2e-6), what=f"softmax(x + {256 * m})")
-    spread = np.ptp(np.log(w) - x, axis=axis)
+    with np.errstate(divide="ignore", invalid="ignore"):  # a zero weight fails below, not with a warning
+        spread = np.ptp(np.log(w) - x, axis=axis)
     assert np.all(spread <= ctx.tol(1e-4)), f"log w - x not constant along axis: spread {spread.max():.3g}"
 
 
@@ -51,10 +52,12 @@ def _(be, ctx, data, a, c):
            scale=st.sampled_from([1 / 64, 1 / 8, 1.0, 8.0]), eps=st.sampled_from([1e-5, 1e-3, 0.1]))
 def _(be, ctx, data, scale, eps):
     """NN-2: with unit weight and zero bias each row has mean 0 and mean square v / (v + eps), v the
-    biased variance and eps inside the square root (rows of variance 2.4e-4 .. 6e3, eps drawn)."""
+    biased variance and eps inside the square root (rows of variance 2.4e-4 .. 6e3, eps drawn; the
+    default eps is 1e-5)."""
     n, x = _ln_rows(data)
     x = x * scale  # a power of two: exact
-    y = a64(be.nn.layer_norm(x, np.ones(n), np.zeros(n), eps=eps))
+    kw = {} if eps == 1e-5 else {"eps": eps}  # 1e-5 is torch's default: also checks the backend's default
+    y = a64(be.nn.layer_norm(x, np.ones(n), np.zeros(n), **kw))
     close(y.mean(-1), np.zeros(len(x)), ctx.tol(1e-5), what="row mean")
     v = x.var(-1)
     close((y ** 2).mean(-1), v / (v + eps), ctx.tol(1e-5), rtol=ctx.tol(1e-4), what=f"row mean square (eps {eps})")
@@ -90,7 +93,8 @@ def _(be, ctx, data):
     assert np.all(w >= 0), "negative attention weight"
     close(w.sum(-1), np.ones(w.shape[:-1]), ctx.tol(1e-5), what="row sums of the weights")
     s = q @ np.swapaxes(k, -1, -2) / np.sqrt(q.shape[-1])
-    spread = np.ptp(np.log(w) - s, axis=-1)
+    with np.errstate(divide="ignore", invalid="ignore"):  # a zero weight fails below, not with a warning
+        spread = np.ptp(np.log(w) - s, axis=-1)
     assert np.all(spread <= ctx.tol(1e-3)), f"log w - q.k/sqrt(d) not constant over keys: spread {spread.max():.3g}"
     close(out, w @ v, ctx.tol(1e-5), what="out = w @ v")
 

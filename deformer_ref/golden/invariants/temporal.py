@@ -52,7 +52,9 @@ def _(be, ctx, data, m):
     w = a64(be.fusion.fusion_weights(c))
     assert np.all(w >= 0), "negative weight"
     close(w.sum(-1), np.ones(lead), ctx.tol(1e-5), what="sum over T")
-    close(np.ptp(np.log(w) - c, axis=-1), np.zeros(lead), ctx.tol(1e-4), what="spread of log w - c")
+    with np.errstate(divide="ignore", invalid="ignore"):
+        spread = np.ptp(np.log(w) - c, axis=-1)
+    close(spread, np.zeros(lead), ctx.tol(1e-4), what="spread of log w - c")
     close(be.fusion.fusion_weights(c + 256.0 * m), w, ctx.tol(2e-6), what=f"weights of c + {256 * m}")
 
 
