@@ -129,6 +129,15 @@ def test_mutant_catalogue_is_a_package_and_extra_dirs_load(tmp_path):
     [(name, be, what)] = runner.load_mutants(tmp_path)
     assert (name, what) == ("relu_shifted", "relu shifted by 1e-3.") and set(sys.modules) == modules
     assert golden.check(be, profile="float32", only="nn/relu").failed == ["nn/relu"]
+    pkg_dir = tmp_path / "my_mutants_pkg"  # a package folder: relative imports work
+    pkg_dir.mkdir()
+    (pkg_dir / "__init__.py").write_text("")
+    (pkg_dir / "_helpers.py").write_text("from deformer_ref.golden.mutants._base import mutate\n")
+    (pkg_dir / "mutant_relu_neg.py").write_text(
+        '"""relu of -x."""\nimport numpy as np\nfrom ._helpers import mutate\n'
+        "BACKEND = mutate(**{'nn.relu': lambda x: np.maximum(-np.asarray(x), 0)})\n")
+    [(name, be, what)] = runner.load_mutants(pkg_dir)
+    assert name == "relu_neg" and golden.check(be, profile="float32", only="nn/relu").failed == ["nn/relu"]
 
 
 def test_cli_kill_rate(capsys, monkeypatch):

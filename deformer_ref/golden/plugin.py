@@ -5,7 +5,8 @@
 adds one test per golden case (id "golden[component/case]") and, with --deformer-invariants,
 one test per invariant of deformer_ref.golden.invariants (id "invariant[INV-n:name]"; -k selects
 by id, name or component; --deformer-only-invariants PATTERN keeps only matching invariants,
---deformer-hypothesis-profile ci|long picks the hypothesis settings).
+--deformer-hypothesis-profile ci|fast|long picks the hypothesis settings; --deformer-profile float64
+tightens the invariant tolerances, float32 and bfloat16 use the float32 ones).
 """
 from __future__ import annotations
 

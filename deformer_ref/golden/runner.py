@@ -470,14 +470,29 @@ def _mutant_row(mod, name):
     return name, mod.BACKEND, (mod.__doc__ or "").strip().splitlines()[0]
 
 
+def _package_name(directory):
+    """'a.b.c' when `directory` is a package inside packages (each level has __init__.py), with the folder
+    above the top package put on sys.path (as running from there would); None for a plain folder."""
+    d = directory.resolve()
+    if not (d / "__init__.py").exists():
+        return None
+    parts = [d.name]
+    while (d.parent / "__init__.py").exists():
+        d = d.parent
+        parts.insert(0, d.name)
+    if str(d.parent) not in sys.path:
+        sys.path.insert(0, str(d.parent))
+    return ".".join(parts)
+
+
 def load_mutants(directory=None):
     """The one-bug backends -> [(name, BACKEND, what)]; `what` is the first docstring line.
 
     directory=None: the packaged catalogue (deformer_ref.golden.mutants, imported normally, so it
-    works from an installed wheel). A directory: its mutant_*.py files, each loaded as a standalone
-    module (not entered in sys.modules; use absolute imports such as
-    `from deformer_ref.golden.mutants._base import mutate`). A directory that is the packaged one
-    gives the packaged catalogue.
+    works from an installed wheel). A directory that is a package (has __init__.py): its mutant_*.py
+    modules imported normally by their dotted name (relative imports such as `from ._base import
+    mutate` work). A plain folder: each mutant_*.py loaded as a standalone module, not entered in
+    sys.modules (use absolute imports: `from deformer_ref.golden.mutants._base import mutate`).
     """
     import pkgutil
     pkg = importlib.import_module(MUTANTS_PACKAGE)
@@ -485,11 +500,16 @@ def load_mutants(directory=None):
     if directory is None or pathlib.Path(directory).resolve() == pkg_dir:
         names = sorted(m.name for m in pkgutil.iter_modules([str(pkg_dir)]) if m.name.startswith("mutant_"))
         return [_mutant_row(importlib.import_module(f"{MUTANTS_PACKAGE}.{n}"), n[len("mutant_"):]) for n in names]
+    directory = pathlib.Path(directory)
+    dotted = _package_name(directory)
     out = []
-    for f in sorted(pathlib.Path(directory).glob("mutant_*.py")):
-        spec = importlib.util.spec_from_file_location(f"deformer_ref_extra_mutant_{f.stem}", f)
-        mod = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(mod)
+    for f in sorted(directory.glob("mutant_*.py")):
+        if dotted:
+            mod = importlib.import_module(f"{dotted}.{f.stem}")
+        else:
+            spec = importlib.util.spec_from_file_location(f"deformer_ref_extra_mutant_{f.stem}", f)
+            mod = importlib.util.module_from_spec(spec)
+            spec.loader.exec_module(mod)
         out.append(_mutant_row(mod, f.stem[len("mutant_"):]))
     return out
 

@@ -20,7 +20,8 @@ __all__ = ["Invariant", "INVARIANTS", "invariant", "run", "InvariantReport", "In
 # ------------------------------------------------------------------------------------ settings
 _QUIET = [HealthCheck.too_slow, HealthCheck.data_too_large, HealthCheck.filter_too_much,
           HealthCheck.large_base_example]
-_BASE = dict(deadline=None, database=None, suppress_health_check=_QUIET, report_multiple_bugs=False)
+_BASE = dict(deadline=None, database=None, suppress_health_check=_QUIET, report_multiple_bugs=False,
+             phases=[Phase.explicit, Phase.reuse, Phase.generate, Phase.target, Phase.shrink])  # no "explain"
 HYPOTHESIS_PROFILES = {
     # CI: the same examples on every run (derandomized), small, no deadline (shared 2-core runners);
     # a failure is shrunk to a small example that the report prints

@@ -33,8 +33,9 @@ def _similarity(data):
 @invariant("INV-36", "procrustes_undoes_similarity_transforms", "metrics",
            ["metrics.procrustes_align", "metrics.pa_mpjpe"], data=st.data())
 def _(be, ctx, data):
-    """MET-1/2: for pred = s gt R^T + t (R orthogonal, reflections included) procrustes_align(pred, gt) = gt
-    and pa_mpjpe = 0; pa_mpjpe(s p R^T + t, gt) = pa_mpjpe(p, gt) for any p (HO3D/DexYCB default)."""
+    """MET-1/2: for pred = s gt R^T + t (R orthogonal, reflections included) procrustes_align(pred, gt) = gt;
+    pa_mpjpe(s p R^T + t, gt) = pa_mpjpe(p, gt) for any p (HO3D/DexYCB default); the alignment is a least-
+    squares fit, so its squared error never exceeds the unaligned one (with and without reflections)."""
     gt = _points(data)
     s, R, t = _similarity(data)
     close(be.metrics.procrustes_align(s * gt @ R.T + t, gt), gt, ctx.tol(2e-5) + 1e-7,
@@ -42,6 +43,11 @@ def _(be, ctx, data):
     p = gt + data.draw(arrays(gt.shape, -0.2, 0.2), label="noise")
     close(be.metrics.pa_mpjpe(s * p @ R.T + t, gt), be.metrics.pa_mpjpe(p, gt), ctx.tol(2e-5) + 1e-7,
           what="pa_mpjpe after a similarity transform of pred")
+    sse = float(np.sum((p - gt) ** 2))
+    for refl in (True, False):  # least squares over similarities: never worse than the identity
+        got = float(np.sum((a64(be.metrics.procrustes_align(p, gt, allow_reflection=refl)) - gt) ** 2))
+        assert got <= sse * (1 + ctx.tol(1e-5)) + ctx.tol(1e-7), \
+            f"aligned squared error {got} above the unaligned {sse} (allow_reflection={refl})"
     if np.linalg.det(R) > 0:
         close(be.metrics.procrustes_align(s * gt @ R.T + t, gt, allow_reflection=False), gt, ctx.tol(2e-5),
               what="proper similarity with allow_reflection=False")
@@ -50,10 +56,10 @@ def _(be, ctx, data):
 
 
 @invariant("INV-37", "mpjpe_mean_distance_and_invariances", "metrics",
-           ["metrics.mpjpe", "metrics.root_aligned_mpjpe", "metrics.pa_mpjpe"], data=st.data(), k=floats(0.1, 10))
+           ["metrics.mpjpe", "metrics.root_aligned_mpjpe"], data=st.data(), k=floats(0.1, 10))
 def _(be, ctx, data, k):
     """MET-2: mpjpe = mean_i |p_i - g_i| per sample, invariant to a common translation, |k|-homogeneous;
-    root_aligned_mpjpe ignores separate translations of pred and gt; pa_mpjpe <= mpjpe."""
+    root_aligned_mpjpe ignores separate translations of pred and gt and is the mpjpe of root-relative points."""
     lead = data.draw(st.sampled_from([(), (2,)]), label="batch")
     n = data.draw(st.integers(1, 21), label="N")
     p, g = data.draw(arrays(lead + (n, 3), -1, 1), label="pred"), data.draw(arrays(lead + (n, 3), -1, 1), label="gt")
@@ -68,8 +74,6 @@ def _(be, ctx, data, k):
           what="root-aligned after separate translations")
     close(ra, np.linalg.norm((p - p[..., root:root + 1, :]) - (g - g[..., root:root + 1, :]), axis=-1).mean(-1),
           ctx.tol(2e-6), rtol=ctx.tol(1e-5), what="root_aligned_mpjpe")
-    if n >= 4:
-        assert np.all(a64(be.metrics.pa_mpjpe(p, g)) <= m + ctx.tol(1e-5)), "pa_mpjpe above mpjpe"
 
 
 @invariant("INV-38", "pck_curve_and_auc", "metrics", ["metrics.pck_auc"], data=st.data())
@@ -194,7 +198,9 @@ def _(be, ctx, data):
     for b in range(f.shape[0]):
         one = be.model.forward(f[b:b + 1], p, cfg, mano, side=side[b:b + 1], roots3d=roots[b:b + 1])
         for k, v in out.items():
-            close(one[k], v[b:b + 1], ctx.tol(2e-5), what=f"sequence {b}: {k}")
+            # 2e-4: batched and single float32 matmuls sum in different orders and the 6D Gram-Schmidt
+            # amplifies that for near-parallel columns; a side or batch-mixing bug moves things by > 1e-2
+            close(one[k], v[b:b + 1], ctx.tol(2e-4), what=f"sequence {b}: {k}")
 
 
 @invariant("INV-42", "model_roots3d_translate_the_mesh", "model", ["model.forward"], examples=0.4, data=st.data())

@@ -79,16 +79,29 @@ def rodrigues(aa):  # (..., 3) -> (..., 3, 3), float64 reference for the invaria
     return np.eye(3) + A[..., None, None] * K + B[..., None, None] * (K @ K)
 
 
-_unit = arrays((3,), -1, 1).filter(lambda v: np.linalg.norm(v) >= 0.1).map(lambda v: v / np.linalg.norm(v))
+def _axes_angles(data):  # (n, 3) unit axes and (n,) angles; one array draw shrinks fast
+    n = data.draw(st.integers(1, 6), label="n")
+    k = data.draw(arrays((n, 3), -1, 1), label="axes (normalised)")
+    assume(np.all(np.linalg.norm(k, axis=-1) >= 0.1))
+    t = np.array([data.draw(_angles, label=f"angle {i}") for i in range(n)])
+    return k / np.linalg.norm(k, axis=-1, keepdims=True), t
 _HARD_ANGLES = [0.0, 1e-12, 1e-8, 1e-6, 1e-4, 1e-3, np.pi / 2, np.pi - 1e-4, np.pi - 1e-6, np.pi]
 _angles = st.one_of(floats(0.0, float(np.pi)), st.sampled_from(_HARD_ANGLES))
 # the numerically hard corners of common ports: 0, smplx's NaN point (aa + 1e-8 = 0), half turns
 _CORNERS = [np.zeros(3), np.full(3, -1e-8), np.array([np.pi, 0, 0]), np.array([0, 0, -np.pi])]
 
 
-def _axis_angle(n):
-    one = st.one_of(st.builds(lambda k, t: k * t, _unit, _angles), arrays((3,), -4, 4), st.sampled_from(_CORNERS))
-    return st.lists(one, min_size=1, max_size=n).map(np.stack)
+def _axis_angle(data, n_max=6):  # (n, 3): free vectors in [-4, 4]^3, unit axis x hard angle, or a corner
+    n = data.draw(st.integers(1, n_max), label="n")
+    kind = data.draw(hnp.arrays(np.int64, (n,), elements=st.integers(0, 2)), label="kind (free, axis*angle, corner)")
+    aa = data.draw(arrays((n, 3), -4, 4), label="vectors")
+    for i in range(n):
+        if kind[i] == 1:
+            r = np.linalg.norm(aa[i])
+            aa[i] = aa[i] / r * data.draw(_angles, label=f"angle {i}") if r >= 0.1 else 0.0
+        elif kind[i] == 2:
+            aa[i] = _CORNERS[data.draw(st.integers(0, len(_CORNERS) - 1), label=f"corner {i}")]
+    return aa
 
 
 def _orthonormal(R, ctx, what):
@@ -97,10 +110,11 @@ def _orthonormal(R, ctx, what):
 
 
 @invariant("INV-17", "axis_angle_to_matrix_rotation_about_the_axis", "rotation", ["rotation.axis_angle_to_matrix"],
-           aa=_axis_angle(6))
-def _(be, ctx, aa):
+           data=st.data())
+def _(be, ctx, data):
     """ROT-1: R(aa) is finite and orthonormal with det +1, fixes the axis (R aa = aa), has
     (R - R^T)/2 = sin(t) [k]x and trace 1 + 2 cos t, including near 0, at smplx's NaN point and at pi."""
+    aa = _axis_angle(data)
     R = a64(be.rotation.axis_angle_to_matrix(aa))
     assert np.all(np.isfinite(R)), f"non-finite matrix for aa = {aa[~np.isfinite(R).all((-1, -2))]}"
     _orthonormal(R, ctx, "axis_angle_to_matrix")
@@ -112,12 +126,11 @@ def _(be, ctx, aa):
 
 
 @invariant("INV-18", "matrix_axis_angle_round_trips", "rotation", ["rotation.matrix_to_axis_angle"],
-           axes=st.lists(_unit, min_size=1, max_size=6), data=st.data())
-def _(be, ctx, axes, data):
+           data=st.data())
+def _(be, ctx, data):
     """ROT-8: matrix_to_axis_angle inverts ROT-1 on rotations: R(aa(R)) = R for every angle in [0, pi]
     (0 and pi included), |aa| <= pi, and aa(R(aa)) = aa for angles below 3 rad (unique there)."""
-    k = np.stack(axes)
-    t = np.array([data.draw(_angles, label=f"angle {i}") for i in range(len(k))])
+    k, t = _axes_angles(data)
     aa = k * t[:, None]
     R = rodrigues(aa)
     got = a64(be.rotation.matrix_to_axis_angle(R))
@@ -148,12 +161,11 @@ def _(be, ctx, x):
 
 @invariant("INV-20", "quaternion_consistency", "rotation",
            ["rotation.matrix_to_quaternion", "rotation.quaternion_to_matrix", "rotation.axis_angle_to_quaternion"],
-           axes=st.lists(_unit, min_size=1, max_size=6), data=st.data(), scale=floats(0.1, 10))
-def _(be, ctx, axes, data, scale):
+           data=st.data(), scale=floats(0.1, 10))
+def _(be, ctx, data, scale):
     """ROT-4..6: q(R) is a unit (w, x, y, z) = +-(cos t/2, sin t/2 k) with w >= 0; quaternion_to_matrix
     inverts it and ignores the norm; axis_angle_to_quaternion(aa) = +-q(R(aa))."""
-    k = np.stack(axes)
-    t = np.array([data.draw(_angles, label=f"angle {i}") for i in range(len(k))])
+    k, t = _axes_angles(data)
     aa = k * t[:, None]
     want = np.concatenate([np.cos(t / 2)[:, None], np.sin(t / 2)[:, None] * k], -1)
     q = a64(be.rotation.matrix_to_quaternion(rodrigues(aa)))

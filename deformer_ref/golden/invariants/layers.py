@@ -243,11 +243,13 @@ def _(be, ctx, data, c):
     _unit_norm_image(enc(src, p, h, pos=pos), p["norm2.weight"], p["norm2.bias"], "post-norm encoder_layer", ctx)
     _unit_norm_image(dec(tgt, src, pd, h, pos=pos), pd["norm3.weight"], pd["norm3.bias"], "post-norm decoder_layer",
                      ctx)
+    # LN of a near-constant row is ill-conditioned (float32 rounding of x + c over sqrt(eps)): spread rows only
+    assume(np.all(src.var(-1) >= 0.1) and np.all(tgt.var(-1) >= 0.1))
+    tol = ctx.tol(1e-4) * (1 + abs(c))
     y = a64(enc(src, p, h, pos=pos, normalize_before=True))
-    close(enc(src + c, p, h, pos=pos, normalize_before=True), y + c, ctx.tol(1e-4), what="pre-norm encoder f(x + c)")
+    close(enc(src + c, p, h, pos=pos, normalize_before=True), y + c, tol, what="pre-norm encoder f(x + c)")
     y = a64(dec(tgt, src, pd, h, pos=pos, normalize_before=True))
-    close(dec(tgt + c, src, pd, h, pos=pos, normalize_before=True), y + c, ctx.tol(1e-4),
-          what="pre-norm decoder f(tgt + c)")
+    close(dec(tgt + c, src, pd, h, pos=pos, normalize_before=True), y + c, tol, what="pre-norm decoder f(tgt + c)")
 
 
 @invariant("INV-11", "decoder_intermediates_are_prefix_decoders", "transformer", ["transformer.decoder"],
