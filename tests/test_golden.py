@@ -221,6 +221,7 @@ def test_python_m_and_plugin(tmp_path):
     assert run.returncode == 1 and "golden[rotation/matrix_to_quaternion]" in run.stdout, run.stdout[-2000:]
     run = subprocess.run([sys.executable, "-m", "pytest", "-p", "no:cacheprovider", str(tmp_path / "test_empty.py"),
                           "--deformer-backend=deformer_ref.golden.float32_backend", "--deformer-invariants",
+                          "--deformer-only-invariants", "nn,rotation",  # all 45: tests/test_invariants.py
                           "--rootdir", str(tmp_path)], capture_output=True, text=True, cwd=ROOT)
     assert run.returncode == 0, run.stdout[-2000:]
     plain = subprocess.run([sys.executable, "-m", "pytest", "-p", "no:cacheprovider", str(tmp_path / "test_empty.py"),

@@ -221,8 +221,8 @@ def _(be, ctx, data):
 def _unit_norm_image(y, w, b, what, ctx):
     z = (a64(y) - b) / w
     close(z.mean(-1), np.zeros(z.shape[:-1]), ctx.tol(1e-4), what=f"{what}: row mean of (out - b) / w")
-    ms = (z ** 2).mean(-1)  # = v / (v + eps) <= 1; 2e-3 is the eps / v slack for v >= 5e-3 (not rounding)
-    assert np.all(ms >= 1 - 2e-3) and np.all(ms <= 1 + ctx.tol(1e-4)), f"{what}: row mean square of (out - b) / w: {ms}"
+    ms = (z ** 2).mean(-1)  # = v / (v + eps) in (0, 1]: v, the variance before the norm, is not known
+    assert np.all(ms <= 1 + ctx.tol(1e-4)), f"{what}: row mean square of (out - b) / w above 1: {ms}"
 
 
 @invariant("INV-10", "post_norm_output_normalised_pre_norm_shift_equivariant", "transformer",
@@ -230,7 +230,7 @@ def _unit_norm_image(y, w, b, what, ctx):
            c=floats(-5, 5))
 def _(be, ctx, data, c):
     """TF-3/TF-4: post-norm (normalize_before=False) layers end in their last LayerNorm, so (out - b)/w has
-    row mean 0 and mean square ~1; pre-norm layers are x + f(LN(x)), so f(x + c) = f(x) + c."""
+    row mean 0 and mean square <= 1; pre-norm layers are x + f(LN(x)), so f(x + c) = f(x) + c."""
     h, e, p = _layer_setup(data, decoder=False)
     pd = layer_params(np.random.default_rng(data.draw(seeds, label="decoder seed")), e, p["linear1.weight"].shape[0],
                       True)
