@@ -41,7 +41,7 @@ def _(be, ctx, side, fingers, betas, g, trans):
     base = _fwd(be, model, np.concatenate([np.zeros(3), fingers]), betas)
     moved = _fwd(be, model, np.concatenate([g, fingers]), betas, trans)
     R, j0 = rodrigues(g), base[2][0]
-    for name, a, b in zip(("vertices", "joints", "joints16"), base, moved):
+    for name, a, b in zip(("vertices", "joints", "joints16"), base, moved, strict=False):
         close(b, (a - j0) @ R.T + j0 + trans, ctx.tol(_M), what=name)
     close(moved[3][:, :3, :3], R @ base[3][:, :3, :3], ctx.tol(1e-5), what="transforms' rotations")
 
@@ -186,7 +186,7 @@ def _(be, ctx, side, fingers, betas, trans, data):
 
     def check(cfg, tr, want, what, tol=ctx.tol(_M)):
         got = _fwd(be, model, pose, betas, tr, cfg)[:3]
-        for name, g, w in zip(("vertices", "joints", "joints16"), got, want):
+        for name, g, w in zip(("vertices", "joints", "joints16"), got, want, strict=True):
             close(g, w, tol, what=f"{what}: {name}")
     check(MANOConfig(center_idx=c), None, [x - root for x in base], f"center_idx={c}, trans None")
     check(MANOConfig(center_idx=c), trans, [x + trans for x in base], f"center_idx={c}, non-zero trans (manopth)")
