@@ -17,8 +17,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 MUTANT_NAMES = sorted(name for name, _, _ in runner.load_mutants())  # deformer_ref.golden.mutants
 # bugs no stored case exercises (the invariants catch them: tests/test_invariants.py); adding a golden
 # case for one removes it from here
-GOLDEN_BLIND = {"encoder_mask_ignored": "no encoder case with a key_padding_mask",
-                "sine_temperature_ignored": "every posenc case uses the default temperature"}
+GOLDEN_BLIND = {}  # mutants only the invariants catch (none: every one has a golden case that catches it)
 
 
 def test_verify_passes():

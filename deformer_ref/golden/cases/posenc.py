@@ -22,3 +22,14 @@ def _(rng):
 @case("posenc/sine_1d_T1", "posenc.sine_1d", erratum="E-11")
 def _(rng):
     return [1, 16], {}
+
+
+@case("posenc/sine_2d_temperature_100", "posenc.sine_2d", erratum="E-11",
+      note="POS-1: dim_t = temperature ** (2 (i // 2) / num_pos_feats) with a non-default temperature")
+def _(rng):
+    return [5, 6, 8], {"temperature": 100.0}
+
+
+@case("posenc/sine_1d_temperature_20", "posenc.sine_1d", erratum="E-11")
+def _(rng):
+    return [9, 12], {"temperature": 20.0}

@@ -47,3 +47,12 @@ def _(rng):
 def _(rng):
     return [normal(rng, 2, 2, 16), normal(rng, 2, 9, 16), stack_params(rng, 16, 24, 2, decoder=True), 2, 2], {
         "pos": normal(rng, 9, 16), "query_pos": normal(rng, 2, 16)}
+
+
+@case("transformer/encoder_key_padding", "transformer.encoder",
+      note="TF-3: padded tokens (True) are never attended to, in every layer")
+def _(rng):
+    pad = np.zeros((3, 8), bool)
+    pad[0, 6:], pad[1, 1:4] = True, True
+    return [normal(rng, 3, 8, 16), stack_params(rng, 16, 24, 2, norm=False), 2, 4], {
+        "pos": normal(rng, 8, 16), "key_padding_mask": pad}
