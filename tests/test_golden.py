@@ -144,11 +144,12 @@ def test_mutant_catalogue_is_a_package_and_extra_dirs_load(tmp_path):
 
 def test_cli_kill_rate(capsys, monkeypatch):
     rows = {n: r for n, *r in runner.load_mutants()}
-    pick = [("leaky_slope_02", *rows["leaky_slope_02"]), ("encoder_mask_ignored", *rows["encoder_mask_ignored"])]
+    pick = [("leaky_slope_02", *rows["leaky_slope_02"]), ("no_bug", deformer_ref, "the oracle itself")]
     monkeypatch.setattr(runner, "load_mutants", lambda d=None: list(pick))  # two mutants keep this test fast
     assert cli.main(["golden", "mutants"]) == 1
     out = capsys.readouterr().out
-    assert "killed   leaky_slope_02" in out and "SURVIVED encoder_mask_ignored" in out and "kill rate: 1/2" in out
+    assert "killed   leaky_slope_02" in out and "SURVIVED no_bug" in out and "kill rate: 1/2" in out
+    pick[1] = ("encoder_mask_ignored", *rows["encoder_mask_ignored"])
     assert cli.main(["golden", "mutants", "--invariants", "--only", "nn,transformer.encoder"]) == 0
     out = capsys.readouterr().out
     assert "INV-4:relu_leaky_relu_parts" in out and "INV-12:encoder_permutation_and_padding" in out
