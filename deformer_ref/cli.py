@@ -95,14 +95,14 @@ def _cmd_cases(args) -> int:
 def _cmd_calibrate(args) -> int:
     from .golden import backends
     from .golden.calibrate import calibrate
-    backends = ["deformer_ref.golden.float32_backend"] + list(args.backend or [])
-    for b in backends:
+    specs = list(args.backend or ["tests.backends.torch32:BACKEND"])  # the torch float32 backend of a checkout
+    for b in specs:
         try:
             backends.load_backend(b)
         except backends.BackendLoadError as exc:
             print(exc, file=sys.stderr)
             return 2
-    print(calibrate(backends, golden_dir=args.golden_dir, out=args.out), end="")
+    print(calibrate(specs, golden_dir=args.golden_dir, out=args.out), end="")
     return 0
 
 
@@ -207,7 +207,8 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--only")
     c.set_defaults(func=_cmd_cases)
     cal = gs.add_parser("calibrate", help="observed float32 errors next to the chosen tolerances")
-    cal.add_argument("--backend", action="append", help="another float32 backend to measure (repeatable)")
+    cal.add_argument("--backend", action="append",
+                     help="a float32 backend to measure (repeatable; default tests.backends.torch32:BACKEND)")
     cal.add_argument("--out", help="write the table (e.g. spec/tolerances.md)")
     common(cal)
     cal.set_defaults(func=_cmd_calibrate)

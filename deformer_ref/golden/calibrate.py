@@ -18,7 +18,7 @@ def calibrate(backends, golden_dir=None, out=None, progress=None) -> str:
             comp = r.id.split("/", 1)[0]
             cur = rows.setdefault((comp, rep.backend), {"head": 0.0, "abs": 0.0, "case": "", "n": 0, "fail": 0})
             cur["n"] += 1
-            cur["fail"] += r.status != "pass"
+            cur["fail"] += r.status not in ("pass", "partial")
             for o in r.outputs:
                 if o.headroom > cur["head"]:
                     cur.update(head=o.headroom, abs=o.max_abs, case=f"{r.id}:{o.name}")
