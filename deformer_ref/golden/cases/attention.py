@@ -59,3 +59,9 @@ def _(rng):
     am[0] = True
     x = normal(rng, 3, 8)
     return [x, x, x, mha_params(rng, 8), 2], {"attn_mask": am}
+
+
+@case("attention/sdpa_1024_keys", "attention.scaled_dot_product_attention",
+      note="SUM-2: softmax and the value contraction over 32 x 32 = 1024 keys, as in the spatial encoder")
+def _(rng):
+    return [normal(rng, 4, 16), normal(rng, 1024, 16), normal(rng, 1024, 8)], {}

@@ -92,3 +92,10 @@ def _(rng):
 def _(rng):
     pred, gt = _loss_dicts(rng)
     return [pred, gt, 2, 3], {"temporal_constrained": True}
+
+
+@case("losses/mano_loss_paper_lengths", "losses.mano_loss",
+      note="SUM-2: paper-scale reductions (B*T = 8 frames of 778 vertices) for running-sum float32 backends")
+def _(rng):
+    pred, gt = _loss_dicts(rng, B=1, T=8, V=778)
+    return [pred, gt], {"loss_base": "mse"}

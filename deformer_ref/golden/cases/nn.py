@@ -51,3 +51,9 @@ def _(rng):
          "layers.1.weight": normal(rng, 8, 8, scale=0.4), "layers.1.bias": normal(rng, 8, scale=0.1),
          "layers.2.weight": normal(rng, 21, 8, scale=0.4), "layers.2.bias": normal(rng, 21, scale=0.1)}
     return [normal(rng, 2, 10, 8), p, 3], {}
+
+
+@case("nn/linear_1024_inputs", "nn.linear",
+      note="SUM-2: a dot product of paper length (C + 42 = 298 .. 1024 inputs of the MANO head)")
+def _(rng):
+    return [normal(rng, 4, 1024), normal(rng, 8, 1024, scale=1024 ** -0.5), normal(rng, 8, scale=0.1)], {}
