@@ -3,7 +3,7 @@
 Every function rounds its float inputs to float32, calls the float64 oracle on them, and rounds
 its float outputs to float32. Its errors are therefore the input and output rounding of a
 float32 port, propagated by the exact math (no float32 arithmetic inside): it must pass the
-float32 profile and fail the float64 one, and one-bug variants of it (tests/mutants) must fail.
+float32 profile and fail the float64 one, and one-bug variants of it (deformer_ref/golden/mutants) must fail.
 It does not calibrate tolerances: `spec/tolerances.md` is calibrated with a real float32
 implementation, the torch backend `tests/backends/torch32.py`.
 Use: `deformer-ref check deformer_ref.golden.float32_backend --profile float32`.
