@@ -131,12 +131,10 @@ def _to_plain(v):
 def _seq32_inputs():
     orig = _checks.as_float
     _checks.as_float = lambda x, name: orig(x, name).astype(np.float32).view(Seq32)
-    token = _checks.WORK_DTYPE.set(np.float32)
     try:
         yield
     finally:
         _checks.as_float = orig
-        _checks.WORK_DTYPE.reset(token)
 
 
 def _call(fn):

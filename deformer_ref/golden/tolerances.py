@@ -2,8 +2,9 @@
 
 A value passes when |got - expected| <= atol + rtol * |expected| elementwise; NaN must meet NaN;
 integer and bool outputs must match exactly. Calibrated with `deformer-ref golden calibrate`
-(the float32 self-backend and torch float32); every float32 entry keeps a margin >= 4x over the
-worst error observed there.
+(torch float32) and benchmarks/summation_model.py (a float32 backend that sums in running order,
+as XLA and many GPU reductions do: spec/tolerances.md SUM-1..3); every float32 entry keeps a
+margin >= 2x over the worst error of both, and every mutant of the catalogue still fails it.
 """
 
 VERIFY = (1e-12, 1e-11)  # golden verify: the oracle against itself across platforms / BLAS builds
@@ -15,17 +16,18 @@ TOLERANCES = {
     "float64": {c: _F64 for c in ("nn", "attention", "transformer", "posenc", "heatmap", "rotation", "mano",
                                   "fusion", "losses", "discriminator", "metrics", "model", "roi", "backbone")},
     "float32": {
-        "nn": (1e-6, 1e-5, "single ops and short MLPs: a few float32 ulps (eps 6e-8) of O(1) values"),
-        "attention": (1e-6, 1e-5, "softmax over the keys and two contractions of width E"),
-        "transformer": (5e-6, 5e-5, "layer norm divides by a float32 std; errors grow with depth and FF width"),
+        "nn": (1e-5, 1e-5, "single ops and short MLPs of O(1) values; a running-sum float32 dot of 1024 terms "
+                           "errs by ~2 sqrt(N) u sum of abs(x) (SUM-2)"),
+        "attention": (1e-5, 2e-5, "softmax over up to 1024 keys and two contractions: running-sum bound (SUM-2)"),
+        "transformer": (2e-5, 1e-4, "layer norm divides by a float32 std; errors grow with depth, FF width and L (SUM-2)"),
         "posenc": (2e-6, 2e-6, "sin/cos of arguments up to 2 pi: the absolute ulp error of the argument"),
-        "heatmap": (5e-7, 5e-6, "softmax over H*W cells, coordinates in [0, 1]"),
+        "heatmap": (2e-6, 1e-5, "softmax and expectation over H*W <= 1024 cells, coordinates in [0, 1] (SUM-2)"),
         "rotation": (2e-6, 1e-5, "trigonometric and square-root routes; near 0 and pi float32 loses ~3e-7 rad"),
         "mano": (1e-6, 1e-5, "metres: skinning sums of O(0.1 m) terms, float32 ulp ~1e-8 m"),
         "fusion": (5e-7, 5e-6, "cumulative sums over T and a softmax over T"),
-        "losses": (1e-6, 2e-6, "ratios of sums over up to 778 points (relative)"),
-        "discriminator": (5e-7, 5e-6, "GRU recurrences over T steps with sigmoid/tanh"),
-        "metrics": (5e-7, 5e-6, "SVD-based Procrustes in float32; distances in metres"),
+        "losses": (1e-6, 4e-5, "ratios of sums over up to B*T*778*3 terms (relative; running sums, SUM-2)"),
+        "discriminator": (1e-5, 2e-5, "GRU recurrences over T steps, matvecs over hidden + input (SUM-2)"),
+        "metrics": (1e-6, 1e-5, "SVD-based Procrustes in float32, means over 778 points; distances in metres"),
         "model": (2e-5, 2e-4, "the whole network: errors of every stage compound (intermediates are compared too)"),
         "roi": (2e-6, 1e-5, "bilinear weights and a mean over at most a few dozen samples of O(1) features; "
                             "float32 sample coordinates move by ~1e-7 pixel"),
