@@ -1,4 +1,5 @@
 """Shared timing helpers for the benchmark scripts."""
+
 import time
 
 

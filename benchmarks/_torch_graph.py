@@ -9,6 +9,7 @@ lets MANO take the decoded rotation matrices directly (the official code convert
 axis-angle and back with manopth's Rodrigues: ~1e-8 apart, < 0.1% of the time at paper
 scale), so the check allows 1e-6.
 """
+
 import math
 
 import numpy as np
@@ -86,7 +87,7 @@ class Mano(nn.Module):
         self.parents = [int(p) for p in model.parents]
         self.tips = list(TIPS["ho3d"][model.side])
 
-    def forward(self, R, betas):                                             # (n, 16, 3, 3), (n, 10)
+    def forward(self, R, betas):  # (n, 16, 3, 3), (n, 10)
         n = R.shape[0]
         vs = self.v_template + torch.einsum("vck,nk->nvc", self.shapedirs, betas)
         J = torch.einsum("jv,nvc->njc", self.J_regressor, vs)
@@ -116,8 +117,9 @@ class Deformer(nn.Module):
         self.hand_transformer = nn.Module()
         self.hand_transformer.encoder = Stack(EncoderLayer, cfg.spatial_layers, C, cfg.num_heads, ff, False)
         self.hand_transformer.decoder = Stack(DecoderLayer, cfg.spatial_layers, C, cfg.num_heads, ff, True)
-        self.temporal_hand_transformer_encoder = Stack(EncoderLayer, cfg.temporal_layers, C, cfg.temporal_heads, ff,
-                                                       False)
+        self.temporal_hand_transformer_encoder = Stack(
+            EncoderLayer, cfg.temporal_layers, C, cfg.temporal_heads, ff, False
+        )
         self.temporal_hand_query_embed = nn.Embedding(1, C)
         self.temporal_hand_transformer_decoder = Stack(DecoderLayer, cfg.temporal_layers, C, cfg.num_heads, ff, True)
         self.hand_hm_embed = nn.Module()
@@ -126,8 +128,9 @@ class Deformer(nn.Module):
         self.hand_hm_layer.betas = nn.Parameter(torch.ones(J, 1))
         mb = self.mano_branch = nn.Module()
         sizes = [C + 2 * J] + list(cfg.mano_neurons)
-        mb.mano_base_layer = nn.Sequential(*[m for a, b in zip(sizes[:-1], sizes[1:]) for m in (nn.Linear(a, b),
-                                                                                                  nn.LeakyReLU())])
+        mb.mano_base_layer = nn.Sequential(
+            *[m for a, b in zip(sizes[:-1], sizes[1:]) for m in (nn.Linear(a, b), nn.LeakyReLU())]
+        )
         mb.pose_reg, mb.shape_reg = nn.Linear(sizes[-1], 96), nn.Linear(C, 10)
         mb.fw_dynamic_pose_reg, mb.bw_dynamic_pose_reg = nn.Linear(sizes[-1], 96), nn.Linear(sizes[-1], 96)
         mb.confidence_reg = nn.Linear(sizes[-1], 1)
@@ -140,9 +143,9 @@ class Deformer(nn.Module):
         self.load_state_dict(sd, strict=True)
         return self
 
-    def forward(self, feats, roots3d):                                       # right hands only
+    def forward(self, feats, roots3d):  # right hands only
         B, T, C, H, W = feats.shape
-        mem = feats.flatten(0, 1).flatten(2).permute(2, 0, 1)                # HW x BT x C
+        mem = feats.flatten(0, 1).flatten(2).permute(2, 0, 1)  # HW x BT x C
         pos = sine(H, W, C // 2).reshape(H * W, 1, C)
         for layer in self.hand_transformer.encoder.layers:
             mem = layer(mem, pos)
@@ -151,7 +154,7 @@ class Deformer(nn.Module):
         tgt = torch.zeros_like(qpos)
         for layer in dec.layers:
             tgt = layer(tgt, mem, pos, qpos)
-        frame = dec.norm(tgt)[0]                                             # BT x C
+        frame = dec.norm(tgt)[0]  # BT x C
         hm = mem
         for i, lin in enumerate(self.hand_hm_embed.layers):
             hm = F.relu(lin(hm)) if i < 2 else lin(hm)
@@ -159,7 +162,7 @@ class Deformer(nn.Module):
         heat = heat.view(-1, 21, H, W)
         vv, uu = torch.meshgrid(torch.arange(H, dtype=feats.dtype), torch.arange(W, dtype=feats.dtype), indexing="ij")
         j2d = torch.stack(((heat * (uu + 0.5) / W).sum((2, 3)), (heat * (vv + 0.5) / H).sum((2, 3))), dim=2)
-        f = frame.view(B, T, C).permute(1, 0, 2)                             # T x B x C
+        f = frame.view(B, T, C).permute(1, 0, 2)  # T x B x C
         tpos = sine(T, 1, C)[:, 0, :C].reshape(T, 1, C)
         for layer in self.temporal_hand_transformer_encoder.layers:
             f = layer(f, tpos)
@@ -174,10 +177,10 @@ class Deformer(nn.Module):
         p6 = mb.pose_reg(feat).view(B, T, 96)
         c = T // 2
         fw = p6[:, :c] + mb.fw_dynamic_pose_reg(feat).view(B, T, 96)[:, :c].flip(dims=[1]).cumsum(1).flip(dims=[1])
-        bw = p6[:, c + 1:] + mb.bw_dynamic_pose_reg(feat).view(B, T, 96)[:, c + 1:].cumsum(1)
+        bw = p6[:, c + 1 :] + mb.bw_dynamic_pose_reg(feat).view(B, T, 96)[:, c + 1 :].cumsum(1)
         w = torch.softmax(mb.confidence_reg(feat).view(B, T, 1), dim=1)
-        fused = (torch.cat([fw, p6[:, c:c + 1], bw], 1) * w).sum(1)
+        fused = (torch.cat([fw, p6[:, c : c + 1], bw], 1) * w).sum(1)
         v, j = self.mano_right(rot6d_to_matrix(fused.reshape(-1, 6)).reshape(B, 16, 3, 3), shape)
         cc = torch.diag(torch.tensor([1.0, -1.0, -1.0], dtype=feats.dtype))
-        r = roots3d[:, c:c + 1]
+        r = roots3d[:, c : c + 1]
         return {"joints2d": j2d.view(B, T, 21, 2), "verts3d": (v + r) @ cc, "joints3d": (j + r) @ cc}

@@ -6,6 +6,7 @@ count (torch.set_num_threads = the BLAS threads numpy uses here). Prints ratios 
 torch), achieved GFLOP/s against a measured np.matmul DGEMM peak, and how time and peak memory
 grow with T and with batch. Run: python benchmarks/forward.py [--quick]
 """
+
 import argparse
 import os
 import sys
@@ -14,16 +15,17 @@ import tracemalloc
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # deformer_ref from a checkout
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))                   # _timing, _torch_graph
-from _timing import best, best_pair  # noqa: E402
-from deformer_ref import mano, model, params  # noqa: E402
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))  # _timing, _torch_graph
+from _timing import best, best_pair
+
+from deformer_ref import mano, model, params
 
 
 def flops(cfg, B, T):
     """Multiply-adds x 2 of the dense parts (attention, projections, FFN, heads)."""
-    C, FF, N, L, Lt = cfg.channels, cfg.dim_feedforward, cfg.roi_res ** 2, cfg.spatial_layers, cfg.temporal_layers
+    C, FF, N, L, Lt = cfg.channels, cfg.dim_feedforward, cfg.roi_res**2, cfg.spatial_layers, cfg.temporal_layers
     enc = 2 * N * C * 3 * C + 4 * N * N * C + 2 * N * C * C + 4 * N * C * FF
-    dec = 2 * N * C * 2 * C + 4 * N * C + 2 * C * C * 6 + 4 * C * FF          # cross-attn K/V dominate
+    dec = 2 * N * C * 2 * C + 4 * N * C + 2 * C * C * 6 + 4 * C * FF  # cross-attn K/V dominate
     hm = 2 * N * (2 * C * C + C * 21)
     frame = L * (enc + dec) + hm
     tenc = 2 * T * C * 3 * C + 4 * T * T * C + 2 * T * C * C + 4 * T * C * FF
@@ -31,10 +33,10 @@ def flops(cfg, B, T):
     return B * T * (frame + head) + B * Lt * (tenc + 2 * T * C * 2 * C)
 
 
-
 def check(tm, p, cfg, models):
     """The torch graph computes what the oracle computes (paper scale, B=1, T=3)."""
     import torch
+
     x = np.random.default_rng(2).normal(size=(1, 3, cfg.channels, cfg.roi_res, cfg.roi_res))
     roots = np.random.default_rng(3).normal(size=(1, 3, 3))
     ours = model.forward(x, p, cfg, models, roots3d=roots)
@@ -51,7 +53,7 @@ def peak_mb(fn):
     fn()
     peak = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
-    return peak / 2 ** 20
+    return peak / 2**20
 
 
 def main():
@@ -60,12 +62,13 @@ def main():
     ap.add_argument("--reps", type=int, default=3)
     args = ap.parse_args()
     import torch
+
     threads = int(os.environ.get("OMP_NUM_THREADS", os.cpu_count()))  # OpenBLAS uses every core by default
     torch.set_num_threads(threads)
     from _torch_graph import Deformer
 
     a = np.random.default_rng(0).normal(size=(2048, 2048))
-    peak = 2 * 2048 ** 3 / best(lambda: a @ a, 3) / 1e9
+    peak = 2 * 2048**3 / best(lambda: a @ a, 3) / 1e9
     print(f"threads: {threads}; np.matmul float64 peak: {peak:.1f} GFLOP/s", flush=True)
 
     cfg = model.DeformerConfig(mano_preset="deformer_ho3d")  # see _torch_graph: MANO takes rotmats there
@@ -78,14 +81,14 @@ def main():
     for B, T in cases:
         x = np.random.default_rng(1).normal(size=(B, T, cfg.channels, cfg.roi_res, cfg.roi_res))
         roots = np.zeros((B, T, 3))
-        oracle = lambda: model.forward(x, p, cfg, models, roots3d=roots)  # noqa: E731
+        oracle = lambda: model.forward(x, p, cfg, models, roots3d=roots)
         oracle()
         mem = peak_mb(oracle)
         t_t = None
         if T <= 32 and B * T <= 32:
             xt, rt = torch.tensor(x), torch.tensor(roots)
             with torch.no_grad():
-                run = lambda: tm(xt, rt)  # noqa: E731
+                run = lambda: tm(xt, rt)
                 run()
                 t_o, t_t = best_pair(oracle, run, args.reps, block=1)  # alternating runs, best of each
         else:
@@ -93,8 +96,11 @@ def main():
         g = flops(cfg, B, T) / t_o / 1e9
         rows.append((B, T, t_o, t_t, g, mem))
         ratio = f"{t_o / t_t:.2f}x torch" if t_t else "torch skipped (memory)"
-        print(f"B={B:<2} T={T:<4} oracle/torch = {ratio:<22} oracle {g:5.1f} GFLOP/s = {100 * g / peak:4.0f}% of peak;"
-              f" oracle peak memory {mem:7.0f} MB; time vs B=1,T=7: {t_o / rows[0][2]:.1f}x", flush=True)
+        print(
+            f"B={B:<2} T={T:<4} oracle/torch = {ratio:<22} oracle {g:5.1f} GFLOP/s = {100 * g / peak:4.0f}% of peak;"
+            f" oracle peak memory {mem:7.0f} MB; time vs B=1,T=7: {t_o / rows[0][2]:.1f}x",
+            flush=True,
+        )
 
 
 if __name__ == "__main__":

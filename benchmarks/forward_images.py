@@ -8,6 +8,7 @@ so torch's ROI step is the grid_sample route of tests/crosscheck/torch_fpn.py (a
 Prints the ratio, the backbone's share, and how time and the oracle's peak traced memory grow
 with T. Run: python benchmarks/forward_images.py [--quick] [--size 512] [--reps 2]
 """
+
 import argparse
 import os
 import sys
@@ -17,9 +18,10 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from _timing import best_pair  # noqa: E402
-from deformer_ref import backbone, mano, model, params  # noqa: E402
-from deformer_ref.nn import scope  # noqa: E402
+from _timing import best_pair
+
+from deformer_ref import backbone, mano, model, params
+from deformer_ref.nn import scope
 
 
 def peak_mb(fn):
@@ -27,13 +29,13 @@ def peak_mb(fn):
     fn()
     peak = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
-    return peak / 2 ** 20
+    return peak / 2**20
 
 
 def boxes_for(T, size):
     s = size / 512
     b = np.array([[96.0 + 8 * t, 80.0, 352.0 + 8 * t, 330.0] for t in range(T)]) * s
-    b[-1] = np.array([-40.0, 300.0, 200.0, 560.0]) * s   # one box partly outside the image
+    b[-1] = np.array([-40.0, 300.0, 200.0, 560.0]) * s  # one box partly outside the image
     return b[None]
 
 
@@ -44,6 +46,7 @@ def main():
     ap.add_argument("--reps", type=int, default=3)
     args = ap.parse_args()
     import torch
+
     threads = int(os.environ.get("OMP_NUM_THREADS", os.cpu_count()))
     torch.set_num_threads(threads)
     from tests.crosscheck.torch_deformer import TorchDeformer, load_numpy
@@ -61,15 +64,16 @@ def main():
     def torch_run(imgs_t, boxes_t, side_t, roots_t):
         B, T = imgs_t.shape[:2]
         p2 = fpn(imgs_t.flatten(0, 1))
-        rois = roi_align_grid_sample(p2, torch.cat([torch.arange(B * T, dtype=torch.float64)[:, None],
-                                                    boxes_t.flatten(0, 1)], 1), (32, 32), 0.25)
+        rois = roi_align_grid_sample(
+            p2, torch.cat([torch.arange(B * T, dtype=torch.float64)[:, None], boxes_t.flatten(0, 1)], 1), (32, 32), 0.25
+        )
         return head(rois.view(B, T, 256, 32, 32), side_t, roots_t)
 
     rows = []
-    for T in ([7] if args.quick else [1, 2, 7]):
+    for T in [7] if args.quick else [1, 2, 7]:
         imgs = np.random.default_rng(T).normal(size=(1, T, 3, size, size))
         boxes, side, roots = boxes_for(T, size), np.zeros((1, T), np.int64), np.zeros((1, T, 3))
-        oracle = lambda: model.forward_images(imgs, boxes, p, cfg, models, side=side, roots3d=roots)  # noqa: E731
+        oracle = lambda: model.forward_images(imgs, boxes, p, cfg, models, side=side, roots3d=roots)
         tt = [torch.tensor(a) for a in (imgs, boxes, side, roots)]
         with torch.no_grad():
             ref = torch_run(*tt)
@@ -78,8 +82,10 @@ def main():
             t_o, t_t = best_pair(oracle, lambda: torch_run(*tt), args.reps, block=1)
         mem = peak_mb(oracle)
         rows.append((T, t_o, t_t, mem))
-        print(f"T={T:<3} oracle {t_o:6.1f} s, torch {t_t:6.1f} s: oracle/torch = {t_o / t_t:.2f}x; "
-              f"oracle peak memory {mem:6.0f} MB ({mem / T:5.0f} MB per frame); max |oracle - torch| = {err:.1e}")
+        print(
+            f"T={T:<3} oracle {t_o:6.1f} s, torch {t_t:6.1f} s: oracle/torch = {t_o / t_t:.2f}x; "
+            f"oracle peak memory {mem:6.0f} MB ({mem / T:5.0f} MB per frame); max |oracle - torch| = {err:.1e}"
+        )
     bb, frame = scope(p, "base_net"), np.random.default_rng(0).normal(size=(1, 3, size, size))
     with torch.no_grad():
         tf = torch.tensor(frame)

@@ -3,6 +3,7 @@ process and thread count, for batch 1, 64 and 1024. Prints oracle / smplx time r
 each, timed in alternating blocks so both see the same share of the VM's slow spells).
 Run: python benchmarks/mano.py
 """
+
 import dataclasses
 import os
 import pickle
@@ -13,20 +14,28 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from _timing import best_pair  # noqa: E402
-from deformer_ref import mano  # noqa: E402
+from _timing import best_pair
 
+from deformer_ref import mano
 
 
 def main():
-    import torch
     import smplx
+    import torch
+
     torch.set_num_threads(int(os.environ.get("OMP_NUM_THREADS", os.cpu_count())))
     model = mano.synthetic()
-    d = {"v_template": model.v_template, "shapedirs": model.shapedirs, "posedirs": model.posedirs,
-         "J_regressor": model.J_regressor, "weights": model.weights, "f": model.faces,
-         "kintree_table": np.stack([np.where(model.parents < 0, 4294967295, model.parents), np.arange(16)]),
-         "hands_components": model.hands_components, "hands_mean": model.hands_mean}
+    d = {
+        "v_template": model.v_template,
+        "shapedirs": model.shapedirs,
+        "posedirs": model.posedirs,
+        "J_regressor": model.J_regressor,
+        "weights": model.weights,
+        "f": model.faces,
+        "kintree_table": np.stack([np.where(model.parents < 0, 4294967295, model.parents), np.arange(16)]),
+        "hands_components": model.hands_components,
+        "hands_mean": model.hands_mean,
+    }
     path = os.path.join(tempfile.mkdtemp(), "MANO_RIGHT.pkl")
     with open(path, "wb") as fh:
         pickle.dump({k: np.array(v) for k, v in d.items()}, fh)
@@ -39,10 +48,15 @@ def main():
         tp, tb = torch.tensor(pose), torch.tensor(betas)
         reps = 60 if B < 1024 else 24
         with torch.no_grad():
-            t_o, t_s = best_pair(lambda: mano.forward(model, pose, betas, config=cfg),
-                                 lambda: layer(global_orient=tp[:, :3], hand_pose=tp[:, 3:], betas=tb), reps)
-        print(f"batch {B:5d}: oracle / smplx = {t_o / t_s:.2f}  (oracle {1e3 * t_o:.1f} ms, smplx {1e3 * t_s:.1f} ms)",
-              flush=True)
+            t_o, t_s = best_pair(
+                lambda: mano.forward(model, pose, betas, config=cfg),
+                lambda: layer(global_orient=tp[:, :3], hand_pose=tp[:, 3:], betas=tb),
+                reps,
+            )
+        print(
+            f"batch {B:5d}: oracle / smplx = {t_o / t_s:.2f}  (oracle {1e3 * t_o:.1f} ms, smplx {1e3 * t_s:.1f} ms)",
+            flush=True,
+        )
 
 
 if __name__ == "__main__":

@@ -20,6 +20,7 @@ This script:
 
 Run: `PYTHONPATH=$PWD python benchmarks/summation_model.py [--trials 200]` (about a minute).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -34,7 +35,7 @@ from deformer_ref import _checks
 from deformer_ref.golden import check
 from deformer_ref.golden.tolerances import TOLERANCES
 
-U = 2.0 ** -24  # float32 unit roundoff
+U = 2.0**-24  # float32 unit roundoff
 
 
 # ---------------------------------------------------------------------------- running sums
@@ -43,9 +44,10 @@ def running_sum(x, axis=-1, keepdims=False):
     x = np.asarray(x)
     axes = tuple(range(x.ndim)) if axis is None else tuple(a % x.ndim for a in np.atleast_1d(axis))
     moved = np.moveaxis(x, axes, tuple(range(x.ndim - len(axes), x.ndim)))
-    flat = moved.reshape(moved.shape[:x.ndim - len(axes)] + (-1,)).astype(np.float32)
-    out = (np.cumsum(flat, axis=-1, dtype=np.float32)[..., -1] if flat.shape[-1]
-           else np.zeros(flat.shape[:-1], np.float32))
+    flat = moved.reshape(moved.shape[: x.ndim - len(axes)] + (-1,)).astype(np.float32)
+    out = (
+        np.cumsum(flat, axis=-1, dtype=np.float32)[..., -1] if flat.shape[-1] else np.zeros(flat.shape[:-1], np.float32)
+    )
     return np.expand_dims(out, tuple(sorted(axes))) if keepdims else out
 
 
@@ -84,8 +86,7 @@ class Seq32(np.ndarray):
     def __array_ufunc__(self, ufunc, method, *inputs, **kw):
         args = [_f32(x) for x in inputs]
         out = kw.pop("out", None)
-        if ufunc is np.add and method == "reduce" and kw.get("where", True) is True \
-                and args[0].dtype.kind == "f":
+        if ufunc is np.add and method == "reduce" and kw.get("where", True) is True and args[0].dtype.kind == "f":
             res = running_sum(args[0], axis=kw.get("axis", 0), keepdims=kw.get("keepdims", False))
             if kw.get("initial") is not None:
                 res = res + np.float32(kw["initial"])
@@ -107,8 +108,11 @@ class Seq32(np.ndarray):
         if func is np.dot:
             return _wrap(np.asarray(running_matmul(*[_f32(a) for a in args[:2]])))
         # keep (or make) Seq32 operands so the function's inner ufunc calls come back here
-        conv = lambda v: [conv(x) for x in v] if isinstance(v, list) else (  # noqa: E731
-            tuple(conv(x) for x in v) if isinstance(v, tuple) else _wrap(_f32(v)))
+        conv = lambda v: (
+            [conv(x) for x in v]
+            if isinstance(v, list)
+            else (tuple(conv(x) for x in v) if isinstance(v, tuple) else _wrap(_f32(v)))
+        )
         args, kwargs = conv(args), {k: conv(v) for k, v in kwargs.items()}
         return _wrap(super().__array_function__(func, (Seq32,), args, kwargs))
 
@@ -141,6 +145,7 @@ def _call(fn):
     def call(*args, **kwargs):
         with _seq32_inputs(), np.errstate(all="ignore"):
             return _to_plain(fn(*args, **kwargs))
+
     return call
 
 
@@ -202,29 +207,54 @@ def predicted(n, kind, c=1.0):
 
 # PROPOSED float32 (atol, rtol): c = 2 sqrt(N) u at the paper-scale N of REDUCTIONS, times >= 2.5 for
 # the other error sources (spec/tolerances.md SUM-2); None = keep the current entry
-PROPOSED = {"nn": (1e-5, 1e-5), "attention": (1e-5, 2e-5), "transformer": (2e-5, 1e-4), "heatmap": (2e-6, 1e-5),
-            "losses": (1e-6, 4e-5), "discriminator": (1e-5, 2e-5), "metrics": (1e-6, 1e-5)}
+PROPOSED = {
+    "nn": (1e-5, 1e-5),
+    "attention": (1e-5, 2e-5),
+    "transformer": (2e-5, 1e-4),
+    "heatmap": (2e-6, 1e-5),
+    "losses": (1e-6, 4e-5),
+    "discriminator": (1e-5, 2e-5),
+    "metrics": (1e-6, 1e-5),
+}
 
 
 def paper_scale_cases(seed=0):
     """[(component, what, args, kwargs, function path)] at paper-scale reduction lengths."""
     from deformer_ref.golden.builders import rotmats
+
     rng = np.random.default_rng(seed)
-    fr = lambda: {"verts3d": rng.normal(scale=0.05, size=(8, 778, 3)),  # noqa: E731
-                  "joints3d": rng.normal(scale=0.05, size=(8, 21, 3)),
-                  "mano_pose": rotmats(rng, 8 * 16).reshape(8, 16, 3, 3), "mano_shape": rng.normal(size=(8, 10))}
+    fr = lambda: {
+        "verts3d": rng.normal(scale=0.05, size=(8, 778, 3)),
+        "joints3d": rng.normal(scale=0.05, size=(8, 21, 3)),
+        "mano_pose": rotmats(rng, 8 * 16).reshape(8, 16, 3, 3),
+        "mano_shape": rng.normal(size=(8, 10)),
+    }
     lim = math.sqrt(6 / (1024 + 512))
     q, k, v = rng.normal(size=(8, 1, 32)), rng.normal(size=(8, 1024, 32)), rng.normal(size=(8, 1024, 32))
     return [
         ("losses", "mano_loss mse, B*T = 8, 778 vertices", [fr(), fr()], {"loss_base": "mse"}, "losses.mano_loss"),
-        ("losses", "max_mse over 778 vertices x 8", [rng.normal(scale=0.05, size=(8, 778, 3)),
-                                                     rng.normal(scale=0.05, size=(8, 778, 3))], {}, "losses.max_mse"),
-        ("nn", "linear 1024 -> 512", [rng.normal(size=(16, 1024)), rng.uniform(-lim, lim, (512, 1024)),
-                                      rng.uniform(-0.03, 0.03, 512)], {}, "nn.linear"),
+        (
+            "losses",
+            "max_mse over 778 vertices x 8",
+            [rng.normal(scale=0.05, size=(8, 778, 3)), rng.normal(scale=0.05, size=(8, 778, 3))],
+            {},
+            "losses.max_mse",
+        ),
+        (
+            "nn",
+            "linear 1024 -> 512",
+            [rng.normal(size=(16, 1024)), rng.uniform(-lim, lim, (512, 1024)), rng.uniform(-0.03, 0.03, 512)],
+            {},
+            "nn.linear",
+        ),
         ("attention", "sdpa, 1 query, 1024 keys, d 32", [q, k, v], {}, "attention.scaled_dot_product_attention"),
-        ("heatmap", "soft-argmax over 32 x 32", [rng.normal(scale=2.0, size=(2, 21, 32, 32)),
-                                                1 + rng.normal(scale=0.3, size=(21, 1))], {},
-         "heatmap.spatial_soft_argmax"),
+        (
+            "heatmap",
+            "soft-argmax over 32 x 32",
+            [rng.normal(scale=2.0, size=(2, 21, 32, 32)), 1 + rng.normal(scale=0.3, size=(21, 1))],
+            {},
+            "heatmap.spatial_soft_argmax",
+        ),
     ]
 
 
@@ -233,6 +263,7 @@ def paper_scale_headroom(be):
     from deformer_ref.golden import codec
     from deformer_ref.golden.registry import oracle_function
     from deformer_ref.golden.report import compare
+
     out = []
     for comp, what, args, kwargs, fn in paper_scale_cases():
         path = types.SimpleNamespace(function=fn)
@@ -276,6 +307,7 @@ def main(argv=None):
         print(f"| {kind} | {n} | {run:.3g} | {pair:.3g} | {math.sqrt(n):.3g} | {n - 1} |")
     print("\n## 2. golden cases, float32 profile: worst headroom per component\n")
     from deformer_ref.golden import float32_backend
+
     seq, pair = headroom_by_component(running_sum_backend(), a.only), headroom_by_component(float32_backend, a.only)
     print("| component | atol | rtol | running-sum headroom | cases (failed) | at | pairwise self-backend headroom |")
     print("|---|---|---|---|---|---|---|")
@@ -292,8 +324,7 @@ def main(argv=None):
     print("|---|---|---|---|---|---|---|")
     for comp, (what, ng, npaper, kind) in REDUCTIONS.items():
         pg, pp = predicted(ng, kind, 2), predicted(npaper, kind, 2)
-        print(f"| {comp} | {what} | {ng} | {npaper} | {pg:.2g} | {pp:.2g} | "
-              f"{(npaper - 1) * U:.2g} |")
+        print(f"| {comp} | {what} | {ng} | {npaper} | {pg:.2g} | {pp:.2g} | {(npaper - 1) * U:.2g} |")
 
 
 if __name__ == "__main__":

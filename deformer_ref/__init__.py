@@ -3,11 +3,41 @@
 Modules: nn, attention, transformer, posenc, heatmap, rotation, mano, fusion, losses,
 discriminator, metrics, params, model, roi, backbone, golden. The written spec (spec/) wins over this code.
 """
+
 __version__ = "0.2.0"
 
-from . import nn, attention, transformer, posenc, heatmap, rotation, mano  # noqa: E402,F401
-from . import fusion, losses, discriminator, metrics, params, model  # noqa: E402,F401
-from . import roi, backbone  # noqa: E402,F401
+from . import (  # noqa: F401  # noqa: E402,F401  # noqa: E402,F401
+    attention,
+    backbone,
+    discriminator,
+    fusion,
+    heatmap,
+    losses,
+    mano,
+    metrics,
+    model,
+    nn,
+    params,
+    posenc,
+    roi,
+    rotation,
+    transformer,
+)
 
-COMPONENTS = ["nn", "attention", "transformer", "posenc", "heatmap", "rotation", "mano", "fusion", "losses",
-              "discriminator", "metrics", "params", "model", "roi", "backbone"]
+COMPONENTS = [
+    "nn",
+    "attention",
+    "transformer",
+    "posenc",
+    "heatmap",
+    "rotation",
+    "mano",
+    "fusion",
+    "losses",
+    "discriminator",
+    "metrics",
+    "params",
+    "model",
+    "roi",
+    "backbone",
+]

@@ -2,6 +2,7 @@
 
 Every check raises ValueError or TypeError whose message starts with the argument's name.
 """
+
 from __future__ import annotations
 
 import numbers
@@ -64,8 +65,10 @@ def additive_mask(mask, name: str) -> np.ndarray:
     if m.dtype == np.bool_:
         return np.where(m, -np.inf, 0.0)
     if m.dtype.kind in "iu":
-        raise TypeError(f"{name}: integer masks are not supported (dtype {m.dtype}); use bool (True = may not "
-                        f"attend) or float (added to the scores)")
+        raise TypeError(
+            f"{name}: integer masks are not supported (dtype {m.dtype}); use bool (True = may not "
+            f"attend) or float (added to the scores)"
+        )
     return as_float(m, name)
 
 
@@ -109,7 +112,7 @@ def finite_matrix(x, name: str, shape: tuple) -> np.ndarray:
 
 def nonempty(x: np.ndarray, name: str, axis) -> np.ndarray:
     """INPUT-7. Refuse a zero-length axis (or axes) with a ValueError naming the argument and the axis."""
-    for ax in (axis if isinstance(axis, (tuple, list)) else (axis,)):
+    for ax in axis if isinstance(axis, (tuple, list)) else (axis,):
         if x.shape[ax] == 0:
             raise ValueError(f"{name}: axis {ax} is empty (shape {tuple(x.shape)}); expected at least one element")
     return x
@@ -124,7 +127,7 @@ def tail(x: np.ndarray, name: str, spec: tuple, min_batch: int = 0, allow_empty:
     n = len(spec)
     ok = x.ndim >= n + min_batch
     if ok:
-        for want, got in zip(spec, x.shape[x.ndim - n:]):
+        for want, got in zip(spec, x.shape[x.ndim - n :]):
             if isinstance(want, (int, np.integer)) and not isinstance(want, bool) and want != got:
                 ok = False
                 break
@@ -134,8 +137,10 @@ def tail(x: np.ndarray, name: str, spec: tuple, min_batch: int = 0, allow_empty:
     if not allow_empty:
         for i, want in enumerate(spec):
             if isinstance(want, str) and x.shape[x.ndim - n + i] == 0:
-                raise ValueError(f"{name}: axis {want} is empty (shape {tuple(x.shape)}, expected "
-                                 f"{fmt_shape(('...',) + tuple(spec))} with {want} >= 1)")
+                raise ValueError(
+                    f"{name}: axis {want} is empty (shape {tuple(x.shape)}, expected "
+                    f"{fmt_shape(('...',) + tuple(spec))} with {want} >= 1)"
+                )
     return x
 
 
@@ -168,8 +173,10 @@ def param(params, name: str, shape: tuple | None = None, where: str = "params") 
 def choice(value, name: str, options) -> None:
     """INPUT-8. value must be one of `options` (compared by type and value: 1 is not True)."""
     try:
-        ok = any(isinstance(value, type(o)) and isinstance(value, bool) == isinstance(o, bool) and value == o
-                 for o in options)
+        ok = any(
+            isinstance(value, type(o)) and isinstance(value, bool) == isinstance(o, bool) and value == o
+            for o in options
+        )
     except Exception:  # an array or an object whose == misbehaves
         ok = False
     if not ok:
@@ -190,8 +197,9 @@ def real_bool(value, name: str) -> bool:
     return bool(value)
 
 
-def real_scalar(value, name: str, *, finite_only: bool = False, positive: bool = False,
-                nonnegative: bool = False) -> float:
+def real_scalar(
+    value, name: str, *, finite_only: bool = False, positive: bool = False, nonnegative: bool = False
+) -> float:
     """INPUT-2. A real number (int or float, Python or NumPy, or a 0-d real array) as float;
     bool, complex, None and strings are refused."""
     v = value
@@ -228,6 +236,7 @@ def param_dict(params, name: str = "params"):
 def as_path(path, name: str = "path") -> str:
     """A file path (str, bytes or os.PathLike) as str; a TypeError naming `name` otherwise."""
     import os
+
     try:
         p = os.fspath(path)
     except TypeError:

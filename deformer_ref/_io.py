@@ -2,6 +2,7 @@
 
 Spec: spec/inputs.md INPUT-10 (saving), spec/mano.md MANO-17..MANO-19 (bounded reading).
 """
+
 from __future__ import annotations
 
 import os
@@ -48,8 +49,13 @@ def open_regular(path, error, max_bytes: int):
 
 
 def _kind(mode) -> str:
-    for test, name in ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a FIFO"), (stat.S_ISCHR, "a character device"),
-                       (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket")):
+    for test, name in (
+        (stat.S_ISDIR, "a directory"),
+        (stat.S_ISFIFO, "a FIFO"),
+        (stat.S_ISCHR, "a character device"),
+        (stat.S_ISBLK, "a block device"),
+        (stat.S_ISSOCK, "a socket"),
+    ):
         if test(mode):
             return name
     return "not a regular file"
@@ -73,8 +79,11 @@ def check_dtype(dt, where, error, extra_kinds: str = "") -> np.dtype:
 
 def checked_count(shape, where, error, max_elements: int) -> int:
     """Number of elements of `shape` (a tuple of non-negative ints), refused above max_elements."""
-    if not isinstance(shape, tuple) or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0
-                                               for s in shape) or len(shape) > 8:
+    if (
+        not isinstance(shape, tuple)
+        or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in shape)
+        or len(shape) > 8
+    ):
         raise error(f"{where}: invalid shape {shape!r:.80}")
     n = 1
     for s in shape:
@@ -110,8 +119,10 @@ def read_npz(path, error, *, max_bytes: int, max_elements: int, max_total: int, 
                     raise error(f"{where}: declared size {info.file_size} bytes exceeds the limit")
                 ratio_cap = _DEFLATE_MAX_RATIO * info.compress_size + 4096
                 if info.compress_type != zipfile.ZIP_STORED and info.file_size > ratio_cap:
-                    raise error(f"{where}: declared size {info.file_size} bytes from {info.compress_size} compressed "
-                                f"bytes is beyond deflate's maximum ratio (a zip bomb?)")
+                    raise error(
+                        f"{where}: declared size {info.file_size} bytes from {info.compress_size} compressed "
+                        f"bytes is beyond deflate's maximum ratio (a zip bomb?)"
+                    )
                 arr = _read_member(zf, info, where, error, max_elements, name in text_members)
                 total += arr.size
                 if total > max_total:
@@ -148,8 +159,10 @@ def _read_member(zf, info, where, error, max_elements, text):
         n = checked_count(tuple(shape), where, error, max_elements)
         nbytes = n * dt.itemsize
         if header_len is not None and header_len + nbytes != info.file_size:
-            raise error(f"{where}: header declares {shape} {dt} ({nbytes} bytes) but the member holds "
-                        f"{info.file_size - header_len} data bytes")
+            raise error(
+                f"{where}: header declares {shape} {dt} ({nbytes} bytes) but the member holds "
+                f"{info.file_size - header_len} data bytes"
+            )
         raw = m.read(nbytes + 1)
         if len(raw) != nbytes:
             raise error(f"{where}: header declares {nbytes} data bytes, the member holds {len(raw)}")

@@ -2,6 +2,7 @@
 
 Spec: spec/attention.md (ATTN-1 .. ATTN-8).
 """
+
 from __future__ import annotations
 
 import math
@@ -37,8 +38,7 @@ def _attention(q, k, v, mask, keep_weights):
     Every element is computed alone with matrices of the same sizes, so its result does not
     depend on the rest of the batch (ATTN-8).
     """
-    lead = np.broadcast_shapes(q.shape[:-2], k.shape[:-2], v.shape[:-2],
-                               () if mask is None else mask.shape[:-2])
+    lead = np.broadcast_shapes(q.shape[:-2], k.shape[:-2], v.shape[:-2], () if mask is None else mask.shape[:-2])
     lq, lk = q.shape[-2], k.shape[-2]
     q = np.broadcast_to(q * math.sqrt(1.0 / q.shape[-1]), lead + q.shape[-2:])  # torch scales q
     k = np.broadcast_to(k, lead + k.shape[-2:])
@@ -72,23 +72,26 @@ def _sdpa(q, k, v, mask, keep_weights):
     try:
         np.broadcast_shapes(q.shape[:-2], k.shape[:-2], v.shape[:-2])
     except ValueError:
-        raise ValueError(f"q, k, v: batch dims must broadcast, got {tuple(q.shape)}, {tuple(k.shape)}, "
-                         f"{tuple(v.shape)}") from None
+        raise ValueError(
+            f"q, k, v: batch dims must broadcast, got {tuple(q.shape)}, {tuple(k.shape)}, {tuple(v.shape)}"
+        ) from None
     add = None
     if mask is not None:
         add = _additive_mask(mask, "mask")
         try:
             np.broadcast_shapes(add.shape, q.shape[:-2] + (q.shape[-2], k.shape[-2]))
         except ValueError:
-            raise ValueError(f"mask: expected a shape broadcastable to (..., {q.shape[-2]}, "
-                             f"{k.shape[-2]}), got {tuple(add.shape)}") from None
+            raise ValueError(
+                f"mask: expected a shape broadcastable to (..., {q.shape[-2]}, {k.shape[-2]}), got {tuple(add.shape)}"
+            ) from None
         if add.ndim < 2:
             add = np.broadcast_to(add, (q.shape[-2], k.shape[-2]))
     return _attention(q, k, v, add, keep_weights)
 
 
-def multi_head_attention(query, key, value, params, num_heads, *, key_padding_mask=None,
-                         attn_mask=None, need_weights=True):
+def multi_head_attention(
+    query, key, value, params, num_heads, *, key_padding_mask=None, attn_mask=None, need_weights=True
+):
     """ATTN-2..4. torch.nn.MultiheadAttention (eval) on batch-first inputs.
 
     query (..., Lq, E), key (..., Lk, E), value (..., Lk, E) with equal batch dims.
@@ -105,17 +108,19 @@ def multi_head_attention(query, key, value, params, num_heads, *, key_padding_ma
     e = query.shape[-1]
     num_heads = C.positive_int(num_heads, "num_heads")
     if e % num_heads:
-        raise ValueError(f"num_heads: embedding dim E={e} of query {tuple(query.shape)} is not "
-                         f"divisible by num_heads={num_heads}")
+        raise ValueError(
+            f"num_heads: embedding dim E={e} of query {tuple(query.shape)} is not divisible by num_heads={num_heads}"
+        )
     key = C.tail(C.as_float(key, "key"), "key", ("Lk", e))
     value = C.tail(C.as_float(value, "value"), "value", ("Lk", e))
     batch = query.shape[:-2]
     if key.shape[:-2] != batch or value.shape[:-2] != batch:
-        raise ValueError(f"query, key, value: batch dims must be equal, got {tuple(query.shape)}, "
-                         f"{tuple(key.shape)}, {tuple(value.shape)}")
+        raise ValueError(
+            f"query, key, value: batch dims must be equal, got {tuple(query.shape)}, "
+            f"{tuple(key.shape)}, {tuple(value.shape)}"
+        )
     if key.shape[-2] != value.shape[-2]:
-        raise ValueError(f"key and value: sequence lengths differ, got {tuple(key.shape)} and "
-                         f"{tuple(value.shape)}")
+        raise ValueError(f"key and value: sequence lengths differ, got {tuple(key.shape)} and {tuple(value.shape)}")
     lq, lk = query.shape[-2], key.shape[-2]
     w_in = C.param(params, "in_proj_weight", (3 * e, e))
     b_in = C.param(params, "in_proj_bias", (3 * e,))
@@ -134,20 +139,20 @@ def multi_head_attention(query, key, value, params, num_heads, *, key_padding_ma
         else:
             C.tail(am, "attn_mask", (num_heads, lq, lk))
             if am.shape[:-3] != batch:
-                raise ValueError(f"attn_mask: expected shape (Lq, Lk) or {batch + (num_heads, lq, lk)}, "
-                                 f"got {tuple(am.shape)}")
+                raise ValueError(
+                    f"attn_mask: expected shape (Lq, Lk) or {batch + (num_heads, lq, lk)}, got {tuple(am.shape)}"
+                )
         mask = am
     if key_padding_mask is not None:
-        kp = C.exact(_additive_mask(key_padding_mask, "key_padding_mask"), "key_padding_mask",
-                     batch + (lk,))
+        kp = C.exact(_additive_mask(key_padding_mask, "key_padding_mask"), "key_padding_mask", batch + (lk,))
         kp = kp[..., None, None, :]
         mask = kp if mask is None else mask + kp
     if self_qk:
-        qk = linear(query, w_in[:2 * e], b_in[:2 * e])   # [Q | K] = query [W_q; W_k]^T + [b_q; b_k]
+        qk = linear(query, w_in[: 2 * e], b_in[: 2 * e])  # [Q | K] = query [W_q; W_k]^T + [b_q; b_k]
         q, k = qk[..., :e], qk[..., e:]
     else:
-        q, k = linear(query, w_in[:e], b_in[:e]), linear(key, w_in[e:2 * e], b_in[e:2 * e])
-    v = linear(value, w_in[2 * e:], b_in[2 * e:])
+        q, k = linear(query, w_in[:e], b_in[:e]), linear(key, w_in[e : 2 * e], b_in[e : 2 * e])
+    v = linear(value, w_in[2 * e :], b_in[2 * e :])
     out, w = _attention(heads(q), heads(k), heads(v), mask, keep_weights=need_weights)
     out = np.swapaxes(out, -2, -3).reshape(batch + (lq, e))
     return linear(out, w_out, b_out), (w.mean(axis=-3) if need_weights else None)

@@ -5,6 +5,7 @@ Spec: spec/backbone.md (BB-1 .. BB-13). Params are keyed by the official FPN sta
 `layer0.1.*`, `layer{1..4}.0.{block}.{conv1,bn1,conv2,bn2,conv3,bn3,downsample.0,downsample.1}.*`,
 `toplayer.*`, `latlayer{1,2,3}.*`, `smooth3.*`. Widths and block counts are read from the shapes.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -13,7 +14,7 @@ from . import _checks as C
 
 __all__ = ["conv2d", "batch_norm", "max_pool2d", "resize_bilinear", "bottleneck", "fpn"]
 
-_COLS_BUDGET = 1 << 23   # im2col values per GEMM (64 MB in float64): output rows are chunked to fit
+_COLS_BUDGET = 1 << 23  # im2col values per GEMM (64 MB in float64): output rows are chunked to fit
 
 
 def _pair(v, name, minimum):  # int or (a, b) -> (a, b), each an int >= minimum
@@ -32,7 +33,7 @@ def _nchw(x, name):
     x = C.as_float(x, name)
     if x.ndim != 4:
         raise ValueError(f"{name}: expected shape (N, C, H, W), got {tuple(x.shape)}")
-    return x
+    return C.nonempty(x, name, (0, 1, 2, 3))  # INPUT-7: N, C, H and W at least 1
 
 
 def _conv_stride1(x, wm, bias, k, pad, out):
@@ -44,11 +45,11 @@ def _conv_stride1(x, wm, bias, k, pad, out):
     cin, H, W = x.shape
     Ho, Wo = out.shape[1:]
     Wp = W + 2 * pw
-    xp = np.zeros((cin, H + 2 * ph + 1, Wp), dtype=x.dtype)   # one spare row: the last taps run past
-    xp[:, ph:ph + H, pw:pw + W] = x
+    xp = np.zeros((cin, H + 2 * ph + 1, Wp), dtype=x.dtype)  # one spare row: the last taps run past
+    xp[:, ph : ph + H, pw : pw + W] = x
     flat = xp.reshape(cin, -1)
     rows = min(Ho, max(1, _COLS_BUDGET // (cin * kh * kw * Wp)))
-    cols = np.empty((cin, kh, kw, rows * Wp), dtype=x.dtype)      # reused for every block of rows
+    cols = np.empty((cin, kh, kw, rows * Wp), dtype=x.dtype)  # reused for every block of rows
     prod = np.empty((wm.shape[0], rows * Wp), dtype=x.dtype)
     for r0 in range(0, Ho, rows):
         r1 = min(Ho, r0 + rows)
@@ -56,7 +57,7 @@ def _conv_stride1(x, wm, bias, k, pad, out):
         for u in range(kh):
             for v in range(kw):
                 o = (r0 + u) * Wp + v
-                cols[:, u, v, :L] = flat[:, o:o + L]
+                cols[:, u, v, :L] = flat[:, o : o + L]
         np.matmul(wm, cols.reshape(-1, rows * Wp)[:, :L], out=prod[:, :L])
         _store(prod[:, :L].reshape(-1, r1 - r0, Wp)[:, :, :Wo], bias, out[:, r0:r1])
 
@@ -73,8 +74,10 @@ def _conv_strided(x, wm, bias, k, stride, pad, out):
         r1 = min(Ho, r0 + rows)
         for u in range(kh):
             for v in range(kw):
-                cols[:, u, v, :r1 - r0] = xp[:, sh * r0 + u:sh * (r1 - 1) + u + 1:sh, v:sw * (Wo - 1) + v + 1:sw]
-        prod = wm @ cols[:, :, :, :r1 - r0].reshape(-1, (r1 - r0) * Wo)
+                cols[:, u, v, : r1 - r0] = xp[
+                    :, sh * r0 + u : sh * (r1 - 1) + u + 1 : sh, v : sw * (Wo - 1) + v + 1 : sw
+                ]
+        prod = wm @ cols[:, :, :, : r1 - r0].reshape(-1, (r1 - r0) * Wo)
         _store(prod.reshape(-1, r1 - r0, Wo), bias, out[:, r0:r1])
 
 
@@ -95,8 +98,9 @@ def conv2d(x, weight, bias=None, stride=1, padding=0):
     x = _nchw(x, "x")
     w = C.as_float(weight, "weight")
     if w.ndim != 4 or w.shape[1] != x.shape[1]:
-        raise ValueError(f"weight: expected shape (Cout, {x.shape[1]}, kh, kw) for x {tuple(x.shape)}, "
-                         f"got {tuple(w.shape)}")
+        raise ValueError(
+            f"weight: expected shape (Cout, {x.shape[1]}, kh, kw) for x {tuple(x.shape)}, got {tuple(w.shape)}"
+        )
     (sh, sw), (ph, pw) = _pair(stride, "stride", 1), _pair(padding, "padding", 0)
     N, cin, H, W = x.shape
     cout, _, kh, kw = w.shape
@@ -110,7 +114,7 @@ def conv2d(x, weight, bias=None, stride=1, padding=0):
     wm = w.reshape(cout, cin * kh * kw)
     y = np.empty((N, cout, Ho, Wo), dtype=x.dtype)
     for n in range(N):
-        if kh == kw == 1 and ph == pw == 0:            # a 1x1 conv is a GEMM on the (strided) pixels
+        if kh == kw == 1 and ph == pw == 0:  # a 1x1 conv is a GEMM on the (strided) pixels
             xs = x[n, :, ::sh, ::sw]
             xs = xs.reshape(cin, Ho * Wo) if sh == sw == 1 else np.ascontiguousarray(xs).reshape(cin, Ho * Wo)
             np.matmul(wm, xs, out=y[n].reshape(cout, Ho * Wo))
@@ -132,8 +136,10 @@ def _slope(negative_slope):  # BB-12: a real number in [0, 1]
 
 def _bn_affine(running_mean, running_var, weight, bias, eps, c):
     """BB-2 as a per-channel affine map: scale = weight / sqrt(var + eps), shift = bias - mean * scale."""
-    m, v, g, b = (C.exact(C.as_float(a, n), n, (c,)) for a, n in
-                  ((running_mean, "running_mean"), (running_var, "running_var"), (weight, "weight"), (bias, "bias")))
+    m, v, g, b = (
+        C.exact(C.as_float(a, n), n, (c,))
+        for a, n in ((running_mean, "running_mean"), (running_var, "running_var"), (weight, "weight"), (bias, "bias"))
+    )
     scale = g / np.sqrt(v + eps)
     return scale, b - m * scale
 
@@ -162,8 +168,11 @@ def max_pool2d(x, kernel_size=3, stride=2, padding=1):
     (torch's rule, so every window holds a real value). NaN propagates.
     """
     x = _nchw(x, "x")
-    (kh, kw), (sh, sw), (ph, pw) = (_pair(kernel_size, "kernel_size", 1), _pair(stride, "stride", 1),
-                                    _pair(padding, "padding", 0))
+    (kh, kw), (sh, sw), (ph, pw) = (
+        _pair(kernel_size, "kernel_size", 1),
+        _pair(stride, "stride", 1),
+        _pair(padding, "padding", 0),
+    )
     if ph > kh // 2 or pw > kw // 2:
         raise ValueError(f"padding: expected at most half the kernel size {(kh, kw)}, got {(ph, pw)}")
     H, W = x.shape[2:]
@@ -174,7 +183,7 @@ def max_pool2d(x, kernel_size=3, stride=2, padding=1):
     out = None
     for u in range(kh):
         for v in range(kw):
-            win = xp[:, :, u:u + sh * (Ho - 1) + 1:sh, v:v + sw * (Wo - 1) + 1:sw]
+            win = xp[:, :, u : u + sh * (Ho - 1) + 1 : sh, v : v + sw * (Wo - 1) + 1 : sw]
             out = win.copy() if out is None else np.maximum(out, win, out=out)
     return out
 
@@ -204,7 +213,7 @@ def resize_bilinear(x, size):
     h0, h1, a0, a1 = _linear_taps(x.shape[2], oh)
     w0, w1, b0, b1 = _linear_taps(x.shape[3], ow)
     b0, b1 = b0.astype(dt), b1.astype(dt)
-    rows = x[:, :, :, w0] * b0 + x[:, :, :, w1] * b1                       # along W first (N, C, H, ow)
+    rows = x[:, :, :, w0] * b0 + x[:, :, :, w1] * b1  # along W first (N, C, H, ow)
     return rows[:, :, h0] * a0.astype(dt)[:, None] + rows[:, :, h1] * a1.astype(dt)[:, None]
 
 
@@ -213,8 +222,9 @@ def _conv_bn(x, p, conv, bn, stride=1, padding=0):
     channel (BB-2's affine folded into the GEMM; the same map, rounded differently by ~1 ulp).
     -> (conv output without the shift (N, Cout, Ho, Wo), shift (Cout,)): `_finish_` adds it."""
     w = C.param(p, f"{conv}.weight")
-    scale, shift = _bn_affine(*(C.param(p, f"{bn}.{k}") for k in ("running_mean", "running_var", "weight", "bias")),
-                              1e-5, w.shape[0])
+    scale, shift = _bn_affine(
+        *(C.param(p, f"{bn}.{k}") for k in ("running_mean", "running_var", "weight", "bias")), 1e-5, w.shape[0]
+    )
     return conv2d(x, w * scale[:, None, None, None], None, stride, padding), shift
 
 
@@ -227,10 +237,10 @@ def _finish_(y, shift, slope=None, residual=None):
     step = max(1, (1 << 15) // y2.shape[2])
     for n in range(N):
         for c0 in range(0, c, step):
-            piece = y2[n, c0:c0 + step]
-            piece += shift[c0:c0 + step, None]
+            piece = y2[n, c0 : c0 + step]
+            piece += shift[c0 : c0 + step, None]
             if r2 is not None:
-                piece += r2[n, c0:c0 + step]
+                piece += r2[n, c0 : c0 + step]
             if slope is not None:
                 np.maximum(piece, piece * slope, out=piece)
     return y
@@ -252,14 +262,16 @@ def bottleneck(x, params, stride, negative_slope=0.01):
     h = _finish_(*_conv_bn(x, params, "conv1", "bn1"), negative_slope)
     h = _finish_(*_conv_bn(h, params, "conv2", "bn2", stride=s, padding=1), negative_slope)
     h, shift = _conv_bn(h, params, "conv3", "bn3")
-    if "downsample.0.weight" in params:   # r = conv_d(x) + shift_d: its shift joins bn3's
+    if "downsample.0.weight" in params:  # r = conv_d(x) + shift_d: its shift joins bn3's
         r, shift_d = _conv_bn(x, params, "downsample.0", "downsample.1", stride=s)
         shift = shift + shift_d
     else:
         r = x
     if r.shape != h.shape:
-        raise ValueError(f"params: the residual {tuple(r.shape)} does not match the block output {tuple(h.shape)}; "
-                         "a block that changes width or stride needs downsample.0.weight and downsample.1.*")
+        raise ValueError(
+            f"params: the residual {tuple(r.shape)} does not match the block output {tuple(h.shape)}; "
+            "a block that changes width or stride needs downsample.0.weight and downsample.1.*"
+        )
     return _finish_(h, shift, negative_slope, residual=r)
 
 
@@ -276,24 +288,26 @@ def _blocks(params, layer):  # number of Bottlenecks under layer{N}.0.{b} (conti
 
 def _scoped(params, prefix):
     p = prefix + "."
-    return {k[len(p):]: v for k, v in params.items() if k.startswith(p)}
+    return {k[len(p) :]: v for k, v in params.items() if k.startswith(p)}
 
 
 def _fpn_one(x, params, slope):  # (1, 3, H, W) -> P2 (1, C_out, ceil(H/4), ceil(W/4))
     h = max_pool2d(_finish_(*_conv_bn(x, params, "layer0.0", "layer0.1", stride=2, padding=3), slope), 3, 2, 1)  # BB-6
     c = []
-    for i in range(1, 5):                                                               # BB-7 stages
+    for i in range(1, 5):  # BB-7 stages
         for b in range(_blocks(params, f"layer{i}")):
             h = bottleneck(h, _scoped(params, f"layer{i}.0.{b}"), 2 if (b == 0 and i > 1) else 1, slope)
         c.append(h)
-    conv = lambda v, name, pad=0: conv2d(v, C.param(params, f"{name}.weight"), C.param(params, f"{name}.bias"),  # noqa: E731
-                                         padding=pad)
-    p = conv(c[3], "toplayer")                                                          # BB-8 top-down
+
+    def conv(v, name, pad=0):
+        return conv2d(v, C.param(params, f"{name}.weight"), C.param(params, f"{name}.bias"), padding=pad)
+
+    p = conv(c[3], "toplayer")  # BB-8 top-down
     for lat, ci in (("latlayer1", c[2]), ("latlayer2", c[1]), ("latlayer3", c[0])):
         lateral = conv(ci, lat)
         p = resize_bilinear(p, lateral.shape[2:])
         p += lateral
-    return conv(p, "smooth3", 1)                                                        # BB-9
+    return conv(p, "smooth3", 1)  # BB-9
 
 
 def fpn(images, params, negative_slope=0.01):
@@ -311,4 +325,4 @@ def fpn(images, params, negative_slope=0.01):
     if not hasattr(params, "keys"):
         raise TypeError(f"params: expected a dict of arrays, got {type(params).__name__}")
     negative_slope = _slope(negative_slope)
-    return np.concatenate([_fpn_one(x[n:n + 1], params, negative_slope) for n in range(x.shape[0])])
+    return np.concatenate([_fpn_one(x[n : n + 1], params, negative_slope) for n in range(x.shape[0])])

@@ -1,4 +1,5 @@
 """The `deformer-ref` command (also `python -m deformer_ref`). Exit codes: 0 pass, 1 failures, 2 usage."""
+
 from __future__ import annotations
 
 import argparse
@@ -33,6 +34,7 @@ def _done(progress):
 
 def _cmd_list(args) -> int:
     import deformer_ref
+
     for name in deformer_ref.COMPONENTS:
         mod = importlib.import_module(f"deformer_ref.{name}")
         print(f"{name}  (spec/{_SPEC_FILE.get(name, name)}.md)")
@@ -44,6 +46,7 @@ def _cmd_list(args) -> int:
 
 def _cmd_regenerate(args) -> int:
     from .golden import commands as runner
+
     t = time.perf_counter()
     prog = _progress(args.quiet)
     ids = runner.regenerate(only=args.only, include_large=args.include_large, golden_dir=args.golden_dir, progress=prog)
@@ -51,7 +54,9 @@ def _cmd_regenerate(args) -> int:
     if not ids:
         print(f"no case matches {args.only!r}", file=sys.stderr)
         return 2
-    print(f"regenerated {len(ids)} cases in {time.perf_counter() - t:.1f} s into {runner.store.resolve_dir(args.golden_dir)}")
+    print(
+        f"regenerated {len(ids)} cases in {time.perf_counter() - t:.1f} s into {runner.store.resolve_dir(args.golden_dir)}"
+    )
     return 0
 
 
@@ -66,6 +71,7 @@ def _print_failures(rep):
 
 def _cmd_verify(args) -> int:
     from .golden import commands as runner
+
     t = time.perf_counter()
     prog = _progress(args.quiet)
     rep = runner.verify(golden_dir=args.golden_dir, progress=prog)
@@ -77,6 +83,7 @@ def _cmd_verify(args) -> int:
 
 def _cmd_show(args) -> int:
     from .golden import commands as runner
+
     try:
         print(runner.show(args.case, golden_dir=args.golden_dir))
     except KeyError as exc:
@@ -87,6 +94,7 @@ def _cmd_show(args) -> int:
 
 def _cmd_cases(args) -> int:
     from .golden import registry
+
     for c in registry.select(args.only, include_large=True):
         print(f"{c.id:<48} {c.function}{'  [large]' if c.large else ''}")
     return 0
@@ -95,6 +103,7 @@ def _cmd_cases(args) -> int:
 def _cmd_calibrate(args) -> int:
     from .golden import backends
     from .golden.calibrate import calibrate
+
     specs = list(args.backend or ["tests.backends.torch32:BACKEND"])  # the torch float32 backend of a checkout
     for b in specs:
         try:
@@ -108,10 +117,21 @@ def _cmd_calibrate(args) -> int:
 
 def _cmd_mutants(args) -> int:
     from .golden.catalogue import mutants
-    rows = mutants(None, golden_dir=args.golden_dir, profile=args.profile, invariants=args.invariants,
-                   hypothesis_profile=args.hypothesis_profile, extra_dirs=args.dir or (), only=args.only)
+
+    rows = mutants(
+        None,
+        golden_dir=args.golden_dir,
+        profile=args.profile,
+        invariants=args.invariants,
+        hypothesis_profile=args.hypothesis_profile,
+        extra_dirs=args.dir or (),
+        only=args.only,
+    )
     for name, killed, what, evidence, _ in rows:
-        print(f"{'killed  ' if killed else 'SURVIVED'} {name:<36} {what}" + (f"  <- {', '.join(evidence)}" if evidence else ""))
+        print(
+            f"{'killed  ' if killed else 'SURVIVED'} {name:<36} {what}"
+            + (f"  <- {', '.join(evidence)}" if evidence else "")
+        )
     k = sum(r[1] for r in rows)
     by = " by the invariants alone" if args.invariants else ""
     print(f"kill rate{by}: {k}/{len(rows)}" + (f" = {100 * k / len(rows):.0f}%" if rows else ""))
@@ -120,6 +140,7 @@ def _cmd_mutants(args) -> int:
 
 def _cmd_invariants(args) -> int:
     from .golden import backends
+
     try:
         backends.load_backend(args.backend)
     except backends.BackendLoadError as exc:
@@ -131,8 +152,9 @@ def _cmd_invariants(args) -> int:
         print(f"the invariant suite needs hypothesis (pip install deformer-ref[test]): {exc}", file=sys.stderr)
         return 2
     prog = _progress(args.quiet)
-    rep = invariants.run(args.backend, only=args.only, profile=args.profile,
-                         hypothesis_profile=args.hypothesis_profile, progress=prog)
+    rep = invariants.run(
+        args.backend, only=args.only, profile=args.profile, hypothesis_profile=args.hypothesis_profile, progress=prog
+    )
     _done(prog)
     for r in rep.results:
         if r.status in ("fail", "error"):
@@ -152,6 +174,7 @@ def _cmd_invariants(args) -> int:
 
 def _cmd_check(args) -> int:
     from .golden import backends, commands
+
     try:
         be = backends.load_backend(args.backend)
     except backends.BackendLoadError as exc:
@@ -161,13 +184,26 @@ def _cmd_check(args) -> int:
         print(f"--report: expected FILE.md, FILE.json or FILE.html, got {args.report!r}", file=sys.stderr)
         return 2
     prog = _progress(args.quiet)  # repro lines carry the spec as typed and --golden-dir
-    rep = commands.check(be, profile=args.profile, only=args.only, golden_dir=args.golden_dir, progress=prog,
-                         timeout=args.timeout, allow_errata=args.allow_errata, name=args.backend)
+    rep = commands.check(
+        be,
+        profile=args.profile,
+        only=args.only,
+        golden_dir=args.golden_dir,
+        progress=prog,
+        timeout=args.timeout,
+        allow_errata=args.allow_errata,
+        name=args.backend,
+    )
     _done(prog)
     _print_failures(rep)
     if args.report:
-        text = (rep.to_json() if args.report.endswith(".json") else
-                rep.to_html() if args.report.endswith(".html") else rep.to_markdown())
+        text = (
+            rep.to_json()
+            if args.report.endswith(".json")
+            else rep.to_html()
+            if args.report.endswith(".html")
+            else rep.to_markdown()
+        )
         with open(args.report, "w", encoding="utf-8") as fh:
             fh.write(text)
     for n in rep.notes:
@@ -193,7 +229,9 @@ def build_parser() -> argparse.ArgumentParser:
     gs = g.add_subparsers(dest="golden_command")
     r = gs.add_parser("regenerate", help="rebuild cases from the registry with the oracle")
     r.add_argument("--only", help="fnmatch pattern(s) or substrings of case ids, comma-separated")
-    r.add_argument("--include-large", action="store_true", help="also the paper-scale cases (written to <golden>/large)")
+    r.add_argument(
+        "--include-large", action="store_true", help="also the paper-scale cases (written to <golden>/large)"
+    )
     common(r)
     r.set_defaults(func=_cmd_regenerate)
     v = gs.add_parser("verify", help="recompute every stored case (tight float64 tolerance, hashes, missing/orphans)")
@@ -207,17 +245,26 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--only")
     c.set_defaults(func=_cmd_cases)
     cal = gs.add_parser("calibrate", help="observed float32 errors next to the chosen tolerances")
-    cal.add_argument("--backend", action="append",
-                     help="a float32 backend to measure (repeatable; default tests.backends.torch32:BACKEND)")
+    cal.add_argument(
+        "--backend",
+        action="append",
+        help="a float32 backend to measure (repeatable; default tests.backends.torch32:BACKEND)",
+    )
     cal.add_argument("--out", help="write the table (e.g. spec/tolerances.md)")
     common(cal)
     cal.set_defaults(func=_cmd_calibrate)
     m = gs.add_parser("mutants", help="run the one-bug backends (deformer_ref.golden.mutants) and print the kill rate")
     m.add_argument("--dir", action="append", help="also the mutant_*.py files of DIR (repeatable)")
     m.add_argument("--profile", default="float32")
-    m.add_argument("--invariants", action="store_true", help="run the invariant suite alone instead of the golden cases")
-    m.add_argument("--hypothesis-profile", default="fast", choices=["ci", "fast", "long"],
-                   help="with --invariants (default fast: ci without shrinking)")
+    m.add_argument(
+        "--invariants", action="store_true", help="run the invariant suite alone instead of the golden cases"
+    )
+    m.add_argument(
+        "--hypothesis-profile",
+        default="fast",
+        choices=["ci", "fast", "long"],
+        help="with --invariants (default fast: ci without shrinking)",
+    )
     m.add_argument("--only", help="with --invariants: only the invariants matching PATTERN (as `invariants --only`)")
     common(m)
     m.set_defaults(func=_cmd_mutants)
@@ -227,10 +274,18 @@ def build_parser() -> argparse.ArgumentParser:
     ch.add_argument("--profile", default="float32", choices=["float64", "float32", "bfloat16"])
     ch.add_argument("--only", help="fnmatch pattern(s) or substrings of case ids, comma-separated")
     ch.add_argument("--report", help="write a report: FILE.md, FILE.json or FILE.html")
-    ch.add_argument("--timeout", type=float, default=None, metavar="SECONDS",
-                    help="abandon a case whose backend call takes longer (reported as that case's error)")
-    ch.add_argument("--allow-errata", action="store_true",
-                    help="failures on cases that pin a documented erratum (spec/errata.md) do not fail the run")
+    ch.add_argument(
+        "--timeout",
+        type=float,
+        default=None,
+        metavar="SECONDS",
+        help="abandon a case whose backend call takes longer (reported as that case's error)",
+    )
+    ch.add_argument(
+        "--allow-errata",
+        action="store_true",
+        help="failures on cases that pin a documented erratum (spec/errata.md) do not fail the run",
+    )
     common(ch)
     ch.set_defaults(func=_cmd_check)
 
@@ -238,9 +293,13 @@ def build_parser() -> argparse.ArgumentParser:
     iv.add_argument("backend")
     iv.add_argument("--only", help="ids (INV-7), names, components or called functions; fnmatch, comma-separated")
     iv.add_argument("--profile", default="float32", choices=["float32", "float64"], help="tolerances (default float32)")
-    iv.add_argument("--hypothesis-profile", default="ci", choices=["ci", "fast", "long"],
-                    help="ci: derandomized, few examples, failures shrunk (default); fast: ci without shrinking; "
-                         "long: a long random search")
+    iv.add_argument(
+        "--hypothesis-profile",
+        default="ci",
+        choices=["ci", "fast", "long"],
+        help="ci: derandomized, few examples, failures shrunk (default); fast: ci without shrinking; "
+        "long: a long random search",
+    )
     iv.add_argument("--report", help="write a report: FILE.md or FILE.json")
     iv.add_argument("-q", "--quiet", action="store_true", help="no progress output")
     iv.set_defaults(func=_cmd_invariants)
@@ -258,6 +317,7 @@ def main(argv=None) -> int:
         return 2
     from .golden.commands import RefusedWrite
     from .golden.store import StoreDamaged
+
     try:
         return args.func(args)
     except BrokenPipeError:  # e.g. `deformer-ref golden cases | head`

@@ -2,6 +2,7 @@
 
 Spec: spec/discriminator.md (DISC-1 .. DISC-5).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -22,11 +23,11 @@ def _gru_direction(xw, w_hh, b_hh, h, reverse):
     H = h.shape[-1]
     T = xw.shape[1]
     out = np.empty(xw.shape[:2] + (H,))
-    for t in (range(T - 1, -1, -1) if reverse else range(T)):
+    for t in range(T - 1, -1, -1) if reverse else range(T):
         hw = h @ w_hh.T + b_hh
         r = _sigmoid(xw[:, t, :H] + hw[:, :H])
-        z = _sigmoid(xw[:, t, H:2 * H] + hw[:, H:2 * H])
-        n = np.tanh(xw[:, t, 2 * H:] + r * hw[:, 2 * H:])  # b_hn inside the r product
+        z = _sigmoid(xw[:, t, H : 2 * H] + hw[:, H : 2 * H])
+        n = np.tanh(xw[:, t, 2 * H :] + r * hw[:, 2 * H :])  # b_hn inside the r product
         h = (1.0 - z) * n + z * h
         out[:, t] = h
     return out, h
@@ -90,8 +91,9 @@ def attention_pool(h, params, num_layers):
     return np.einsum("bt,btf->bf", w, h), w
 
 
-def motion_discriminator(motion, params, *, num_layers=2, bidirectional=False, feature_pool="attention",
-                         attention_layers=3):
+def motion_discriminator(
+    motion, params, *, num_layers=2, bidirectional=False, feature_pool="attention", attention_layers=3
+):
     """DISC-3/4. motion (B, T, 46) = [mano_side, axis-angle of joints 1..15] -> scores (B, out), no sigmoid.
 
     GRU (gru.*), then feature_pool "attention" (attention.*, fc on the pooled feature), "concat"

@@ -2,6 +2,7 @@
 
 Spec: spec/fusion.md (FUSION-1 .. FUSION-6).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -18,8 +19,9 @@ def _check_seq(theta, d_fw, d_bw):
     d_bw = C.as_float(d_bw, "d_bw")
     for name, d in (("d_fw", d_fw), ("d_bw", d_bw)):
         if d.shape != theta.shape:
-            raise ValueError(f"{name}: expected the shape of theta {tuple(theta.shape)} (one motion per "
-                             f"frame), got {tuple(d.shape)}")
+            raise ValueError(
+                f"{name}: expected the shape of theta {tuple(theta.shape)} (one motion per frame), got {tuple(d.shape)}"
+            )
     return theta, d_fw, d_bw
 
 
@@ -38,8 +40,8 @@ def warp_poses(theta, d_fw, d_bw):
     cb = np.concatenate([zero, np.cumsum(d_bw, axis=-2)], axis=-2)  # cb[m] = sum_{k<m} d_bw[k]
     i = np.arange(T)[:, None]
     j = np.arange(T)[None, :]
-    fw = cf[..., None, :, :] - cf[..., :T, None, :]          # [i, j] = cf[j] - cf[i]
-    bw = cb[..., 1:, None, :] - cb[..., None, 1:, :]          # [i, j] = cb[i+1] - cb[j+1]
+    fw = cf[..., None, :, :] - cf[..., :T, None, :]  # [i, j] = cf[j] - cf[i]
+    bw = cb[..., 1:, None, :] - cb[..., None, 1:, :]  # [i, j] = cb[i+1] - cb[j+1]
     motion = np.where((j > i)[..., None], fw[..., :T, :], np.where((j < i)[..., None], bw, 0.0))
     return theta[..., :, None, :] + motion
 

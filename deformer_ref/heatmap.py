@@ -2,6 +2,7 @@
 
 Spec: spec/heatmap.md (HM-1 .. HM-4).
 """
+
 from __future__ import annotations
 
 import numpy as np

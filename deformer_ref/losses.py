@@ -3,15 +3,26 @@ ManoLoss / DynamicManoLoss term dictionaries.
 
 Spec: spec/losses.md (LOSS-1 .. LOSS-10).
 """
+
 from __future__ import annotations
 
 import numpy as np
 
 from . import _checks as C
 
-__all__ = ["max_mse", "max_mse_weights", "mse", "joint2d_loss", "lsgan_generator_loss",
-           "lsgan_discriminator_loss", "smooth_loss", "mano_loss", "dynamic_mano_loss",
-           "MANO_LOSS_LAMBDAS", "DYNAMIC_LOSS_LAMBDAS"]
+__all__ = [
+    "max_mse",
+    "max_mse_weights",
+    "mse",
+    "joint2d_loss",
+    "lsgan_generator_loss",
+    "lsgan_discriminator_loss",
+    "smooth_loss",
+    "mano_loss",
+    "dynamic_mano_loss",
+    "MANO_LOSS_LAMBDAS",
+    "DYNAMIC_LOSS_LAMBDAS",
+]
 
 
 def _errors(pred, target):  # (..., N, 3) -> e (..., N) = squared distance per point
@@ -109,11 +120,25 @@ def smooth_loss(theta, lambda_vel=1.0, lambda_acc=1.0):
 
 
 # LOSS-8: the official option defaults (utils/options.py) as Deformer.__init__ passes them
-MANO_LOSS_LAMBDAS = {"verts3d": 1e4, "joints3d": 1e4, "manopose": 10.0, "manoshape": 0.1,
-                     "regulshape": None, "regulpose": None}
-DYNAMIC_LOSS_LAMBDAS = {"dynamic_verts3d": 1e4, "dynamic_joints3d": 1e4, "dynamic_manopose": 10.0,
-                        "end2end_verts3d": 1e4, "end2end_joints3d": 1e4, "end2end_manopose": 10.0,
-                        "temporal_verts3d": 1e4, "temporal_joints3d": 1e4, "temporal_manopose": 10.0}
+MANO_LOSS_LAMBDAS = {
+    "verts3d": 1e4,
+    "joints3d": 1e4,
+    "manopose": 10.0,
+    "manoshape": 0.1,
+    "regulshape": None,
+    "regulpose": None,
+}
+DYNAMIC_LOSS_LAMBDAS = {
+    "dynamic_verts3d": 1e4,
+    "dynamic_joints3d": 1e4,
+    "dynamic_manopose": 10.0,
+    "end2end_verts3d": 1e4,
+    "end2end_joints3d": 1e4,
+    "end2end_manopose": 10.0,
+    "temporal_verts3d": 1e4,
+    "temporal_joints3d": 1e4,
+    "temporal_manopose": 10.0,
+}
 
 
 def _lambdas(defaults, given):
@@ -141,8 +166,10 @@ def _dicts(pred, gt):  # INPUT-9: pred a dict or a non-empty list of dicts, gt a
         raise ValueError("pred: expected a dict or a non-empty list of dicts, got an empty list")
     for i, p in enumerate(preds):
         if not hasattr(p, "keys"):
-            raise TypeError(f"pred: expected a dict (or a list of dicts) of arrays, got {type(p).__name__}"
-                            + (f" at index {i}" if isinstance(pred, list) else ""))
+            raise TypeError(
+                f"pred: expected a dict (or a list of dicts) of arrays, got {type(p).__name__}"
+                + (f" at index {i}" if isinstance(pred, list) else "")
+            )
     return preds
 
 
@@ -245,8 +272,9 @@ def dynamic_mano_loss(pred, gt, batch, T, *, lambdas=None, loss_base="maxmse", t
                 bw = _seq(_get(p, f"bw_{key}", "pred"), batch, T, f"pred['bw_{key}']")
                 cur[name] = lam[lk] * (f(fw[:, :-1], g[key][:, 1:]) + f(bw[:, 1:], g[key][:, :-1]))
             elif kind == "temporal":
-                cur[name] = lam[lk] * (f(p[f"fw_{key}"], _get(p, key, "pred"))
-                                       + f(_get(p, f"bw_{key}", "pred"), p[key]))
+                cur[name] = lam[lk] * (
+                    f(p[f"fw_{key}"], _get(p, key, "pred")) + f(_get(p, f"bw_{key}", "pred"), p[key])
+                )
             else:
                 cur[name] = lam[lk] * f(p[f"t_{key}"], g[key][:, c])
         total += sum(cur.values())

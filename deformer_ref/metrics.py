@@ -2,6 +2,7 @@
 
 Spec: spec/metrics.md (MET-1 .. MET-6).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -9,8 +10,17 @@ import numpy as np
 from . import _checks as C
 from .mano.lbs import MANOPTH21_FROM_MANO
 
-__all__ = ["procrustes_align", "mpjpe", "pa_mpjpe", "root_aligned_mpjpe", "pck_auc", "f_score",
-           "accel_error", "reorder_joints", "JOINT_ORDERS"]
+__all__ = [
+    "procrustes_align",
+    "mpjpe",
+    "pa_mpjpe",
+    "root_aligned_mpjpe",
+    "pck_auc",
+    "f_score",
+    "accel_error",
+    "reorder_joints",
+    "JOINT_ORDERS",
+]
 
 
 def _pair(pred, gt, name_p="pred", name_g="gt"):
@@ -83,7 +93,7 @@ def root_aligned_mpjpe(pred, gt, root=0):
     root = int(root) % pred.shape[-2] if -pred.shape[-2] <= root < pred.shape[-2] else root
     if not 0 <= root < pred.shape[-2]:
         raise ValueError(f"root: expected an index into {pred.shape[-2]} joints, got {root}")
-    return mpjpe(pred - pred[..., root:root + 1, :], gt - gt[..., root:root + 1, :])
+    return mpjpe(pred - pred[..., root : root + 1, :], gt - gt[..., root : root + 1, :])
 
 
 def pck_auc(pred, gt, thresholds=None, visible=None):
@@ -123,6 +133,7 @@ def f_score(pred_verts, gt_verts, threshold):
     Returns (f, precision, recall). (HO3D's script names the two fractions the other way round.)
     """
     from scipy.spatial import cKDTree
+
     p = C.as_float(pred_verts, "pred_verts")
     g = C.as_float(gt_verts, "gt_verts")
     for name, a in (("pred_verts", p), ("gt_verts", g)):

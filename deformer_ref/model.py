@@ -2,6 +2,7 @@
 
 Spec: spec/model.md (MODEL-1 .. MODEL-18).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -11,7 +12,8 @@ import numpy as np
 from . import _checks as C
 from .fusion import fuse, fuse_center, fusion_weights, warp_poses
 from .heatmap import spatial_soft_argmax
-from .mano import MANOModel, PRESETS, forward as mano_forward
+from .mano import PRESETS, MANOModel
+from .mano import forward as mano_forward
 from .nn import leaky_relu, linear, mlp, scope
 from .posenc import sine_1d, sine_2d
 from .roi import roi_align
@@ -45,20 +47,33 @@ class DeformerConfig:
     backbone_base: int = 64  # MODEL-16: ResNet-50 stem width of the image backbone (forward_images)
 
     def __post_init__(self):
-        for f in ("channels", "roi_res", "num_heads", "spatial_layers", "temporal_layers", "dim_feedforward",
-                  "temporal_heads"):
+        for f in (
+            "channels",
+            "roi_res",
+            "num_heads",
+            "spatial_layers",
+            "temporal_layers",
+            "dim_feedforward",
+            "temporal_heads",
+        ):
             C.positive_int(getattr(self, f), f"DeformerConfig.{f}")
         if C.positive_int(self.num_joints, "DeformerConfig.num_joints") != 21:
             raise ValueError(f"DeformerConfig.num_joints: the MANO head needs 21 joints, got {self.num_joints}")
         if self.channels % 2 or self.channels % self.num_heads or self.channels % self.temporal_heads:
-            raise ValueError(f"DeformerConfig.channels: {self.channels} must be even and divisible by num_heads "
-                             f"({self.num_heads}) and temporal_heads ({self.temporal_heads})")
+            raise ValueError(
+                f"DeformerConfig.channels: {self.channels} must be even and divisible by num_heads "
+                f"({self.num_heads}) and temporal_heads ({self.temporal_heads})"
+            )
         neurons = self.mano_neurons
         if not isinstance(neurons, (tuple, list)) or not neurons:
-            raise ValueError(f"DeformerConfig.mano_neurons: expected a non-empty tuple of positive ints, "
-                             f"got {neurons!r:.60}")
-        object.__setattr__(self, "mano_neurons", tuple(C.positive_int(n, f"DeformerConfig.mano_neurons[{i}]")
-                                                       for i, n in enumerate(neurons)))
+            raise ValueError(
+                f"DeformerConfig.mano_neurons: expected a non-empty tuple of positive ints, got {neurons!r:.60}"
+            )
+        object.__setattr__(
+            self,
+            "mano_neurons",
+            tuple(C.positive_int(n, f"DeformerConfig.mano_neurons[{i}]") for i, n in enumerate(neurons)),
+        )
         C.choice(self.mano_preset, "DeformerConfig.mano_preset", {"deformer_dexycb", "deformer_ho3d"})
         C.choice(self.fusion, "DeformerConfig.fusion", {"center", "all"})
         C.positive_int(self.backbone_base, "DeformerConfig.backbone_base")
@@ -66,8 +81,16 @@ class DeformerConfig:
     @classmethod
     def tiny(cls, **overrides):
         """A small configuration for fixtures and fast tests (C=16, 4x4 ROI, 2 + 2 layers, backbone base 2)."""
-        base = dict(channels=16, roi_res=4, num_heads=2, spatial_layers=2, temporal_layers=2, dim_feedforward=24,
-                    mano_neurons=(32, 16), temporal_heads=4)
+        base = dict(
+            channels=16,
+            roi_res=4,
+            num_heads=2,
+            spatial_layers=2,
+            temporal_layers=2,
+            dim_feedforward=24,
+            mano_neurons=(32, 16),
+            temporal_heads=4,
+        )
         base["backbone_base"] = 2  # MODEL-16: a narrow ResNet-50 layout (widths 2 .. 64), same names
         base.update(overrides)
         return cls(**base)
@@ -123,8 +146,9 @@ def _sides(side, B, T, models):
     return C.as_int_index(s, "side", 0, 2)  # 0 right, 1 left (bool and 0.0 / 1.0 accepted)
 
 
-def forward(features, params, config: DeformerConfig, mano, *, side=None, roots3d=None, mode="eval",
-            return_intermediates=False) -> dict:
+def forward(
+    features, params, config: DeformerConfig, mano, *, side=None, roots3d=None, mode="eval", return_intermediates=False
+) -> dict:
     """MODEL-2..14. features (B, T, C, H, W) ROI features -> dict with the official output names.
 
     eval: joints2d (B, T, 21, 2), verts3d (B, 778, 3), joints3d (B, 21, 3), mano_shape (B, 10),
@@ -155,18 +179,25 @@ def forward(features, params, config: DeformerConfig, mano, *, side=None, roots3
 
     # MODEL-3: spatial transformer over the H*W cells (row-major), sine 2D pos on keys; every frame
     # is one batch element (attention and the per-element GEMMs never mix frames)
-    tokens = x.reshape(B * T, c, r * r).transpose(0, 2, 1)                       # (BT, HW, C)
+    tokens = x.reshape(B * T, c, r * r).transpose(0, 2, 1)  # (BT, HW, C)
     pos = sine_2d(r, r, c // 2).reshape(r * r, c)
     inter["spatial_pos"] = pos
     memory = tokens
     for i in range(config.spatial_layers):
         memory = encoder_layer(memory, scope(p, f"hand_transformer.encoder.layers.{i}"), config.num_heads, pos=pos)
         inter[f"spatial_encoder.{i}"] = memory.reshape(B, T, r * r, c)
-    hs = decoder(np.zeros((B * T, 1, c)), memory, scope(p, "hand_transformer.decoder"), config.spatial_layers,
-                 config.num_heads, pos=pos, query_pos=C.param(p, "hand_query_embed.weight", (1, c)),
-                 return_intermediate=True)                                        # (L, BT, 1, C)
+    hs = decoder(
+        np.zeros((B * T, 1, c)),
+        memory,
+        scope(p, "hand_transformer.decoder"),
+        config.spatial_layers,
+        config.num_heads,
+        pos=pos,
+        query_pos=C.param(p, "hand_query_embed.weight", (1, c)),
+        return_intermediate=True,
+    )  # (L, BT, 1, C)
     inter["spatial_decoder"] = hs[:, :, 0].reshape(config.spatial_layers, B, T, c)
-    frame_feat = hs[-1, :, 0]                                                     # F_t^+ (BT, C)
+    frame_feat = hs[-1, :, 0]  # F_t^+ (BT, C)
 
     # MODEL-4: heatmap branch on the last encoder memory
     logits = mlp(memory, scope(p, "hand_hm_embed"), 3).transpose(0, 2, 1).reshape(B * T, J, r, r)
@@ -179,12 +210,19 @@ def forward(features, params, config: DeformerConfig, mano, *, side=None, roots3
     inter["temporal_pos"] = tpos
     tmem = frame_feat.reshape(B, T, c)
     for i in range(config.temporal_layers):
-        tmem = encoder_layer(tmem, scope(p, f"temporal_hand_transformer_encoder.layers.{i}"), config.temporal_heads,
-                             pos=tpos)
+        tmem = encoder_layer(
+            tmem, scope(p, f"temporal_hand_transformer_encoder.layers.{i}"), config.temporal_heads, pos=tpos
+        )
         inter[f"temporal_encoder.{i}"] = tmem
-    shape_feat = decoder(np.zeros((B, 1, c)), tmem, scope(p, "temporal_hand_transformer_decoder"),
-                         config.temporal_layers, config.num_heads, pos=tpos,
-                         query_pos=C.param(p, "temporal_hand_query_embed.weight", (1, c)))[0, :, 0]
+    shape_feat = decoder(
+        np.zeros((B, 1, c)),
+        tmem,
+        scope(p, "temporal_hand_transformer_decoder"),
+        config.temporal_layers,
+        config.num_heads,
+        pos=tpos,
+        query_pos=C.param(p, "temporal_hand_query_embed.weight", (1, c)),
+    )[0, :, 0]
     inter["shape_feature"] = shape_feat
 
     # MODEL-6..8: the Dynamic Fusion Module's regressors
@@ -192,29 +230,37 @@ def forward(features, params, config: DeformerConfig, mano, *, side=None, roots3
     h = np.concatenate([tmem, joints2d.reshape(B, T, 2 * J)], axis=-1)
     inter["pose_input"] = h
     for i in range(len(config.mano_neurons)):
-        h = leaky_relu(linear(h, C.param(p, f"mano_branch.mano_base_layer.{2 * i}.weight"),
-                              C.param(p, f"mano_branch.mano_base_layer.{2 * i}.bias")))
+        h = leaky_relu(
+            linear(
+                h,
+                C.param(p, f"mano_branch.mano_base_layer.{2 * i}.weight"),
+                C.param(p, f"mano_branch.mano_base_layer.{2 * i}.bias"),
+            )
+        )
     inter["pose_features"] = h
     head = lambda name, v: linear(v, C.param(p, f"mano_branch.{name}.weight"), C.param(p, f"mano_branch.{name}.bias"))  # noqa: E731
     pose6d = head("pose_reg", h).reshape(B, T, 96)
     d_fw = head("fw_dynamic_pose_reg", h).reshape(B, T, 96)
     d_bw = head("bw_dynamic_pose_reg", h).reshape(B, T, 96)
     conf_logits = head("confidence_reg", h).reshape(B, T)
-    shape = head("shape_reg", shape_feat[:, None])[:, 0]                          # (B, 10)
-    inter.update(pose6d=pose6d, d_fw=d_fw, d_bw=d_bw, confidence_logits=conf_logits,
-                 confidences=fusion_weights(conf_logits))
+    shape = head("shape_reg", shape_feat[:, None])[:, 0]  # (B, 10)
+    inter.update(
+        pose6d=pose6d, d_fw=d_fw, d_bw=d_bw, confidence_logits=conf_logits, confidences=fusion_weights(conf_logits)
+    )
     shape_bt = np.broadcast_to(shape[:, None], (B, T, 10))
 
     # MODEL-11: centre (official) or every-frame (paper) fusion in 6D, then decode and MANO
     if config.fusion == "center" or mode == "train":
-        fused6d = fuse_center(pose6d, d_fw, d_bw, conf_logits)                     # (B, 96)
+        fused6d = fuse_center(pose6d, d_fw, d_bw, conf_logits)  # (B, 96)
         t_side = side.mean(axis=1)
         if not np.all((t_side == 0) | (t_side == 1)):
-            raise ValueError("side: a sequence mixes right and left hands; the official centre prediction "
-                             "(mean of mano_side over T) is undefined for it")
+            raise ValueError(
+                "side: a sequence mixes right and left hands; the official centre prediction "
+                "(mean of mano_side over T) is undefined for it"
+            )
         t_side, t_shape = t_side.astype(np.int64), shape
     else:
-        fused6d = fuse(warp_poses(pose6d, d_fw, d_bw), conf_logits)               # (B, T, 96)
+        fused6d = fuse(warp_poses(pose6d, d_fw, d_bw), conf_logits)  # (B, T, 96)
         t_side, t_shape = side, shape_bt
     inter["fused_pose6d"] = fused6d
     t_rot, t_aa = decode_pose6d(fused6d)
@@ -225,15 +271,27 @@ def forward(features, params, config: DeformerConfig, mano, *, side=None, roots3
         # MODEL-12: roots3d of the centre frame (or each frame for fusion="all"), coordinate change
         roots = np.zeros((B, T, 3)) if roots3d is None else roots3d
         root = roots[:, T // 2][:, None] if config.fusion == "center" else roots[:, :, None]
-        out.update(verts3d=(t_verts + root) @ COORD_CHANGE, joints3d=(t_joints + root) @ COORD_CHANGE,
-                   mano_shape=t_shape, mano_pose=t_rot, mano_pose_aa=t_aa, confidences=inter["confidences"])
+        out.update(
+            verts3d=(t_verts + root) @ COORD_CHANGE,
+            joints3d=(t_joints + root) @ COORD_CHANGE,
+            mano_shape=t_shape,
+            mano_pose=t_rot,
+            mano_pose_aa=t_aa,
+            confidences=inter["confidences"],
+        )
     else:
         # MODEL-13: per-frame, one-step forward / backward warps, and the centre fusion
         for prefix, six in (("", pose6d), ("fw_", pose6d + d_fw), ("bw_", pose6d + d_bw)):
             rot, aa = decode_pose6d(six)
             v, j = _run_mano(models, side, aa, shape_bt, config.mano_preset)
-            out.update({f"{prefix}verts3d": v, f"{prefix}joints3d": j, f"{prefix}mano_pose": rot,
-                        f"expanded_{prefix}mano_pose_aa": aa})
+            out.update(
+                {
+                    f"{prefix}verts3d": v,
+                    f"{prefix}joints3d": j,
+                    f"{prefix}mano_pose": rot,
+                    f"expanded_{prefix}mano_pose_aa": aa,
+                }
+            )
         out["mano_shape"] = np.array(shape_bt)
         out.update(t_verts3d=t_verts, t_joints3d=t_joints, t_mano_pose=t_rot)
     if return_intermediates:
@@ -241,8 +299,18 @@ def forward(features, params, config: DeformerConfig, mano, *, side=None, roots3
     return out
 
 
-def forward_images(images, boxes, params, config: DeformerConfig, mano, *, side=None, roots3d=None, mode="eval",
-                   return_intermediates=False) -> dict:
+def forward_images(
+    images,
+    boxes,
+    params,
+    config: DeformerConfig,
+    mano,
+    *,
+    side=None,
+    roots3d=None,
+    mode="eval",
+    return_intermediates=False,
+) -> dict:
     """MODEL-17. The official `DeformerNet.net_forward` from pixels: images (B, T, 3, H, W), boxes
     (B, T, 4) hand boxes x1 y1 x2 y2 in image pixels -> the outputs of `forward` (MODEL-12/13).
 
@@ -252,6 +320,7 @@ def forward_images(images, boxes, params, config: DeformerConfig, mano, *, side=
     unchanged. return_intermediates: `p2` (B, T, C, h, w) and `rois` come first.
     """
     from .backbone import fpn  # local: the backbone is only needed from pixels
+
     if not isinstance(config, DeformerConfig):
         raise TypeError(f"config: expected a DeformerConfig, got {type(config).__name__}")
     imgs = C.as_float(images, "images")
@@ -267,17 +336,22 @@ def forward_images(images, boxes, params, config: DeformerConfig, mano, *, side=
     p2s = []
     frames, fboxes = imgs.reshape((B * T,) + imgs.shape[2:]), bx.reshape(B * T, 4)
     for f in range(B * T):  # MODEL-18: one frame at a time (bounded memory; frames are independent)
-        p2 = fpn(frames[f:f + 1], bb)
+        p2 = fpn(frames[f : f + 1], bb)
         if p2.shape[1] != config.channels:
             raise ValueError(f"params: the backbone gives {p2.shape[1]} channels, the config expects {config.channels}")
-        rois[f] = roi_align(p2, np.concatenate([[0.0], fboxes[f]])[None], (r, r), spatial_scale=0.25,
-                            sampling_ratio=-1, aligned=False)[0]
+        rois[f] = roi_align(
+            p2, np.concatenate([[0.0], fboxes[f]])[None], (r, r), spatial_scale=0.25, sampling_ratio=-1, aligned=False
+        )[0]
         if return_intermediates:
             p2s.append(p2[0])
     rois = rois.reshape(B, T, config.channels, r, r)
-    out = forward(rois, params, config, mano, side=side, roots3d=roots3d, mode=mode,
-                  return_intermediates=return_intermediates)
+    out = forward(
+        rois, params, config, mano, side=side, roots3d=roots3d, mode=mode, return_intermediates=return_intermediates
+    )
     if return_intermediates:
-        out["intermediates"] = {"p2": np.stack(p2s).reshape((B, T) + p2s[0].shape), "rois": rois,
-                                **out["intermediates"]}
+        out["intermediates"] = {
+            "p2": np.stack(p2s).reshape((B, T) + p2s[0].shape),
+            "rois": rois,
+            **out["intermediates"],
+        }
     return out

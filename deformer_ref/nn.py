@@ -2,6 +2,7 @@
 
 Spec: spec/nn.md (NN-1 .. NN-6).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -35,8 +36,8 @@ def layer_norm(x, weight, bias, eps=1e-5):
     e = x.shape[-1]
     weight = C.exact(C.as_float(weight, "weight"), "weight", (e,))
     bias = C.exact(C.as_float(bias, "bias"), "bias", (e,))
-    y = x - x.mean(axis=-1, keepdims=True)                  # x - mean
-    var = np.mean(y * y, axis=-1, keepdims=True)            # biased variance
+    y = x - x.mean(axis=-1, keepdims=True)  # x - mean
+    var = np.mean(y * y, axis=-1, keepdims=True)  # biased variance
     y /= np.sqrt(var + eps)
     y *= weight
     y += bias
@@ -106,7 +107,7 @@ def scope(params, prefix):
     if prefix in ("", None):
         return dict(params)
     p = prefix.rstrip(".") + "."
-    out = {k[len(p):]: v for k, v in params.items() if k.startswith(p)}
+    out = {k[len(p) :]: v for k, v in params.items() if k.startswith(p)}
     if not out:
         raise ValueError(f"params: no parameter under prefix '{prefix}'")
     return out

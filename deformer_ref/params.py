@@ -2,6 +2,7 @@
 
 Spec: spec/model.md (PARAM-1 .. PARAM-7).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -16,8 +17,13 @@ POSE6D = 16 * 6
 
 # PARAM-4: names in official checkpoints that are not parameters of the oracle (the backbone's
 # BN counters and the smooth1/smooth2 convs of FPN variants that P2 never reads: PARAM-7)
-IGNORED_PREFIXES = ("hand_hm_layer.uu", "hand_hm_layer.vv", "mano_branch.coord_change_mat",
-                    "mano_branch.mano_layer_right.", "mano_branch.mano_layer_left.")
+IGNORED_PREFIXES = (
+    "hand_hm_layer.uu",
+    "hand_hm_layer.vv",
+    "mano_branch.coord_change_mat",
+    "mano_branch.mano_layer_right.",
+    "mano_branch.mano_layer_left.",
+)
 _STRIP = ("honet.module.", "honet.", "module.")
 BACKBONE = "base_net."
 _IGNORED_BACKBONE = ("base_net.smooth1.", "base_net.smooth2.")
@@ -26,17 +32,27 @@ RESNET50_BLOCKS = (3, 4, 6, 3)
 
 
 def _mha(prefix, c):
-    return {f"{prefix}.in_proj_weight": (3 * c, c), f"{prefix}.in_proj_bias": (3 * c,),
-            f"{prefix}.out_proj.weight": (c, c), f"{prefix}.out_proj.bias": (c,)}
+    return {
+        f"{prefix}.in_proj_weight": (3 * c, c),
+        f"{prefix}.in_proj_bias": (3 * c,),
+        f"{prefix}.out_proj.weight": (c, c),
+        f"{prefix}.out_proj.bias": (c,),
+    }
 
 
 def _layer(prefix, c, ff, decoder):
     s = _mha(f"{prefix}.self_attn", c)
     if decoder:
         s.update(_mha(f"{prefix}.multihead_attn", c))
-    s.update({f"{prefix}.linear1.weight": (ff, c), f"{prefix}.linear1.bias": (ff,),
-              f"{prefix}.linear2.weight": (c, ff), f"{prefix}.linear2.bias": (c,)})
-    for n in (("norm1", "norm2", "norm3") if decoder else ("norm1", "norm2")):
+    s.update(
+        {
+            f"{prefix}.linear1.weight": (ff, c),
+            f"{prefix}.linear1.bias": (ff,),
+            f"{prefix}.linear2.weight": (c, ff),
+            f"{prefix}.linear2.bias": (c,),
+        }
+    )
+    for n in ("norm1", "norm2", "norm3") if decoder else ("norm1", "norm2"):
         s.update({f"{prefix}.{n}.weight": (c,), f"{prefix}.{n}.bias": (c,)})
     return s
 
@@ -86,6 +102,7 @@ def param_shapes(config, backbone=False) -> dict:
     hand_hm_layer.uu/vv: 209 tensors, 7,453,781 values). backbone=True appends the `base_net.*`
     names of PARAM-6 (config.backbone_base wide, config.channels out)."""
     from .model import DeformerConfig
+
     if not isinstance(config, DeformerConfig):
         raise TypeError(f"config: expected a DeformerConfig, got {type(config).__name__}")
     c, ff, j = config.channels, config.dim_feedforward, config.num_joints
@@ -103,13 +120,19 @@ def param_shapes(config, backbone=False) -> dict:
         s[f"mano_branch.mano_base_layer.{2 * i}.weight"] = (o, n)
         s[f"mano_branch.mano_base_layer.{2 * i}.bias"] = (o,)
     last = sizes[-1]
-    for head, out in (("pose_reg", POSE6D), ("shape_reg", 10), ("fw_dynamic_pose_reg", POSE6D),
-                      ("bw_dynamic_pose_reg", POSE6D), ("confidence_reg", 1)):
+    for head, out in (
+        ("pose_reg", POSE6D),
+        ("shape_reg", 10),
+        ("fw_dynamic_pose_reg", POSE6D),
+        ("bw_dynamic_pose_reg", POSE6D),
+        ("confidence_reg", 1),
+    ):
         fan_in = c if head == "shape_reg" else last
         s[f"mano_branch.{head}.weight"], s[f"mano_branch.{head}.bias"] = (out, fan_in), (out,)
     if backbone:
-        s.update({BACKBONE + k: v for k, v in
-                  backbone_shapes(getattr(config, "backbone_base", 64), config.channels).items()})
+        s.update(
+            {BACKBONE + k: v for k, v in backbone_shapes(getattr(config, "backbone_base", 64), config.channels).items()}
+        )
     return s
 
 
@@ -127,9 +150,12 @@ def init_backbone(rng, shapes) -> dict:
             v = 0.1 * rng.normal(size=shape)
         elif name.endswith("running_var"):
             v = rng.uniform(0.5, 1.5, size=shape)
-        elif name.endswith(".bias") and name[:-len("bias")] + "weight" in shapes \
-                and len(shapes[name[:-len("bias")] + "weight"]) == 4:
-            fan_in = np.prod(shapes[name[:-len("bias")] + "weight"][1:])
+        elif (
+            name.endswith(".bias")
+            and name[: -len("bias")] + "weight" in shapes
+            and len(shapes[name[: -len("bias")] + "weight"]) == 4
+        ):
+            fan_in = np.prod(shapes[name[: -len("bias")] + "weight"][1:])
             v = rng.uniform(-1, 1, size=shape) / np.sqrt(fan_in)
         elif name.endswith(".weight"):
             v = (1.0 + 0.1 * rng.normal(size=shape)) * (0.2 if ".bn3." in name else 1.0)
@@ -164,12 +190,15 @@ def init_params(config, seed=0, backbone=False) -> dict:
             a = np.sqrt(6.0 / (shape[0] + shape[1]))
             v = rng.uniform(-a, a, size=shape)
         else:
-            fan_in = shapes[name[:-len("bias")] + "weight"][1] if name.endswith(".bias") \
+            fan_in = (
+                shapes[name[: -len("bias")] + "weight"][1]
+                if name.endswith(".bias")
                 else shapes[name.replace("_bias", "_weight")][1]
+            )
             v = rng.uniform(-1, 1, size=shape) / np.sqrt(fan_in)
         out[name] = v
     if backbone:
-        bb = {k[len(BACKBONE):]: v for k, v in param_shapes(config, backbone=True).items() if k.startswith(BACKBONE)}
+        bb = {k[len(BACKBONE) :]: v for k, v in param_shapes(config, backbone=True).items() if k.startswith(BACKBONE)}
         out.update({BACKBONE + k: v for k, v in init_backbone(rng, bb).items()})
     return out
 
@@ -195,7 +224,9 @@ def _checked(params, config, where, backbone=None):
     if missing:
         problems.append(f"missing {len(missing)}: {', '.join(missing[:20])}{' ...' if len(missing) > 20 else ''}")
     if unexpected:
-        problems.append(f"unexpected {len(unexpected)}: {', '.join(unexpected[:20])}{' ...' if len(unexpected) > 20 else ''}")
+        problems.append(
+            f"unexpected {len(unexpected)}: {', '.join(unexpected[:20])}{' ...' if len(unexpected) > 20 else ''}"
+        )
     if bad:
         problems.append(f"mis-shaped {len(bad)}: " + "; ".join(bad[:20]))
     if nonfinite:
@@ -228,8 +259,9 @@ def load_params(path, config=None) -> dict:
     """PARAM-3. Read params from .npz: a regular file only, no pickles, every member's header and
     size checked before it is read (INPUT-11); checked against config if given."""
     path = C.as_path(path, "path")
-    params = _io.read_npz(path, ValueError, max_bytes=MAX_PARAMS_FILE_BYTES,
-                          max_elements=MAX_PARAM_ELEMENTS, max_total=MAX_PARAMS_TOTAL)
+    params = _io.read_npz(
+        path, ValueError, max_bytes=MAX_PARAMS_FILE_BYTES, max_elements=MAX_PARAM_ELEMENTS, max_total=MAX_PARAMS_TOTAL
+    )
     params = {k: C.as_float(v, f"params file {path}: member '{k}'") for k, v in params.items()}
     return params if config is None else _checked(params, config, f"params file {path}")
 
@@ -254,10 +286,14 @@ def from_state_dict(state_dict, config, backbone=None) -> dict:
         name = str(k)
         for p in _STRIP:
             if name.startswith(p):
-                name = name[len(p):]
+                name = name[len(p) :]
                 break
-        if name.startswith(IGNORED_PREFIXES) or name.endswith(".num_batches_tracked") \
-                or name.startswith(_IGNORED_BACKBONE) or (backbone is False and name.startswith(BACKBONE)):
+        if (
+            name.startswith(IGNORED_PREFIXES)
+            or name.endswith(".num_batches_tracked")
+            or name.startswith(_IGNORED_BACKBONE)
+            or (backbone is False and name.startswith(BACKBONE))
+        ):
             continue
         if hasattr(v, "detach"):
             v = v.detach().cpu().numpy()

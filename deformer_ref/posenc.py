@@ -2,6 +2,7 @@
 
 Spec: spec/posenc.md (POS-1 .. POS-5).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -33,8 +34,7 @@ def _embed_axis(n, num_pos_feats, temperature, normalize, scale, eps):
     return out
 
 
-def sine_2d(height, width, num_pos_feats=128, temperature=10000.0, normalize=True,
-            scale=2 * np.pi, eps=1e-6):
+def sine_2d(height, width, num_pos_feats=128, temperature=10000.0, normalize=True, scale=2 * np.pi, eps=1e-6):
     """POS-3. DETR PositionEmbeddingSine for an unpadded H x W grid -> (H, W, 2*num_pos_feats).
 
     Channels [0, F) encode the row (y), [F, 2F) the column (x); within a block channel 2i is
@@ -51,7 +51,6 @@ def sine_2d(height, width, num_pos_feats=128, temperature=10000.0, normalize=Tru
     return out
 
 
-def sine_1d(length, num_pos_feats=256, temperature=10000.0, normalize=True, scale=2 * np.pi,
-            eps=1e-6):
+def sine_1d(length, num_pos_feats=256, temperature=10000.0, normalize=True, scale=2 * np.pi, eps=1e-6):
     """POS-4. Deformer's PositionEmbeddingSine1D over `length` steps -> (length, num_pos_feats)."""
     return _embed_axis(length, num_pos_feats, temperature, normalize, scale, eps)

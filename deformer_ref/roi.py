@@ -4,6 +4,7 @@ Spec: spec/roi.md (ROI-1 .. ROI-10). The arithmetic follows torchvision's roi_al
 (CPU and CUDA share it): sample coordinates, the out-of-range rule, the clamps, the adaptive
 sampling grid and the mean over the grid, evaluated in the same order.
 """
+
 from __future__ import annotations
 
 import math
@@ -16,7 +17,7 @@ __all__ = ["roi_align"]
 
 # values gathered per channel chunk (bounds the temporaries for large boxes; results unchanged)
 _CHUNK_VALUES = 1 << 20
-_MAX_SAMPLES = 1 << 22   # ROI-7: samples per box beyond which a box is refused (memory of the taps)
+_MAX_SAMPLES = 1 << 22  # ROI-7: samples per box beyond which a box is refused (memory of the taps)
 
 
 def _pair(output_size):  # int or (h, w) -> (oh, ow)
@@ -61,21 +62,23 @@ def _one_box(fmap, box, oh, ow, spatial_scale, sampling_ratio, aligned, pure):
     Cn, H, W = fmap.shape
     scale = dt.type(spatial_scale)
     offset = dt.type(0.5 if aligned else 0.0)
-    x1, y1, x2, y2 = (b * scale - offset for b in box.astype(dt))          # ROI-2
+    x1, y1, x2, y2 = (b * scale - offset for b in box.astype(dt))  # ROI-2
     roi_w, roi_h = x2 - x1, y2 - y1
     if not aligned:
         roi_w, roi_h = max(roi_w, dt.type(1.0)), max(roi_h, dt.type(1.0))
     bin_h, bin_w = roi_h / dt.type(oh), roi_w / dt.type(ow)
-    if sampling_ratio > 0:                                                   # ROI-3
+    if sampling_ratio > 0:  # ROI-3
         gh = gw = int(sampling_ratio)
     else:
         gh, gw = int(math.ceil(roi_h / dt.type(oh))), int(math.ceil(roi_w / dt.type(ow)))
     out = np.zeros((Cn, oh, ow), dtype=dt)
-    if gh <= 0 or gw <= 0:                                                   # ROI-6: empty grid
+    if gh <= 0 or gw <= 0:  # ROI-6: empty grid
         return out
-    if gh * gw * oh * ow > _MAX_SAMPLES:                                     # ROI-7
-        raise ValueError(f"boxes: a {float(roi_h):.3g} x {float(roi_w):.3g} ROI needs a {gh} x {gw} sampling grid per "
-                         f"bin, more than {_MAX_SAMPLES:,} samples per box (pass a sampling_ratio > 0)")
+    if gh * gw * oh * ow > _MAX_SAMPLES:  # ROI-7
+        raise ValueError(
+            f"boxes: a {float(roi_h):.3g} x {float(roi_w):.3g} ROI needs a {gh} x {gw} sampling grid per "
+            f"bin, more than {_MAX_SAMPLES:,} samples per box (pass a sampling_ratio > 0)"
+        )
     count = dt.type(gh * gw)
     # ROI-10: the pure-torch route takes at most H (W) of an adaptive grid's samples per bin axis
     th, tw = (min(gh, H), min(gw, W)) if pure and sampling_ratio <= 0 else (gh, gw)
@@ -86,17 +89,20 @@ def _one_box(fmap, box, oh, ow, spatial_scale, sampling_ratio, aligned, pure):
     ok = vy[:, :, None, None] & vx[None, None, :, :]
     Y = lambda a: a[:, :, None, None]  # noqa: E731
     X = lambda a: a[None, None, :, :]  # noqa: E731
-    taps = [(np.where(ok, Y(yi) * W + X(xi), 0), np.where(ok, Y(wy) * X(wx), 0.0).astype(dt))
-            for yi, wy in ((y0, hy), (y1_, ly)) for xi, wx in ((x0, hx), (x1_, lx))]
+    taps = [
+        (np.where(ok, Y(yi) * W + X(xi), 0), np.where(ok, Y(wy) * X(wx), 0.0).astype(dt))
+        for yi, wy in ((y0, hy), (y1_, ly))
+        for xi, wx in ((x0, hx), (x1_, lx))
+    ]
     flat = fmap.reshape(Cn, H * W)
     step = max(1, _CHUNK_VALUES // ok.size)
     for c0 in range(0, Cn, step):
-        f = flat[c0:c0 + step]
+        f = flat[c0 : c0 + step]
         acc = None
-        for pos, w in taps:          # w1 v1 + w2 v2 + w3 v3 + w4 v4 per sample
+        for pos, w in taps:  # w1 v1 + w2 v2 + w3 v3 + w4 v4 per sample
             term = f[:, pos] * w
             acc = term if acc is None else acc + term
-        out[c0:c0 + step] = acc.sum(axis=(2, 4)) / count
+        out[c0 : c0 + step] = acc.sum(axis=(2, 4)) / count
     return out
 
 
@@ -137,10 +143,12 @@ def roi_align(features, boxes, output_size, spatial_scale=1.0, sampling_ratio=-1
     bad = (idx != np.floor(idx)) | (idx < 0) | (idx >= x.shape[0])
     if np.any(bad):
         k = int(np.flatnonzero(bad)[0])
-        raise ValueError(f"boxes[:, 0]: expected integer batch indices in [0, {x.shape[0] - 1}], "
-                         f"got {idx[k]!r} at row {k}")
+        raise ValueError(
+            f"boxes[:, 0]: expected integer batch indices in [0, {x.shape[0] - 1}], got {idx[k]!r} at row {k}"
+        )
     out = np.empty((b.shape[0], x.shape[1], oh, ow), dtype=x.dtype)
     for k in range(b.shape[0]):
-        out[k] = _one_box(x[int(idx[k])], b[k, 1:], oh, ow, spatial_scale, int(sampling_ratio), bool(aligned),
-                          compat == "pure_torch")
+        out[k] = _one_box(
+            x[int(idx[k])], b[k, 1:], oh, ow, spatial_scale, int(sampling_ratio), bool(aligned), compat == "pure_torch"
+        )
     return out

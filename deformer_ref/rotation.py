@@ -2,6 +2,7 @@
 
 Spec: spec/rotation.md (ROT-1 .. ROT-10).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -9,12 +10,17 @@ import numpy as np
 from . import _checks as C
 
 __all__ = [
-    "axis_angle_to_matrix", "matrix_to_axis_angle", "rot6d_to_matrix", "matrix_to_rot6d",
-    "axis_angle_to_quaternion", "quaternion_to_matrix", "matrix_to_quaternion",
+    "axis_angle_to_matrix",
+    "matrix_to_axis_angle",
+    "rot6d_to_matrix",
+    "matrix_to_rot6d",
+    "axis_angle_to_quaternion",
+    "quaternion_to_matrix",
+    "matrix_to_quaternion",
     "quaternion_to_axis_angle",
 ]
 
-_SMALL = 1e-3      # below this angle the Taylor series are used (ROT-1)
+_SMALL = 1e-3  # below this angle the Taylor series are used (ROT-1)
 _NORMALIZE_EPS = 1e-12  # torch.nn.functional.normalize's eps (ROT-7)
 
 
@@ -40,8 +46,7 @@ def _norm(v):
 def _skew(v):  # (..., 3) -> (..., 3, 3), skew(v) @ x == cross(v, x)
     x, y, z = v[..., 0], v[..., 1], v[..., 2]
     o = np.zeros_like(x)
-    return np.stack([np.stack([o, -z, y], -1), np.stack([z, o, -x], -1),
-                     np.stack([-y, x, o], -1)], -2)
+    return np.stack([np.stack([o, -z, y], -1), np.stack([z, o, -x], -1), np.stack([-y, x, o], -1)], -2)
 
 
 def _sinc_terms(t):
@@ -77,8 +82,11 @@ def axis_angle_to_matrix(aa, *, compat=None):
             a = np.where(big, np.sin(t), a)
             b = np.where(big, 1.0 - np.cos(t), b)
             aa = np.where(big[..., None], k, aa)
-        return (np.cos(t)[..., None, None] * eye + a[..., None, None] * _skew(aa)
-                + b[..., None, None] * (aa[..., :, None] * aa[..., None, :]))
+        return (
+            np.cos(t)[..., None, None] * eye
+            + a[..., None, None] * _skew(aa)
+            + b[..., None, None] * (aa[..., :, None] * aa[..., None, :])
+        )
     t = _norm(aa + 1e-8)
     if compat == "manopth":
         q = np.concatenate([np.cos(t / 2), np.sin(t / 2) * (aa / t)], axis=-1)
@@ -124,8 +132,15 @@ def _quaternion_candidates(R):
     s01, s02, s12 = R[..., 0, 1] + R[..., 1, 0], R[..., 0, 2] + R[..., 2, 0], R[..., 1, 2] + R[..., 2, 1]
     tw, tx = 1 + r00 + r11 + r22, 1 + r00 - r11 - r22
     ty, tz = 1 - r00 + r11 - r22, 1 - r00 - r11 + r22
-    cand = np.stack([np.stack([tw, a21, a02, a10], -1), np.stack([a21, tx, s01, s02], -1),
-                     np.stack([a02, s01, ty, s12], -1), np.stack([a10, s02, s12, tz], -1)], -2)
+    cand = np.stack(
+        [
+            np.stack([tw, a21, a02, a10], -1),
+            np.stack([a21, tx, s01, s02], -1),
+            np.stack([a02, s01, ty, s12], -1),
+            np.stack([a10, s02, s12, tz], -1),
+        ],
+        -2,
+    )
     return np.stack([tw, tx, ty, tz], -1), cand
 
 
@@ -136,8 +151,9 @@ def matrix_to_quaternion(R):
     """
     R = C.tail(C.as_float(R, "R"), "R", (3, 3))
     t, cand = _quaternion_candidates(R)
-    k = np.argmax(np.stack([R[..., 0, 0] + R[..., 1, 1] + R[..., 2, 2], R[..., 0, 0], R[..., 1, 1], R[..., 2, 2]], -1),
-                  axis=-1)
+    k = np.argmax(
+        np.stack([R[..., 0, 0] + R[..., 1, 1] + R[..., 2, 2], R[..., 0, 0], R[..., 1, 1], R[..., 2, 2]], -1), axis=-1
+    )
     q = np.take_along_axis(cand, k[..., None, None], -2)[..., 0, :]
     q = q / _norm(q)
     return np.where(q[..., :1] < 0, -q, q)
@@ -153,7 +169,7 @@ def quaternion_to_axis_angle(q):
     small = s < 1e-6
     ss = np.where(small, 1.0, s)
     with np.errstate(divide="ignore", invalid="ignore"):
-        k = np.where(small, 2.0 / w - 2.0 * s * s / (3.0 * w ** 3), 2.0 * np.arctan2(ss, w) / ss)
+        k = np.where(small, 2.0 / w - 2.0 * s * s / (3.0 * w**3), 2.0 * np.arctan2(ss, w) / ss)
     return k * v
 
 

@@ -3,6 +3,7 @@
 Spec: spec/transformer.md (TF-1 .. TF-7). Param names follow DETR's state_dict:
 self_attn.*, multihead_attn.*, linear1.*, linear2.*, norm1..3.*, and layers.{i}.* / norm.* for stacks.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -39,8 +40,9 @@ def _check_pos(pos, x, name, xname):
         except ValueError:
             ok = False
         if not ok:
-            raise ValueError(f"{name}: expected a shape broadcastable to {xname} {tuple(x.shape)}, "
-                             f"got {tuple(p.shape)}")
+            raise ValueError(
+                f"{name}: expected a shape broadcastable to {xname} {tuple(x.shape)}, got {tuple(p.shape)}"
+            )
 
 
 def _check_kpm(mask, x, name):  # INPUT-3: key padding mask (..., L) of x (..., L, E), named for the caller
@@ -48,13 +50,13 @@ def _check_kpm(mask, x, name):  # INPUT-3: key padding mask (..., L) of x (..., 
         return None
     m = C.additive_mask(mask, name)
     if m.shape != x.shape[:-1]:
-        raise ValueError(f"{name}: expected shape {x.shape[:-1]} (batch dims and length of {tuple(x.shape)}), "
-                         f"got {tuple(m.shape)}")
+        raise ValueError(
+            f"{name}: expected shape {x.shape[:-1]} (batch dims and length of {tuple(x.shape)}), got {tuple(m.shape)}"
+        )
     return m
 
 
-def encoder_layer(src, params, num_heads, *, pos=None, key_padding_mask=None,
-                  normalize_before=False):
+def encoder_layer(src, params, num_heads, *, pos=None, key_padding_mask=None, normalize_before=False):
     """TF-3. One DETR encoder layer. src (..., L, E), pos like src -> (..., L, E).
 
     post-norm: x = norm1(x + attn(q=k=x+pos, v=x)); x = norm2(x + ffn(x)).
@@ -68,8 +70,7 @@ def encoder_layer(src, params, num_heads, *, pos=None, key_padding_mask=None,
     if normalize_before:
         y = _norm(src, params, "norm1")
         qk = _with_pos(y, pos)
-        src = src + _attend(qk, qk, y, attn, num_heads,
-                                         key_padding_mask=key_padding_mask)
+        src = src + _attend(qk, qk, y, attn, num_heads, key_padding_mask=key_padding_mask)
         return src + _ffn(_norm(src, params, "norm2"), params)
     qk = _with_pos(src, pos)
     a = _attend(qk, qk, src, attn, num_heads, key_padding_mask=key_padding_mask)
@@ -77,8 +78,9 @@ def encoder_layer(src, params, num_heads, *, pos=None, key_padding_mask=None,
     return _norm(src + _ffn(src, params), params, "norm2")
 
 
-def decoder_layer(tgt, memory, params, num_heads, *, pos=None, query_pos=None,
-                  memory_key_padding_mask=None, normalize_before=False):
+def decoder_layer(
+    tgt, memory, params, num_heads, *, pos=None, query_pos=None, memory_key_padding_mask=None, normalize_before=False
+):
     """TF-4. One DETR decoder layer. tgt (..., Lq, E), memory (..., Lk, E) -> (..., Lq, E).
 
     post-norm: x = norm1(x + self_attn(q=k=x+qpos, v=x));
@@ -110,22 +112,38 @@ def decoder_layer(tgt, memory, params, num_heads, *, pos=None, query_pos=None,
     return _norm(tgt + _ffn(tgt, params), params, "norm3")
 
 
-def encoder(src, params, num_layers, num_heads, *, pos=None, key_padding_mask=None,
-            normalize_before=False):
+def encoder(src, params, num_layers, num_heads, *, pos=None, key_padding_mask=None, normalize_before=False):
     """TF-5. layers.{i} applied in turn, then norm.* if params has it. (..., L, E) -> (..., L, E)."""
     num_layers = C.positive_int(num_layers, "num_layers")
     C.param_dict(params, "params")
     out = src
     for i in range(num_layers):
-        out = encoder_layer(out, scope(params, f"layers.{i}"), num_heads, pos=pos,
-                            key_padding_mask=key_padding_mask, normalize_before=normalize_before)
+        out = encoder_layer(
+            out,
+            scope(params, f"layers.{i}"),
+            num_heads,
+            pos=pos,
+            key_padding_mask=key_padding_mask,
+            normalize_before=normalize_before,
+        )
     if "norm.weight" in params:
         out = _norm(out, params, "norm")
     return out
 
 
-def decoder(tgt, memory, params, num_layers, num_heads, *, pos=None, query_pos=None,
-            memory_key_padding_mask=None, normalize_before=False, return_intermediate=False):
+def decoder(
+    tgt,
+    memory,
+    params,
+    num_layers,
+    num_heads,
+    *,
+    pos=None,
+    query_pos=None,
+    memory_key_padding_mask=None,
+    normalize_before=False,
+    return_intermediate=False,
+):
     """TF-6. DETR's TransformerDecoder, stacked as the official code stacks it.
 
     return_intermediate=True: (num_layers, ..., Lq, E), entry i = norm(output of layer i)
@@ -140,9 +158,16 @@ def decoder(tgt, memory, params, num_layers, num_heads, *, pos=None, query_pos=N
     out = tgt
     stack = []
     for i in range(num_layers):
-        out = decoder_layer(out, memory, scope(params, f"layers.{i}"), num_heads, pos=pos,
-                            query_pos=query_pos, memory_key_padding_mask=memory_key_padding_mask,
-                            normalize_before=normalize_before)
+        out = decoder_layer(
+            out,
+            memory,
+            scope(params, f"layers.{i}"),
+            num_heads,
+            pos=pos,
+            query_pos=query_pos,
+            memory_key_padding_mask=memory_key_padding_mask,
+            normalize_before=normalize_before,
+        )
         if return_intermediate:
             stack.append(_norm(out, params, "norm"))
     if return_intermediate:

@@ -5,6 +5,7 @@ global names (chumpy.ch Ch, chumpy.reordering Select, scipy.sparse.csc csc_matri
 numpy.core.multiarray _reconstruct), and byte strings as Python-2 str opcodes, so the file has
 the official structure without chumpy (or Python 2) being installed.
 """
+
 import copyreg
 import io
 import pickle
@@ -23,22 +24,33 @@ class Ch:
 
 class Select(Ch):
     def __init__(self, a, idxs, shape):
-        self.state = {"a": a, "idxs": np.asarray(idxs, dtype=np.int64), "preferred_shape": tuple(shape),
-                      "_cache": {}}
+        self.state = {"a": a, "idxs": np.asarray(idxs, dtype=np.int64), "preferred_shape": tuple(shape), "_cache": {}}
 
 
 class CscMatrix(Ch):
     def __init__(self, dense):
         from scipy.sparse import csc_matrix
+
         m = csc_matrix(dense)
-        self.state = {"_shape": m.shape, "data": m.data, "indices": m.indices.astype(np.int32),
-                      "indptr": m.indptr.astype(np.int32), "maxprint": 50}
+        self.state = {
+            "_shape": m.shape,
+            "data": m.data,
+            "indices": m.indices.astype(np.int32),
+            "indptr": m.indptr.astype(np.int32),
+            "maxprint": 50,
+        }
 
 
 _RECON = np.zeros(0).__reduce__()[0]
-NAMES = {id(_RECON): ("numpy.core.multiarray", "_reconstruct"), id(np.ndarray): ("numpy", "ndarray"),
-         id(np.dtype): ("numpy", "dtype"), id(Ch): ("chumpy.ch", "Ch"), id(Select): ("chumpy.reordering", "Select"),
-         id(CscMatrix): ("scipy.sparse.csc", "csc_matrix"), id(set): ("__builtin__", "set")}
+NAMES = {
+    id(_RECON): ("numpy.core.multiarray", "_reconstruct"),
+    id(np.ndarray): ("numpy", "ndarray"),
+    id(np.dtype): ("numpy", "dtype"),
+    id(Ch): ("chumpy.ch", "Ch"),
+    id(Select): ("chumpy.reordering", "Select"),
+    id(CscMatrix): ("scipy.sparse.csc", "csc_matrix"),
+    id(set): ("__builtin__", "set"),
+}
 
 
 class Py2Pickler(pickle._Pickler):
@@ -69,12 +81,19 @@ def official_dict(model):
     parents = model.parents.astype(np.int64).copy()
     parents[0] = 4294967295
     return {
-        "v_template": model.v_template.copy(), "shapedirs": Select(Ch(big), idx, (778, 3, 10)),
-        "posedirs": model.posedirs.copy(), "J_regressor": CscMatrix(model.J_regressor),
-        "weights": model.weights.copy(), "kintree_table": np.stack([parents, np.arange(16)]).astype(np.uint32),
-        "f": model.faces.astype(np.uint32), "J": model.J_regressor @ model.v_template,
-        "hands_components": model.hands_components.copy(), "hands_mean": model.hands_mean.copy(),
-        "hands_coeffs": np.zeros((4, 45)), "bs_style": "lbs", "bs_type": "lrotmin",
+        "v_template": model.v_template.copy(),
+        "shapedirs": Select(Ch(big), idx, (778, 3, 10)),
+        "posedirs": model.posedirs.copy(),
+        "J_regressor": CscMatrix(model.J_regressor),
+        "weights": model.weights.copy(),
+        "kintree_table": np.stack([parents, np.arange(16)]).astype(np.uint32),
+        "f": model.faces.astype(np.uint32),
+        "J": model.J_regressor @ model.v_template,
+        "hands_components": model.hands_components.copy(),
+        "hands_mean": model.hands_mean.copy(),
+        "hands_coeffs": np.zeros((4, 45)),
+        "bs_style": "lbs",
+        "bs_type": "lrotmin",
     }
 
 

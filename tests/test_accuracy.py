@@ -1,5 +1,6 @@
 """Accuracy audit: the oracle on golden inputs against mpmath at 50 digits (relative error <= 1e-12,
 normwise: max |oracle - exact| / max |exact|, and elementwise where the values are O(1))."""
+
 import mpmath as mp
 import numpy as np
 import pytest
@@ -16,7 +17,9 @@ def _inputs(case_id):
 
 
 def _rel(ours, exact):
-    exact = np.array([[float(v) for v in row] for row in np.atleast_2d(exact)], dtype=np.float64).reshape(np.shape(ours))
+    exact = np.array([[float(v) for v in row] for row in np.atleast_2d(exact)], dtype=np.float64).reshape(
+        np.shape(ours)
+    )
     return np.max(np.abs(ours - exact)) / np.max(np.abs(exact))
 
 
@@ -69,8 +72,14 @@ def _mp_rodrigues(r):
     return mp.eye(3) + mp.sin(t) * K + (1 - mp.cos(t)) * K * K
 
 
-@pytest.mark.parametrize("case", ["rotation/axis_angle_to_matrix_random", "rotation/axis_angle_to_matrix_near_zero",
-                                  "rotation/axis_angle_to_matrix_near_pi"])
+@pytest.mark.parametrize(
+    "case",
+    [
+        "rotation/axis_angle_to_matrix_random",
+        "rotation/axis_angle_to_matrix_near_zero",
+        "rotation/axis_angle_to_matrix_near_pi",
+    ],
+)
 def test_rodrigues(case):
     (aa,), _ = _inputs(case)
     aa = aa.reshape(-1, 3)
@@ -138,9 +147,12 @@ def test_one_gru_step():
     ours, _ = gru(x1, p, 1)
     H = p["weight_hh_l0"].shape[1]
     W, b, c = p["weight_ih_l0"], p["bias_ih_l0"], p["bias_hh_l0"]
-    sig = lambda z: 1 / (1 + mp.e ** (-z))  # noqa: E731
+    sig = lambda z: 1 / (1 + mp.e ** (-z))
     for n in range(x.shape[0]):
-        gi = [mp.fsum(mp.mpf(W[r, j]) * mp.mpf(x1[n, 0, j]) for j in range(W.shape[1])) + mp.mpf(b[r]) for r in range(3 * H)]
+        gi = [
+            mp.fsum(mp.mpf(W[r, j]) * mp.mpf(x1[n, 0, j]) for j in range(W.shape[1])) + mp.mpf(b[r])
+            for r in range(3 * H)
+        ]
         for h in range(H):  # h0 = 0, so W_hh h = 0 and only the biases remain
             r = sig(gi[h] + mp.mpf(c[h]))
             z = sig(gi[H + h] + mp.mpf(c[H + h]))

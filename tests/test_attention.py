@@ -1,11 +1,13 @@
 """attention: ATTN-1..ATTN-7."""
+
 import numpy as np
 import pytest
-from hypothesis import given, strategies as st
+from hypothesis import given
+from hypothesis import strategies as st
 
 from deformer_ref import attention as A
-from deformer_ref.nn import softmax
 from deformer_ref.golden.builders import mha_params
+from deformer_ref.nn import softmax
 
 
 def _loop_mha(q, k, v, p, h):
@@ -13,13 +15,13 @@ def _loop_mha(q, k, v, p, h):
     e = q.shape[-1]
     d = e // h
     W, b = p["in_proj_weight"], p["in_proj_bias"]
-    Q, K, V = (x @ W[i * e:(i + 1) * e].T + b[i * e:(i + 1) * e] for i, x in enumerate((q, k, v)))
+    Q, K, V = (x @ W[i * e : (i + 1) * e].T + b[i * e : (i + 1) * e] for i, x in enumerate((q, k, v)))
     outs, ws = [], []
     for j in range(h):
-        s = Q[:, j * d:(j + 1) * d] @ K[:, j * d:(j + 1) * d].T / np.sqrt(d)
+        s = Q[:, j * d : (j + 1) * d] @ K[:, j * d : (j + 1) * d].T / np.sqrt(d)
         w = np.exp(s - s.max(-1, keepdims=True))
         w /= w.sum(-1, keepdims=True)
-        outs.append(w @ V[:, j * d:(j + 1) * d])
+        outs.append(w @ V[:, j * d : (j + 1) * d])
         ws.append(w)
     return np.concatenate(outs, -1) @ p["out_proj.weight"].T + p["out_proj.bias"], np.mean(ws, 0)
 
@@ -38,8 +40,9 @@ def test_mha_matches_per_head_loop(rng):  # ATTN-2
 @given(st.integers(0, 10_000), st.integers(1, 6), st.integers(1, 6))
 def test_weights_row_stochastic(seed, lq, lk):  # ATTN-3
     rng = np.random.default_rng(seed)
-    out, w = A.multi_head_attention(rng.normal(size=(lq, 8)), rng.normal(size=(lk, 8)),
-                                    rng.normal(size=(lk, 8)), mha_params(rng, 8), 2)
+    out, w = A.multi_head_attention(
+        rng.normal(size=(lq, 8)), rng.normal(size=(lk, 8)), rng.normal(size=(lk, 8)), mha_params(rng, 8), 2
+    )
     assert out.shape == (lq, 8) and w.shape == (lq, lk)
     assert np.all(w >= 0)
     np.testing.assert_allclose(w.sum(-1), 1, rtol=1e-12)
@@ -62,8 +65,11 @@ def test_masking_a_key_equals_removing_it(seed, drop):  # ATTN-4
     q, k, v, p = rng.normal(size=(3, 8)), rng.normal(size=(5, 8)), rng.normal(size=(5, 8)), mha_params(rng, 8)
     keep = np.arange(5) != drop
     ref, rw = A.multi_head_attention(q, k[keep], v[keep], p, 2)
-    for kw in ({"key_padding_mask": ~keep}, {"attn_mask": np.broadcast_to(~keep, (3, 5))},
-               {"attn_mask": np.where(keep, 0.0, -np.inf)[None].repeat(3, 0)}):
+    for kw in (
+        {"key_padding_mask": ~keep},
+        {"attn_mask": np.broadcast_to(~keep, (3, 5))},
+        {"attn_mask": np.where(keep, 0.0, -np.inf)[None].repeat(3, 0)},
+    ):
         out, w = A.multi_head_attention(q, k, v, p, 2, **kw)
         np.testing.assert_allclose(out, ref, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(w[:, keep], rw, rtol=1e-12, atol=1e-14)
@@ -79,8 +85,7 @@ def test_float_mask_is_added(rng):  # ATTN-4
 
 def test_fully_masked_row_is_nan(rng):  # ATTN-5
     q = rng.normal(size=(2, 8))
-    out, w = A.multi_head_attention(q, q, q, mha_params(rng, 8), 2,
-                                    attn_mask=np.array([[True, True], [False, True]]))
+    out, w = A.multi_head_attention(q, q, q, mha_params(rng, 8), 2, attn_mask=np.array([[True, True], [False, True]]))
     assert np.all(np.isnan(out[0])) and np.all(np.isnan(w[0]))
     assert np.all(np.isfinite(out[1]))
 
@@ -113,8 +118,8 @@ def test_mha_is_batch_invariant(seed, n, masked):  # ATTN-8: B=1 vs B=N, bit-ide
     out, w = A.multi_head_attention(q, kv, kv, p, 2, key_padding_mask=kpm)
     selfo, selfw = A.multi_head_attention(kv, kv, kv, p, 4)
     for i in range(n):
-        one = None if kpm is None else kpm[i:i + 1]
-        o1, w1 = A.multi_head_attention(q[i:i + 1], kv[i:i + 1], kv[i:i + 1], p, 2, key_padding_mask=one)
+        one = None if kpm is None else kpm[i : i + 1]
+        o1, w1 = A.multi_head_attention(q[i : i + 1], kv[i : i + 1], kv[i : i + 1], p, 2, key_padding_mask=one)
         assert np.array_equal(out[i], o1[0]) and np.array_equal(w[i], w1[0]), i
         s1, sw1 = A.multi_head_attention(kv[i], kv[i], kv[i], p, 4)  # and without a batch dim at all
         assert np.array_equal(selfo[i], s1) and np.array_equal(selfw[i], sw1), i

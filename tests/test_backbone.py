@@ -1,12 +1,15 @@
 """backbone (spec/backbone.md) against direct loops, scipy, and its own composition; forward_images
 (spec/model.md MODEL-17/18) against forward on roi_align(fpn(...))."""
+
 import math
 
 import numpy as np
 import pytest
 from scipy import signal
 
-from deformer_ref import backbone as B, mano, model, params as P
+from deformer_ref import backbone as B
+from deformer_ref import mano, model
+from deformer_ref import params as P
 from deformer_ref.nn import leaky_relu, relu, scope
 from deformer_ref.roi import roi_align
 
@@ -19,14 +22,16 @@ def loop_conv(x, w, b, s, p):
     N, Ci, H, W = x.shape
     Co, _, kh, kw = w.shape
     xp = np.zeros((N, Ci, H + 2 * p, W + 2 * p))
-    xp[:, :, p:p + H, p:p + W] = x
+    xp[:, :, p : p + H, p : p + W] = x
     Ho, Wo = (H + 2 * p - kh) // s + 1, (W + 2 * p - kw) // s + 1
     y = np.zeros((N, Co, Ho, Wo))
     for n in range(N):
         for o in range(Co):
             for i in range(Ho):
                 for j in range(Wo):
-                    y[n, o, i, j] = np.sum(w[o] * xp[n, :, s * i:s * i + kh, s * j:s * j + kw]) + (0 if b is None else b[o])
+                    y[n, o, i, j] = np.sum(w[o] * xp[n, :, s * i : s * i + kh, s * j : s * j + kw]) + (
+                        0 if b is None else b[o]
+                    )
     return y
 
 
@@ -57,8 +62,18 @@ def loop_conv_rect(x, w, s, p):
     xp = np.pad(x, ((0, 0), (0, 0), (ph, ph), (pw, pw)))
     kh, kw = w.shape[2:]
     Ho, Wo = (xp.shape[2] - kh) // sh + 1, (xp.shape[3] - kw) // sw + 1
-    return np.array([[[[np.sum(w[o] * xp[n, :, sh * i:sh * i + kh, sw * j:sw * j + kw]) for j in range(Wo)]
-                       for i in range(Ho)] for o in range(w.shape[0])] for n in range(x.shape[0])])
+    return np.array(
+        [
+            [
+                [
+                    [np.sum(w[o] * xp[n, :, sh * i : sh * i + kh, sw * j : sw * j + kw]) for j in range(Wo)]
+                    for i in range(Ho)
+                ]
+                for o in range(w.shape[0])
+            ]
+            for n in range(x.shape[0])
+        ]
+    )
 
 
 def test_batch_norm_formula():  # BB-2
@@ -66,19 +81,29 @@ def test_batch_norm_formula():  # BB-2
     m, v, g, b = RNG.normal(size=4), RNG.uniform(0.1, 2, 4), RNG.normal(size=4), RNG.normal(size=4)
     want = (x - m[:, None, None]) / np.sqrt(v[:, None, None] + 1e-5) * g[:, None, None] + b[:, None, None]
     np.testing.assert_allclose(B.batch_norm(x, m, v, g, b), want, rtol=1e-13, atol=1e-13)
-    np.testing.assert_allclose(B.batch_norm(x, m, v, g, b, eps=0.5),
-                               (x - m[:, None, None]) / np.sqrt(v[:, None, None] + 0.5) * g[:, None, None]
-                               + b[:, None, None], rtol=1e-13, atol=1e-13)
+    np.testing.assert_allclose(
+        B.batch_norm(x, m, v, g, b, eps=0.5),
+        (x - m[:, None, None]) / np.sqrt(v[:, None, None] + 0.5) * g[:, None, None] + b[:, None, None],
+        rtol=1e-13,
+        atol=1e-13,
+    )
 
 
 @pytest.mark.parametrize("k, s, p", [(3, 2, 1), (2, 2, 0), (3, 1, 1), (3, 3, 0)])
 def test_max_pool_vs_loop(k, s, p):  # BB-3
     x = RNG.normal(size=(2, 3, 8, 7))
     xp = np.full((2, 3, 8 + 2 * p, 7 + 2 * p), -np.inf)
-    xp[:, :, p:p + 8, p:p + 7] = x
+    xp[:, :, p : p + 8, p : p + 7] = x
     Ho, Wo = (8 + 2 * p - k) // s + 1, (7 + 2 * p - k) // s + 1
-    want = np.array([[[[xp[n, c, s * i:s * i + k, s * j:s * j + k].max() for j in range(Wo)] for i in range(Ho)]
-                      for c in range(3)] for n in range(2)])
+    want = np.array(
+        [
+            [
+                [[xp[n, c, s * i : s * i + k, s * j : s * j + k].max() for j in range(Wo)] for i in range(Ho)]
+                for c in range(3)
+            ]
+            for n in range(2)
+        ]
+    )
     assert np.array_equal(B.max_pool2d(x, k, s, p), want)
     assert np.all(np.isfinite(B.max_pool2d(x, k, s, p)))
 
@@ -107,7 +132,9 @@ def loop_resize(x, oh, ow):
         h0, h1, a0, a1 = taps(H, oh, i)
         for j in range(ow):
             w0, w1, b0, b1 = taps(W, ow, j)
-            y[:, :, i, j] = a0 * (b0 * x[:, :, h0, w0] + b1 * x[:, :, h0, w1]) + a1 * (b0 * x[:, :, h1, w0] + b1 * x[:, :, h1, w1])
+            y[:, :, i, j] = a0 * (b0 * x[:, :, h0, w0] + b1 * x[:, :, h0, w1]) + a1 * (
+                b0 * x[:, :, h1, w0] + b1 * x[:, :, h1, w1]
+            )
     return y
 
 
@@ -128,12 +155,24 @@ def test_resize_identity_and_exact_doubling():  # BB-4
 
 def _block_params(cin, planes, downsample):
     p = {}
-    for name, shape in (("conv1", (planes, cin, 1, 1)), ("conv2", (planes, planes, 3, 3)), ("conv3", (4 * planes, planes, 1, 1))):
+    for name, shape in (
+        ("conv1", (planes, cin, 1, 1)),
+        ("conv2", (planes, planes, 3, 3)),
+        ("conv3", (4 * planes, planes, 1, 1)),
+    ):
         p[f"{name}.weight"] = RNG.normal(size=shape) * 0.3
-    convs = [("bn1", planes), ("bn2", planes), ("bn3", 4 * planes)] + ([("downsample.1", 4 * planes)] if downsample else [])
+    convs = [("bn1", planes), ("bn2", planes), ("bn3", 4 * planes)] + (
+        [("downsample.1", 4 * planes)] if downsample else []
+    )
     for name, c in convs:
-        p.update({f"{name}.weight": 1 + 0.1 * RNG.normal(size=c), f"{name}.bias": 0.1 * RNG.normal(size=c),
-                  f"{name}.running_mean": 0.1 * RNG.normal(size=c), f"{name}.running_var": RNG.uniform(0.5, 1.5, c)})
+        p.update(
+            {
+                f"{name}.weight": 1 + 0.1 * RNG.normal(size=c),
+                f"{name}.bias": 0.1 * RNG.normal(size=c),
+                f"{name}.running_mean": 0.1 * RNG.normal(size=c),
+                f"{name}.running_var": RNG.uniform(0.5, 1.5, c),
+            }
+        )
     if downsample:
         p["downsample.0.weight"] = RNG.normal(size=(4 * planes, cin, 1, 1)) * 0.3
     return p
@@ -164,7 +203,7 @@ def test_fpn_shapes_batch_and_leaky():  # BB-6..10
     imgs = RNG.normal(size=(2, 3, 37, 30))
     p2 = B.fpn(imgs, BB)
     assert p2.shape == (2, 16, math.ceil(37 / 4), math.ceil(30 / 4))
-    assert np.array_equal(B.fpn(imgs[1:], BB)[0], p2[1])                   # BB-10: per image
+    assert np.array_equal(B.fpn(imgs[1:], BB)[0], p2[1])  # BB-10: per image
     assert np.abs(B.fpn(imgs, BB, negative_slope=0.0) - p2).max() > 1e-3 * np.abs(p2).max()  # E-14: ReLU differs
     # smooth1/smooth2 of FPN variants and BN counters are not read (BB-9)
     extra = dict(BB, **{"smooth1.weight": np.full((16, 16, 3, 3), np.nan), "layer0.1.num_batches_tracked": np.array(1)})
@@ -187,16 +226,19 @@ def test_forward_images_is_fpn_roi_then_forward():  # MODEL-17/18
     cfg = TINY
     params = P.init_params(cfg, 2, backbone=True)
     imgs = RNG.normal(size=(2, 3, 3, 32, 28))
-    boxes = np.array([[[2, 3, 20, 25], [-6, -4, 14, 12], [10, 12, 40, 36]],
-                      [[0, 0, 28, 32], [5, 5, 5, 5], [20, 1, 9, 30]]], dtype=float)
+    boxes = np.array(
+        [[[2, 3, 20, 25], [-6, -4, 14, 12], [10, 12, 40, 36]], [[0, 0, 28, 32], [5, 5, 5, 5], [20, 1, 9, 30]]],
+        dtype=float,
+    )
     models = {"right": mano.synthetic("right"), "left": mano.synthetic("left")}
     side = np.array([[0] * 3, [1] * 3])
     roots = RNG.normal(size=(2, 3, 3))
     out = model.forward_images(imgs, boxes, params, cfg, models, side=side, roots3d=roots, return_intermediates=True)
     p2 = B.fpn(imgs.reshape(6, 3, 32, 28), scope(params, "base_net"))
     rois = roi_align(p2, np.c_[np.arange(6), boxes.reshape(6, 4)], (4, 4), 0.25, -1, False)
-    ref = model.forward(rois.reshape(2, 3, 16, 4, 4), params, cfg, models, side=side, roots3d=roots,
-                        return_intermediates=True)
+    ref = model.forward(
+        rois.reshape(2, 3, 16, 4, 4), params, cfg, models, side=side, roots3d=roots, return_intermediates=True
+    )
     assert list(out["intermediates"])[:2] == ["p2", "rois"]
     assert np.array_equal(out["intermediates"]["p2"], p2.reshape(2, 3, 16, 8, 7))
     assert np.array_equal(out["intermediates"]["rois"], rois.reshape(2, 3, 16, 4, 4))
@@ -218,6 +260,10 @@ def test_forward_images_errors():  # MODEL-17
         model.forward_images(np.zeros((1, 2, 3, 32, 32)), np.zeros((1, 2, 4)), P.init_params(TINY), TINY, m)
     wide = P.init_params(model.DeformerConfig.tiny(channels=32), 0, backbone=True)
     with pytest.raises(ValueError, match="the backbone gives 32 channels, the config expects 16"):
-        model.forward_images(np.zeros((1, 2, 3, 32, 32)), np.zeros((1, 2, 4)),
-                             dict(P.init_params(TINY), **{k: v for k, v in wide.items() if k.startswith("base_net.")}),
-                             TINY, m)
+        model.forward_images(
+            np.zeros((1, 2, 3, 32, 32)),
+            np.zeros((1, 2, 4)),
+            dict(P.init_params(TINY), **{k: v for k, v in wide.items() if k.startswith("base_net.")}),
+            TINY,
+            m,
+        )

@@ -1,5 +1,6 @@
 """The silent wrong answers of issue 10, one explicit case each (spec/inputs.md INPUT-1..INPUT-9,
 spec/rotation.md ROT-11)."""
+
 import dataclasses
 
 import numpy as np
@@ -14,16 +15,20 @@ RIGHT, LEFT = mano.synthetic("right", 0), mano.synthetic("left", 0)
 
 # ---- INPUT-1: complex, None, strings, object, bool are refused, never converted ------------------
 
-@pytest.mark.parametrize("bad, match", [
-    (np.array([1 + 2j, 3.0]), "x: complex input is not supported"),
-    (None, "x: expected an array, got None"),
-    ("1.5", "x: expected an array, got str"),
-    (["1", "2"], "x: expected a numeric array, got an array of dtype <U1"),
-    (np.array([1.0, None]), "x: expected a numeric array, got an array of dtype object"),
-    (np.array([True, False]), "x: expected a real float array, got bool"),
-    ([[1.0, 2.0], [3.0]], "x: expected a rectangular array"),
-    (np.ma.masked_array([1.0, 2.0], mask=[True, False]), "x: masked arrays are not supported"),
-])
+
+@pytest.mark.parametrize(
+    "bad, match",
+    [
+        (np.array([1 + 2j, 3.0]), "x: complex input is not supported"),
+        (None, "x: expected an array, got None"),
+        ("1.5", "x: expected an array, got str"),
+        (["1", "2"], "x: expected a numeric array, got an array of dtype <U1"),
+        (np.array([1.0, None]), "x: expected a numeric array, got an array of dtype object"),
+        (np.array([True, False]), "x: expected a real float array, got bool"),
+        ([[1.0, 2.0], [3.0]], "x: expected a rectangular array"),
+        (np.ma.masked_array([1.0, 2.0], mask=[True, False]), "x: masked arrays are not supported"),
+    ],
+)
 def test_non_real_inputs_are_refused(bad, match):
     with pytest.raises((TypeError, ValueError), match=match):
         nn.relu(bad)
@@ -54,6 +59,7 @@ def test_integers_and_float32_are_cast_exactly():
 
 # ---- INPUT-5: NaN propagates, only exact zeros give the defined 0 --------------------------------
 
+
 def test_max_mse_of_nan_errors_is_nan():
     p = np.zeros((2, 4, 3))
     t = p.copy()
@@ -67,6 +73,7 @@ def test_max_mse_of_nan_errors_is_nan():
 
 def test_nan_propagates_through_procrustes_instead_of_linalg_error():
     from deformer_ref import metrics
+
     gt = np.random.default_rng(0).normal(size=(2, 5, 3))
     pred = gt + 0.01
     pred[0, 2, 0] = np.nan
@@ -77,6 +84,7 @@ def test_nan_propagates_through_procrustes_instead_of_linalg_error():
 
 
 # ---- INPUT-3: integer 0/1 masks are refused (torch refuses them); bool and float are not ---------
+
 
 def test_integer_attention_masks_are_refused():
     rng = np.random.default_rng(1)
@@ -97,12 +105,14 @@ def test_integer_attention_masks_are_refused():
 
 def test_visible_masks_must_be_bool():
     from deformer_ref import metrics
+
     x = np.zeros((6, 2, 3))
     with pytest.raises(TypeError, match="visible: expected a bool array, got dtype int64"):
         metrics.accel_error(x, x, visible=np.ones(6, int))
 
 
 # ---- ROT-11: norms scale before squaring ----------------------------------------------------------
+
 
 def test_rotations_of_huge_and_tiny_inputs():
     assert np.array_equal(rotation.quaternion_to_matrix([1e200, 0, 0, 0]), np.eye(3))
@@ -121,13 +131,14 @@ def test_rotations_of_huge_and_tiny_inputs():
     x = np.random.default_rng(3).normal(size=(10, 6))
     np.testing.assert_allclose(rotation.rot6d_to_matrix(x * 1e200), rotation.rot6d_to_matrix(x), atol=1e-15)
     q = rotation.axis_angle_to_quaternion([1e160, 0, 0])
-    np.testing.assert_allclose(rotation.quaternion_to_matrix(q), rotation.axis_angle_to_matrix([1e160, 0, 0]),
-                               atol=1e-15)
-    np.testing.assert_allclose(rotation.quaternion_to_axis_angle([1e-200, 1e-200, 0, 0]), [np.pi / 2, 0, 0],
-                               rtol=1e-15)
+    np.testing.assert_allclose(
+        rotation.quaternion_to_matrix(q), rotation.axis_angle_to_matrix([1e160, 0, 0]), atol=1e-15
+    )
+    np.testing.assert_allclose(rotation.quaternion_to_axis_angle([1e-200, 1e-200, 0, 0]), [np.pi / 2, 0, 0], rtol=1e-15)
 
 
 # ---- INPUT-8: configs validate every field --------------------------------------------------------
+
 
 @pytest.mark.parametrize("neurons", [(0,), (-5,), (2.7,), "12", (True,), (), 12, None, (np.float64(8.0),)])
 def test_mano_neurons_must_be_positive_ints(neurons):
@@ -136,18 +147,41 @@ def test_mano_neurons_must_be_positive_ints(neurons):
     assert model.DeformerConfig.tiny(mano_neurons=[np.int64(8), 4]).mano_neurons == (8, 4)
 
 
-@pytest.mark.parametrize("field, value", [("channels", 16.0), ("num_heads", True), ("num_joints", 21.0),
-                                          ("fusion", "centre"), ("mano_preset", None), ("roi_res", 0)])
+@pytest.mark.parametrize(
+    "field, value",
+    [
+        ("channels", 16.0),
+        ("num_heads", True),
+        ("num_joints", 21.0),
+        ("fusion", "centre"),
+        ("mano_preset", None),
+        ("roi_res", 0),
+    ],
+)
 def test_deformer_config_fields(field, value):
     with pytest.raises(ValueError, match=f"DeformerConfig.{field}"):
         model.DeformerConfig.tiny(**{field: value})
 
 
-@pytest.mark.parametrize("field, value", [
-    ("center_idx", 1.5), ("center_idx", True), ("center_idx", 21), ("center_idx", -1), ("ncomps", 6.0),
-    ("flat_hand_mean", 1), ("fix_left_shapedirs", "no"), ("tips", "MANOPTH"), ("units", None),
-    ("coord_change", np.eye(2)), ("coord_change", np.full((3, 3), np.nan)), ("coord_change", np.eye(3) * 1j),
-    ("rodrigues", 0), ("pose_space", "quat")])
+@pytest.mark.parametrize(
+    "field, value",
+    [
+        ("center_idx", 1.5),
+        ("center_idx", True),
+        ("center_idx", 21),
+        ("center_idx", -1),
+        ("ncomps", 6.0),
+        ("flat_hand_mean", 1),
+        ("fix_left_shapedirs", "no"),
+        ("tips", "MANOPTH"),
+        ("units", None),
+        ("coord_change", np.eye(2)),
+        ("coord_change", np.full((3, 3), np.nan)),
+        ("coord_change", np.eye(3) * 1j),
+        ("rodrigues", 0),
+        ("pose_space", "quat"),
+    ],
+)
 def test_mano_config_fields(field, value):
     with pytest.raises((ValueError, TypeError), match=f"MANOConfig.{field}"):
         mano.MANOConfig(**{field: value})
@@ -155,6 +189,7 @@ def test_mano_config_fields(field, value):
 
 
 # ---- INPUT-9: the MANO model's side must match its dict key ----------------------------------------
+
 
 def test_model_side_must_match_the_key():
     cfg = model.DeformerConfig.tiny()
@@ -171,6 +206,7 @@ def test_model_side_must_match_the_key():
 
 
 # ---- INPUT-7: empty axes are named -----------------------------------------------------------------
+
 
 def test_empty_axes_name_the_argument_and_axis():
     cfg = model.DeformerConfig.tiny()

@@ -1,4 +1,5 @@
 """discriminator: DISC-1..DISC-5 (loop re-derivations; torch cross-checks in tests/crosscheck)."""
+
 import numpy as np
 import pytest
 
@@ -41,7 +42,7 @@ def test_bidirectional_layout(rng):  # DISC-1: [fwd | bwd], h_n [l0 f, l0 b, l1 
 def test_attention_pool_weights(rng):  # DISC-2
     p = disc_params(rng, H=8)
     h = rng.normal(size=(3, 6, 8))
-    pooled, w = D.attention_pool(h, {k[len("attention."):]: v for k, v in p.items() if k.startswith("attention.")}, 3)
+    pooled, w = D.attention_pool(h, {k[len("attention.") :]: v for k, v in p.items() if k.startswith("attention.")}, 3)
     np.testing.assert_allclose(w.sum(-1), 1, rtol=1e-13)
     np.testing.assert_allclose(pooled, np.einsum("bt,btf->bf", w, h), rtol=1e-13)
     s = h
@@ -68,7 +69,11 @@ def test_bad_input(rng):  # DISC-5
     with pytest.raises(ValueError, match=r"weight_ih_l0'\]: expected shape \(48, 45\), got \(48, 46\)"):
         D.motion_discriminator(rng.normal(size=(2, 7, 45)), p)
     with pytest.raises(ValueError, match=r"h0: expected shape \(2, 2, 16\)"):
-        D.gru(rng.normal(size=(2, 7, 46)), {k[4:]: v for k, v in p.items() if k.startswith("gru.")}, 2,
-              h0=np.zeros((2, 3, 16)))
+        D.gru(
+            rng.normal(size=(2, 7, 46)),
+            {k[4:]: v for k, v in p.items() if k.startswith("gru.")},
+            2,
+            h0=np.zeros((2, 3, 16)),
+        )
     with pytest.raises(ValueError, match="missing parameter 'weight_ih_l2'"):
         D.gru(rng.normal(size=(2, 7, 46)), {k[4:]: v for k, v in p.items() if k.startswith("gru.")}, 3)

@@ -1,5 +1,6 @@
 """deformer_ref.golden.errata.ERRATA is spec/errata.md's table: same IDs, and each one-liner is
 the line listed under "One-line summaries"; every case's erratum tag names a real erratum."""
+
 import pathlib
 import re
 
@@ -35,6 +36,7 @@ def test_case_tags_name_known_errata():
 
 def test_profile_scoping():
     from deformer_ref.golden.errata import applies
+
     assert applies("E-11", "float64") and not applies("E-11", "float32") and not applies("E-11", "bfloat16")
     assert all(applies("E-8", p) for p in ("float64", "float32", "bfloat16"))
     assert not applies("", "float64") and not applies("E-99", "float64")

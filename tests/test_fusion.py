@@ -1,15 +1,17 @@
 """fusion: FUSION-1..FUSION-6."""
+
 import numpy as np
 import pytest
-from hypothesis import given, strategies as st
+from hypothesis import given
+from hypothesis import strategies as st
 
 from deformer_ref import fusion
 
 
 def _exact_motions(theta):
     z = np.zeros_like(theta[..., :1, :])
-    d_fw = np.concatenate([np.diff(theta, axis=-2), z], axis=-2)        # theta[t+1] - theta[t]
-    d_bw = np.concatenate([z, -np.diff(theta, axis=-2)], axis=-2)       # theta[t-1] - theta[t]
+    d_fw = np.concatenate([np.diff(theta, axis=-2), z], axis=-2)  # theta[t+1] - theta[t]
+    d_bw = np.concatenate([z, -np.diff(theta, axis=-2)], axis=-2)  # theta[t-1] - theta[t]
     return d_fw, d_bw
 
 
@@ -35,7 +37,7 @@ def test_warp_matches_loop_definition(rng):  # FUSION-1
     w = fusion.warp_poses(theta, d_fw, d_bw)
     for i in range(6):
         for j in range(6):
-            ref = theta[i] + (d_fw[i:j].sum(0) if j > i else d_bw[j + 1:i + 1].sum(0) if j < i else 0)
+            ref = theta[i] + (d_fw[i:j].sum(0) if j > i else d_bw[j + 1 : i + 1].sum(0) if j < i else 0)
             np.testing.assert_allclose(w[i, j], ref, atol=1e-14)
     np.testing.assert_array_equal(w[np.arange(6), np.arange(6)], theta)  # theta_{i->i} = theta_i
 
@@ -76,8 +78,9 @@ def test_fuse_center_is_center_slice(seed, T):  # FUSION-5
     rng = np.random.default_rng(seed)
     theta, d_fw, d_bw = rng.normal(size=(3, 2, T, 96))
     c = rng.normal(size=(2, T))
-    np.testing.assert_array_equal(fusion.fuse_center(theta, d_fw, d_bw, c),
-                                  fusion.fuse(fusion.warp_poses(theta, d_fw, d_bw), c)[:, T // 2])
+    np.testing.assert_array_equal(
+        fusion.fuse_center(theta, d_fw, d_bw, c), fusion.fuse(fusion.warp_poses(theta, d_fw, d_bw), c)[:, T // 2]
+    )
 
 
 def test_official_center_formula(rng):  # FUSION-5: reversed cumsum forward, cumsum backward
@@ -86,8 +89,8 @@ def test_official_center_formula(rng):  # FUSION-5: reversed cumsum forward, cum
     conf = rng.normal(size=(B, T))
     c = T // 2
     fw = theta[:, :c] + np.flip(np.cumsum(np.flip(d_fw[:, :c], 1), 1), 1)
-    bw = theta[:, c + 1:] + np.cumsum(d_bw[:, c + 1:], 1)
-    allp = np.concatenate([fw, theta[:, c:c + 1], bw], 1)
+    bw = theta[:, c + 1 :] + np.cumsum(d_bw[:, c + 1 :], 1)
+    allp = np.concatenate([fw, theta[:, c : c + 1], bw], 1)
     e = np.exp(conf - conf.max(1, keepdims=True))
     ref = np.sum(allp * (e / e.sum(1, keepdims=True))[..., None], 1)
     np.testing.assert_allclose(fusion.fuse_center(theta, d_fw, d_bw, conf), ref, atol=1e-13)

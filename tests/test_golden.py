@@ -1,4 +1,5 @@
 """The golden store, the checker, the CLI and the mutation catalogue (spec/golden-format.md)."""
+
 import json
 import pathlib
 import shutil
@@ -10,8 +11,8 @@ import pytest
 
 import deformer_ref
 from deformer_ref import cli, golden
-from deformer_ref.golden import commands, registry, store
 from deformer_ref.golden import catalogue as runner
+from deformer_ref.golden import commands, registry, store
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 MUTANT_NAMES = sorted(name for name, _, _ in runner.load_mutants())  # deformer_ref.golden.mutants
@@ -27,8 +28,17 @@ def test_verify_passes():
 
 def test_registry_covers_every_public_function():
     covered = {c.function for c in registry.CASES}
-    exempt = {"nn.scope", "params.param_shapes", "params.init_params", "params.load_params", "params.save_params",
-              "params.from_state_dict", "mano.load", "mano.save_npz", "mano.synthetic"}  # no numeric backend contract
+    exempt = {
+        "nn.scope",
+        "params.param_shapes",
+        "params.init_params",
+        "params.load_params",
+        "params.save_params",
+        "params.from_state_dict",
+        "mano.load",
+        "mano.save_npz",
+        "mano.synthetic",
+    }  # no numeric backend contract
     for comp in deformer_ref.COMPONENTS:
         mod = getattr(deformer_ref, comp)
         for name in mod.__all__:
@@ -50,7 +60,7 @@ def test_regenerate_is_byte_reproducible(tmp_path):
         for f in files:
             if f.endswith(".npz"):
                 assert (a / f).read_bytes() == (store.default_dir() / f).read_bytes(), f
-    assert sum(p.stat().st_size for p in store.default_dir().iterdir() if p.is_file()) <= 12 * 2 ** 20
+    assert sum(p.stat().st_size for p in store.default_dir().iterdir() if p.is_file()) <= 12 * 2**20
 
 
 def _copy_store(tmp_path):
@@ -118,7 +128,9 @@ def test_golden_blind_mutants_pass_the_golden_cases(name):  # the gap the invari
 
 def test_mutant_catalogue_is_a_package_and_extra_dirs_load(tmp_path):
     import importlib
+
     import deformer_ref.golden.mutants as pkg
+
     assert len(MUTANT_NAMES) >= 40
     mod = importlib.import_module("deformer_ref.golden.mutants.mutant_layer_norm_unbiased")
     assert mod.BACKEND.nn.layer_norm is not pkg._base.F32.nn.layer_norm  # the one replaced function
@@ -126,7 +138,8 @@ def test_mutant_catalogue_is_a_package_and_extra_dirs_load(tmp_path):
     (tmp_path / "mutant_relu_shifted.py").write_text(
         '"""relu shifted by 1e-3."""\nimport numpy as np\n'
         "from deformer_ref.golden.mutants._base import mutate\n"
-        "BACKEND = mutate(**{'nn.relu': lambda x: np.maximum(x, 0) + 1e-3})\n")
+        "BACKEND = mutate(**{'nn.relu': lambda x: np.maximum(x, 0) + 1e-3})\n"
+    )
     modules = set(sys.modules)
     [(name, be, what)] = runner.load_mutants(tmp_path)
     assert (name, what) == ("relu_shifted", "relu shifted by 1e-3.") and set(sys.modules) == modules
@@ -137,7 +150,8 @@ def test_mutant_catalogue_is_a_package_and_extra_dirs_load(tmp_path):
     (pkg_dir / "_helpers.py").write_text("from deformer_ref.golden.mutants._base import mutate\n")
     (pkg_dir / "mutant_relu_neg.py").write_text(
         '"""relu of -x."""\nimport numpy as np\nfrom ._helpers import mutate\n'
-        "BACKEND = mutate(**{'nn.relu': lambda x: np.maximum(-np.asarray(x), 0)})\n")
+        "BACKEND = mutate(**{'nn.relu': lambda x: np.maximum(-np.asarray(x), 0)})\n"
+    )
     [(name, be, what)] = runner.load_mutants(pkg_dir)
     assert name == "relu_neg" and golden.check(be, profile="float32", only="nn/relu").failed == ["nn/relu"]
 
@@ -158,7 +172,8 @@ def test_cli_kill_rate(capsys, monkeypatch):
 
 def test_cli_mutants_extra_dir_survivor_fails_the_run(tmp_path, capsys, monkeypatch):
     (tmp_path / "mutant_no_bug.py").write_text(  # a "mutant" without a bug survives, so the run fails
-        '"""not a bug."""\nfrom deformer_ref.golden.mutants._base import mutate\nBACKEND = mutate()\n')
+        '"""not a bug."""\nfrom deformer_ref.golden.mutants._base import mutate\nBACKEND = mutate()\n'
+    )
     original = runner.load_mutants
     monkeypatch.setattr(runner, "load_mutants", lambda d=None: [] if d is None else original(d))  # extra dir only
     assert cli.main(["golden", "mutants", "--dir", str(tmp_path)]) == 1
@@ -168,6 +183,7 @@ def test_cli_mutants_extra_dir_survivor_fails_the_run(tmp_path, capsys, monkeypa
 
 def test_report_contents_and_skips():
     import types
+
     be = types.SimpleNamespace(nn=types.SimpleNamespace(relu=lambda x: np.maximum(x, 0) + 1e-3))
     rep = golden.check(be, profile="float32")
     assert rep.failed == ["nn/relu"] and len(rep.skipped) == len(rep.results) - 1
@@ -182,17 +198,20 @@ def test_report_contents_and_skips():
 
 def test_model_case_names_first_failing_intermediate():
     import types
+
     from deformer_ref.golden.mutants.mutant_leaky_slope_02 import BACKEND as leaky
 
     def fwd(*a, **k):  # a model whose pose features go wrong: LeakyReLU 0.2 inside the MANO head
-        from deformer_ref.nn import leaky_relu
         import deformer_ref.model as M
+        from deformer_ref.nn import leaky_relu
+
         orig = M.leaky_relu
         M.leaky_relu = lambda x, s=0.2: leaky_relu(x, 0.2)
         try:
             return deformer_ref.model.forward(*a, **k)
         finally:
             M.leaky_relu = orig
+
     be = types.SimpleNamespace(model=types.SimpleNamespace(forward=fwd))
     rep = golden.check(be, profile="float32", only="model/tiny_eval_intermediates")
     assert rep.failed and "first failing intermediate: pose_features" in rep.results[0].first_failure
@@ -202,10 +221,29 @@ def test_model_case_names_first_failing_intermediate():
 
 
 def test_cli_exit_codes(tmp_path, capsys):
-    assert cli.main(["check", "deformer_ref", "--profile", "float64", "--only", "nn/*", "-q",
-                     "--report", str(tmp_path / "r.json")]) == 0
+    assert (
+        cli.main(
+            [
+                "check",
+                "deformer_ref",
+                "--profile",
+                "float64",
+                "--only",
+                "nn/*",
+                "-q",
+                "--report",
+                str(tmp_path / "r.json"),
+            ]
+        )
+        == 0
+    )
     assert json.loads((tmp_path / "r.json").read_text())["failed"] == []
-    assert cli.main(["check", "deformer_ref.golden.mutants.mutant_layer_norm_unbiased:BACKEND", "--only", "nn/layer_norm", "-q"]) == 1
+    assert (
+        cli.main(
+            ["check", "deformer_ref.golden.mutants.mutant_layer_norm_unbiased:BACKEND", "--only", "nn/layer_norm", "-q"]
+        )
+        == 1
+    )
     assert cli.main(["check", "no_such_module"]) == 2
     assert cli.main(["check", "deformer_ref", "--only", "zzz_no_case"]) == 2
     assert cli.main(["golden", "show", "nn/zzz"]) == 2
@@ -218,15 +256,58 @@ def test_python_m_and_plugin(tmp_path):
     out = subprocess.run([sys.executable, "-m", "deformer_ref", "--version"], capture_output=True, text=True)
     assert out.returncode == 0 and deformer_ref.__version__ in out.stdout
     (tmp_path / "test_empty.py").write_text("def test_nothing():\n    assert True\n")
-    run = subprocess.run([sys.executable, "-m", "pytest", "-p", "no:cacheprovider", str(tmp_path / "test_empty.py"),
-                          "--deformer-backend=deformer_ref.golden.mutants.mutant_quaternion_xyzw:BACKEND", "-k", "quaternion",
-                          "--rootdir", str(tmp_path)], capture_output=True, text=True, cwd=ROOT)
+    run = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pytest",
+            "-p",
+            "no:cacheprovider",
+            str(tmp_path / "test_empty.py"),
+            "--deformer-backend=deformer_ref.golden.mutants.mutant_quaternion_xyzw:BACKEND",
+            "-k",
+            "quaternion",
+            "--rootdir",
+            str(tmp_path),
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
     assert run.returncode == 1 and "golden[rotation/matrix_to_quaternion]" in run.stdout, run.stdout[-2000:]
-    run = subprocess.run([sys.executable, "-m", "pytest", "-p", "no:cacheprovider", str(tmp_path / "test_empty.py"),
-                          "--deformer-backend=deformer_ref.golden.float32_backend", "--deformer-invariants",
-                          "--deformer-only-invariants", "nn,rotation",  # all 45: tests/test_invariants.py
-                          "--rootdir", str(tmp_path)], capture_output=True, text=True, cwd=ROOT)
+    run = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pytest",
+            "-p",
+            "no:cacheprovider",
+            str(tmp_path / "test_empty.py"),
+            "--deformer-backend=deformer_ref.golden.float32_backend",
+            "--deformer-invariants",
+            "--deformer-only-invariants",
+            "nn,rotation",  # all 45: tests/test_invariants.py
+            "--rootdir",
+            str(tmp_path),
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
     assert run.returncode == 0, run.stdout[-2000:]
-    plain = subprocess.run([sys.executable, "-m", "pytest", "-p", "no:cacheprovider", str(tmp_path / "test_empty.py"),
-                            "--rootdir", str(tmp_path)], capture_output=True, text=True, cwd=ROOT)
+    plain = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pytest",
+            "-p",
+            "no:cacheprovider",
+            str(tmp_path / "test_empty.py"),
+            "--rootdir",
+            str(tmp_path),
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
     assert plain.returncode == 0 and "golden[" not in plain.stdout

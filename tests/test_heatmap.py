@@ -1,7 +1,9 @@
 """heatmap: HM-1..HM-4."""
+
 import numpy as np
 import pytest
-from hypothesis import given, strategies as st
+from hypothesis import given
+from hypothesis import strategies as st
 
 from deformer_ref.heatmap import spatial_soft_argmax
 

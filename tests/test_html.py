@@ -1,5 +1,6 @@
 """deformer_ref.golden.html: the page is well-formed XHTML, the divergence chart's points are the
 intermediates in pipeline order with the first over-tolerance one marked, hostile text is escaped."""
+
 import json
 import math
 import xml.etree.ElementTree as ET
@@ -11,22 +12,44 @@ NAMES = ["spatial_pos", "spatial_encoder.0", "spatial_encoder.1", "spatial_decod
 
 def _out(name, headroom, passed=None):
     h = float({"Infinity": "inf"}.get(headroom, headroom))
-    return {"name": name, "passed": h <= 1 if passed is None else passed, "max_abs": h * 1e-5,
-            "max_rel": 1e-3, "headroom": headroom, "worst_index": [0, 1], "got": 1.0, "expected": 1.0 + 1e-5,
-            "message": ""}
+    return {
+        "name": name,
+        "passed": h <= 1 if passed is None else passed,
+        "max_abs": h * 1e-5,
+        "max_rel": 1e-3,
+        "headroom": headroom,
+        "worst_index": [0, 1],
+        "got": 1.0,
+        "expected": 1.0 + 1e-5,
+        "message": "",
+    }
 
 
 def _report(heads, message="", **extra):
     outs = [_out("out.verts3d", 2.0)] + [_out(f"out.intermediates.{n}", h) for n, h in zip(NAMES, heads)]
-    model = {"id": "model/tiny_eval_intermediates", "function": "model.forward", "status": "fail", "message": message,
-             "repro": "deformer-ref check pkg:BE --profile float32 --only model/tiny_eval_intermediates",
-             "atol": 2e-5, "rtol": 2e-4, "erratum": "", "not_provided": ["out.intermediates.fused_pose6d"],
-             "outputs": outs}
+    model = {
+        "id": "model/tiny_eval_intermediates",
+        "function": "model.forward",
+        "status": "fail",
+        "message": message,
+        "repro": "deformer-ref check pkg:BE --profile float32 --only model/tiny_eval_intermediates",
+        "atol": 2e-5,
+        "rtol": 2e-4,
+        "erratum": "",
+        "not_provided": ["out.intermediates.fused_pose6d"],
+        "outputs": outs,
+    }
     model.update(extra)
-    return {"backend": "pkg:BE", "profile": "float32", "summary": "1 passed, 1 failed",
-            "results": [model, {"id": "nn/linear_basic", "function": "nn.linear", "status": "pass",
-                                "outputs": [_out("out", 0.01)]},
-                        {"id": "nn/mlp", "status": "skip", "message": "NotImplementedError: no mlp"}]}
+    return {
+        "backend": "pkg:BE",
+        "profile": "float32",
+        "summary": "1 passed, 1 failed",
+        "results": [
+            model,
+            {"id": "nn/linear_basic", "function": "nn.linear", "status": "pass", "outputs": [_out("out", 0.01)]},
+            {"id": "nn/mlp", "status": "skip", "message": "NotImplementedError: no mlp"},
+        ],
+    }
 
 
 def _parse(page):
@@ -80,7 +103,7 @@ def test_non_finite_numbers_as_floats_or_json_strings():
 
 
 def test_hostile_text_is_escaped():
-    evil = 'boom <script>alert("x")</script> ]]> & \x00\x07 \'q\''
+    evil = "boom <script>alert(\"x\")</script> ]]> & \x00\x07 'q'"
     rep = _report([0.1, 2.0, 0.1, 0.1, 0.1, 0.1], message=evil, erratum="E-1")
     rep["results"][0]["outputs"][2]["message"] = evil
     rep["results"][0]["outputs"][2]["name"] = "out.intermediates.<b>x</b>"
@@ -94,12 +117,20 @@ def test_hostile_text_is_escaped():
 
 
 def test_missing_optional_fields_and_summary_counts():
-    rep = {"results": [{"id": "mano/a", "status": "pass"}, {"id": "mano/b", "status": "fail", "outputs": [{}]},
-                       {"id": "losses/c", "status": "known", "erratum": "E-8"}, {"id": "mano/d", "status": "partial"},
-                       {"status": "weird"}]}
+    rep = {
+        "results": [
+            {"id": "mano/a", "status": "pass"},
+            {"id": "mano/b", "status": "fail", "outputs": [{}]},
+            {"id": "losses/c", "status": "known", "erratum": "E-8"},
+            {"id": "mano/d", "status": "partial"},
+            {"status": "weird"},
+        ]
+    }
     root = _parse(html.render(rep))
-    rows = {tuple(td for td in ("".join(c.itertext()) for c in tr))[0]: ["".join(c.itertext()) for c in tr]
-            for tr in root.iter("tr")}
+    rows = {
+        tuple(td for td in ("".join(c.itertext()) for c in tr))[0]: ["".join(c.itertext()) for c in tr]
+        for tr in root.iter("tr")
+    }
     header = rows["component"]
     mano = dict(zip(header, rows["mano"]))
     assert (mano["pass"], mano["fail"], mano["partial"], mano["total"]) == ("1", "1", "1", "3")
@@ -109,8 +140,21 @@ def test_missing_optional_fields_and_summary_counts():
 
 def test_report_object_is_accepted():
     from deformer_ref.golden import CaseResult, OutputResult, Report
-    rep = Report("be", "float32", [CaseResult("model/x", "model.forward", "fail", outputs=[
-        OutputResult("out.intermediates.spatial_pos", True, headroom=0.1),
-        OutputResult("out.intermediates.spatial_encoder.0", False, headroom=5.0)])])
+
+    rep = Report(
+        "be",
+        "float32",
+        [
+            CaseResult(
+                "model/x",
+                "model.forward",
+                "fail",
+                outputs=[
+                    OutputResult("out.intermediates.spatial_pos", True, headroom=0.1),
+                    OutputResult("out.intermediates.spatial_encoder.0", False, headroom=5.0),
+                ],
+            )
+        ],
+    )
     pts = _points(_parse(html.render(rep)))
     assert [p.get("data-name") for p in pts] == ["spatial_pos", "spatial_encoder.0"]

@@ -1,5 +1,6 @@
 """The invariant suite (spec/invariants.md): the oracle passes it, and each invariant catches a backend
 that violates it (its mutant in deformer_ref.golden.mutants, or a small hand-made one)."""
+
 import json
 import pathlib
 import re
@@ -19,28 +20,61 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 # each invariant -> a mutant of the catalogue that violates it (spec/invariants.md lists the same pairs)
 CATCHES = {
-    "INV-1": "nn_softmax_unshifted", "INV-2": "layer_norm_rms", "INV-3": "layer_norm_unbiased",
-    "INV-4": "leaky_slope_02", "INV-5": "softmax_wrong_axis", "INV-6": "sdpa_causal_default",
-    "INV-7": "mha_padding_mask_inverted", "INV-8": "mha_no_scale", "INV-9": "pos_added_to_values",
-    "INV-10": "prenorm_instead_of_postnorm", "INV-11": "decoder_intermediate_unnormed",
-    "INV-12": "encoder_mask_ignored", "INV-13": "sine_x_before_y", "INV-14": "sine_1d_not_interleaved",
-    "INV-15": "heatmap_no_half_pixel", "INV-16": "heatmap_ignores_beta", "INV-17": "rodrigues_eps_float32",
-    "INV-18": "aa_via_arccos", "INV-19": "rot6d_rows", "INV-20": "quaternion_xyzw",
-    "INV-21": "mano_global_orient_transposed", "INV-22": "joints_from_posed_mesh",
-    "INV-23": "mano_posedirs_without_identity", "INV-24": "left_fix_applied", "INV-25": "hands_mean_before_pca",
-    "INV-26": "wrong_fingertips", "INV-27": "paper_eq2_backward", "INV-28": "softmax_no_max_subtraction",
-    "INV-29": "fusion_mean_not_softmax", "INV-30": "maxmse_without_square", "INV-31": "maxmse_weights_by_max",
-    "INV-32": "joint2d_mask_on_pred", "INV-33": "gru_time_reversed", "INV-34": "gru_bhn_outside",
-    "INV-35": "attention_pool_uniform", "INV-36": "procrustes_forced_det", "INV-37": "mpjpe_rmse",
-    "INV-38": "auc_strict", "INV-39": "fscore_non_strict", "INV-40": "accel_no_visibility",
-    "INV-41": "model_side_from_first", "INV-42": "model_roots_after_coord_change",
-    "INV-43": "mano_posedirs_column_major", "INV-44": "mano_centre_with_trans", "INV-45": "ffn_gelu",
+    "INV-1": "nn_softmax_unshifted",
+    "INV-2": "layer_norm_rms",
+    "INV-3": "layer_norm_unbiased",
+    "INV-4": "leaky_slope_02",
+    "INV-5": "softmax_wrong_axis",
+    "INV-6": "sdpa_causal_default",
+    "INV-7": "mha_padding_mask_inverted",
+    "INV-8": "mha_no_scale",
+    "INV-9": "pos_added_to_values",
+    "INV-10": "prenorm_instead_of_postnorm",
+    "INV-11": "decoder_intermediate_unnormed",
+    "INV-12": "encoder_mask_ignored",
+    "INV-13": "sine_x_before_y",
+    "INV-14": "sine_1d_not_interleaved",
+    "INV-15": "heatmap_no_half_pixel",
+    "INV-16": "heatmap_ignores_beta",
+    "INV-17": "rodrigues_eps_float32",
+    "INV-18": "aa_via_arccos",
+    "INV-19": "rot6d_rows",
+    "INV-20": "quaternion_xyzw",
+    "INV-21": "mano_global_orient_transposed",
+    "INV-22": "joints_from_posed_mesh",
+    "INV-23": "mano_posedirs_without_identity",
+    "INV-24": "left_fix_applied",
+    "INV-25": "hands_mean_before_pca",
+    "INV-26": "wrong_fingertips",
+    "INV-27": "paper_eq2_backward",
+    "INV-28": "softmax_no_max_subtraction",
+    "INV-29": "fusion_mean_not_softmax",
+    "INV-30": "maxmse_without_square",
+    "INV-31": "maxmse_weights_by_max",
+    "INV-32": "joint2d_mask_on_pred",
+    "INV-33": "gru_time_reversed",
+    "INV-34": "gru_bhn_outside",
+    "INV-35": "attention_pool_uniform",
+    "INV-36": "procrustes_forced_det",
+    "INV-37": "mpjpe_rmse",
+    "INV-38": "auc_strict",
+    "INV-39": "fscore_non_strict",
+    "INV-40": "accel_no_visibility",
+    "INV-41": "model_side_from_first",
+    "INV-42": "model_roots_after_coord_change",
+    "INV-43": "mano_posedirs_column_major",
+    "INV-44": "mano_centre_with_trans",
+    "INV-45": "ffn_gelu",
 }
 # more one-bug backends caught by the sub-checks added to an invariant
 ALSO_CATCHES = {
-    "INV-3": "layer_norm_eps_outside_sqrt", "INV-8": "mha_no_out_proj_bias", "INV-14": "sine_temperature_ignored",
-    "INV-33": "gru_bidirectional_halves_swapped", "INV-38": "pck_pooled_keypoints",
-    "INV-39": "fscore_precision_recall_swapped", "INV-40": "accel_squared_norm",
+    "INV-3": "layer_norm_eps_outside_sqrt",
+    "INV-8": "mha_no_out_proj_bias",
+    "INV-14": "sine_temperature_ignored",
+    "INV-33": "gru_bidirectional_halves_swapped",
+    "INV-38": "pck_pooled_keypoints",
+    "INV-39": "fscore_precision_recall_swapped",
+    "INV-40": "accel_squared_norm",
 }
 MUTANTS = {name: be for name, be, _ in runner.load_mutants()}
 
@@ -74,8 +108,10 @@ def test_oracle_passes_the_float64_profile_where_cheap():
     assert rep.passed and rep.failed == [], rep.to_markdown()
 
 
-@pytest.mark.parametrize("inv_id,mutant", sorted(list(CATCHES.items()) + list(ALSO_CATCHES.items()),
-                                                  key=lambda kv: (int(kv[0].split("-")[1]), kv[1])))
+@pytest.mark.parametrize(
+    "inv_id,mutant",
+    sorted(list(CATCHES.items()) + list(ALSO_CATCHES.items()), key=lambda kv: (int(kv[0].split("-")[1]), kv[1])),
+)
 def test_each_invariant_catches_its_mutant(inv_id, mutant):
     rep = invariants.run(MUTANTS[mutant], only=inv_id, hypothesis_profile="fast")
     assert rep.failed == [inv_id], rep.to_markdown()
@@ -95,6 +131,7 @@ def test_failure_is_shrunk_and_reported():
 def test_missing_functions_and_not_implemented_skip_with_reason():
     def nope(*a, **k):
         raise NotImplementedError("not ported yet")
+
     be = types.SimpleNamespace(nn=types.SimpleNamespace(relu=deformer_ref.nn.relu, leaky_relu=nope))
     rep = invariants.run(be, only="nn")
     by = {r.id: r for r in rep.results}
@@ -135,19 +172,44 @@ def test_cli(tmp_path, capsys):
 
 def _pytest(tmp_path, *args):
     (tmp_path / "test_empty.py").write_text("def test_nothing():\n    assert True\n")
-    return subprocess.run([sys.executable, "-m", "pytest", "-p", "no:cacheprovider", str(tmp_path / "test_empty.py"),
-                           "--rootdir", str(tmp_path), "-rs", *args], capture_output=True, text=True, cwd=ROOT)
+    return subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pytest",
+            "-p",
+            "no:cacheprovider",
+            str(tmp_path / "test_empty.py"),
+            "--rootdir",
+            str(tmp_path),
+            "-rs",
+            *args,
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
 
 
 def test_plugin_items_selection_and_failures(tmp_path):
     run = _pytest(tmp_path, "--deformer-backend=deformer_ref", "--deformer-invariants", "-k", "heatmap or INV-4:", "-v")
     assert run.returncode == 0, run.stdout[-3000:]
-    for name in ("invariant[INV-4:relu_leaky_relu_parts]", "invariant[INV-15:soft_argmax_one_hot_peak_and_roi]",
-                 "invariant[INV-16:soft_argmax_expectation_and_beta]"):
+    for name in (
+        "invariant[INV-4:relu_leaky_relu_parts]",
+        "invariant[INV-15:soft_argmax_one_hot_peak_and_roi]",
+        "invariant[INV-16:soft_argmax_expectation_and_beta]",
+    ):
         assert name in run.stdout
     assert "INV-1:" not in run.stdout and "golden[nn/relu]" not in run.stdout
-    run = _pytest(tmp_path, "--deformer-backend=deformer_ref.golden.mutants.mutant_quaternion_xyzw:BACKEND",
-                  "--deformer-invariants", "--deformer-only-invariants", "INV-20,INV-4", "-k", "invariant")
+    run = _pytest(
+        tmp_path,
+        "--deformer-backend=deformer_ref.golden.mutants.mutant_quaternion_xyzw:BACKEND",
+        "--deformer-invariants",
+        "--deformer-only-invariants",
+        "INV-20,INV-4",
+        "-k",
+        "invariant",
+    )
     assert run.returncode == 1, run.stdout[-3000:]
     assert "1 failed, 1 passed" in run.stdout and "Falsifying example" in run.stdout
     assert "deformer-ref invariants" in run.stdout and "--only INV-20" in run.stdout

@@ -1,7 +1,9 @@
 """losses: LOSS-1..LOSS-10."""
+
 import numpy as np
 import pytest
-from hypothesis import given, strategies as st
+from hypothesis import given
+from hypothesis import strategies as st
 
 from deformer_ref import losses
 
@@ -19,7 +21,7 @@ def test_max_mse_bounds(seed, N):  # LOSS-1
     assert np.all(m >= e.mean(-1) * (1 - 1e-12)) and np.all(m <= e.max(-1) * (1 + 1e-12))
     sse_over_n = np.sum((p - t) ** 2, (-1, -2)) / N
     assert np.all(m >= sse_over_n * (1 - 1e-12))
-    np.testing.assert_allclose(m, (e ** 2).sum(-1) / e.sum(-1), rtol=1e-12)
+    np.testing.assert_allclose(m, (e**2).sum(-1) / e.sum(-1), rtol=1e-12)
     np.testing.assert_allclose(losses.max_mse(p, t), m.mean(), rtol=1e-12)
 
 
@@ -27,7 +29,7 @@ def test_max_mse_bounds(seed, N):  # LOSS-1
 def test_max_mse_scaling_permutation_weights(seed, k):  # LOSS-1/2
     rng = np.random.default_rng(seed)
     p, t = rng.normal(size=(10, 3)), rng.normal(size=(10, 3))
-    np.testing.assert_allclose(losses.max_mse(k * p, k * t), k ** 2 * losses.max_mse(p, t), rtol=1e-11)
+    np.testing.assert_allclose(losses.max_mse(k * p, k * t), k**2 * losses.max_mse(p, t), rtol=1e-11)
     perm = rng.permutation(10)
     np.testing.assert_allclose(losses.max_mse(p[perm], t[perm]), losses.max_mse(p, t), rtol=1e-13)
     w = losses.max_mse_weights(p, t)
@@ -55,7 +57,9 @@ def test_mse_and_joint2d(rng):  # LOSS-3/4
     gt = rng.uniform(-1, 1, size=(4, 21, 2))
     pred = rng.normal(size=(4, 21, 2))
     m = gt > 0
-    np.testing.assert_allclose(losses.joint2d_loss(pred, gt, weight=100.0), 100 * np.mean((pred[m] - gt[m]) ** 2), rtol=1e-13)
+    np.testing.assert_allclose(
+        losses.joint2d_loss(pred, gt, weight=100.0), 100 * np.mean((pred[m] - gt[m]) ** 2), rtol=1e-13
+    )
     assert losses.joint2d_loss(pred, -np.abs(gt)) == 0.0
     with pytest.raises(ValueError, match="same shape"):
         losses.mse(p, t[:, :4])
@@ -66,7 +70,7 @@ def test_lsgan(rng):  # LOSS-5/6
     assert losses.lsgan_generator_loss(f) == pytest.approx(np.sum((f - 1) ** 2) / 4, rel=1e-14)
     assert losses.lsgan_generator_loss(f, weight=10) == pytest.approx(10 * np.sum((f - 1) ** 2) / 4, rel=1e-14)
     a, b, c = losses.lsgan_discriminator_loss(r, f)
-    assert a == pytest.approx(np.sum((r - 1) ** 2) / 6) and b == pytest.approx(np.sum(f ** 2) / 4) and c == a + b
+    assert a == pytest.approx(np.sum((r - 1) ** 2) / 6) and b == pytest.approx(np.sum(f**2) / 4) and c == a + b
 
 
 def test_smooth_loss():  # LOSS-7
@@ -80,13 +84,23 @@ def test_smooth_loss():  # LOSS-7
 
 def _pred_gt(rng, B=2, T=3):
     def frame():
-        return {"verts3d": rng.normal(size=(B * T, 20, 3)), "joints3d": rng.normal(size=(B * T, 21, 3)),
-                "mano_pose": rng.normal(size=(B * T, 16, 3, 3)), "mano_shape": rng.normal(size=(B * T, 10))}
+        return {
+            "verts3d": rng.normal(size=(B * T, 20, 3)),
+            "joints3d": rng.normal(size=(B * T, 21, 3)),
+            "mano_pose": rng.normal(size=(B * T, 16, 3, 3)),
+            "mano_shape": rng.normal(size=(B * T, 10)),
+        }
+
     pred, gt = frame(), frame()
     for pre in ("fw_", "bw_"):
         pred.update({pre + k: rng.normal(size=v.shape) for k, v in frame().items() if k != "mano_shape"})
-    pred.update({"t_verts3d": rng.normal(size=(B, 20, 3)), "t_joints3d": rng.normal(size=(B, 21, 3)),
-                 "t_mano_pose": rng.normal(size=(B, 16, 3, 3))})
+    pred.update(
+        {
+            "t_verts3d": rng.normal(size=(B, 20, 3)),
+            "t_joints3d": rng.normal(size=(B, 21, 3)),
+            "t_mano_pose": rng.normal(size=(B, 16, 3, 3)),
+        }
+    )
     return pred, gt
 
 
@@ -112,18 +126,22 @@ def test_dynamic_mano_loss_terms(rng):  # LOSS-9
     B, T = 2, 3
     pred, gt = _pred_gt(rng, B, T)
     out = losses.dynamic_mano_loss(pred, gt, B, T)
-    v = lambda k, s=None: pred[k].reshape((B, T) + pred[k].shape[1:])  # noqa: E731
+    v = lambda k, s=None: pred[k].reshape((B, T) + pred[k].shape[1:])
     g = gt["verts3d"].reshape(B, T, 20, 3)
     ref = 1e4 * (losses.max_mse(v("fw_verts3d")[:, :-1], g[:, 1:]) + losses.max_mse(v("bw_verts3d")[:, 1:], g[:, :-1]))
     assert out["dynamic_mano_mesh3d_loss"] == pytest.approx(ref, rel=1e-13)
     assert out["dynamic_end2end_manopose_loss"] == pytest.approx(
-        10 * losses.mse(pred["t_mano_pose"], gt["mano_pose"].reshape(B, T, 16, 3, 3)[:, T // 2]))
+        10 * losses.mse(pred["t_mano_pose"], gt["mano_pose"].reshape(B, T, 16, 3, 3)[:, T // 2])
+    )
     assert "temporal_mano_mesh3d_loss" not in out
     tc = losses.dynamic_mano_loss(pred, gt, B, T, temporal_constrained=True)
     assert tc["temporal_manopose_loss"] == pytest.approx(
-        10 * (losses.mse(pred["fw_mano_pose"], pred["mano_pose"]) + losses.mse(pred["bw_mano_pose"], pred["mano_pose"])))
+        10 * (losses.mse(pred["fw_mano_pose"], pred["mano_pose"]) + losses.mse(pred["bw_mano_pose"], pred["mano_pose"]))
+    )
     assert len(tc) == 10
-    assert tc["dynamic_mano_total_loss"] == pytest.approx(sum(x for k, x in tc.items() if k != "dynamic_mano_total_loss"))
+    assert tc["dynamic_mano_total_loss"] == pytest.approx(
+        sum(x for k, x in tc.items() if k != "dynamic_mano_total_loss")
+    )
     with pytest.raises(ValueError, match=r"gt\['verts3d'\]: expected shape \(4, 3, \.\.\.\)"):
         losses.dynamic_mano_loss(pred, gt, 4, 3)
 

@@ -1,14 +1,16 @@
 """mano: MANO-1..MANO-16 (loader security, synthetic model, LBS conventions, invariants)."""
+
 import dataclasses
 import pickle
 
 import numpy as np
 import pytest
-from hypothesis import given, strategies as st
+from hypothesis import given
+from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from deformer_ref import mano
-from deformer_ref.mano import MANOConfig, MANOOutput, PRESETS
+from deformer_ref.mano import PRESETS, MANOConfig, MANOOutput
 from tests.mano_pkl import dumps_official, write_official
 
 MODEL = mano.synthetic()
@@ -37,10 +39,10 @@ def _loop_route(model, aa, betas):
         rest = np.eye(4)
         rest[:3, 3] = -J[k]
         A.append(G[k] @ rest)
-    verts = np.array([sum(model.weights[v, k] * A[k] for k in range(16)) @ np.append(vp[v], 1.0)
-                      for v in range(778)])[:, :3]
-    return dict(v_shaped=vs, joints=J, feature=feat, v_posed=vp, G=np.array(G), A=np.array(A), vertices=verts,
-                rots=R)
+    verts = np.array([sum(model.weights[v, k] * A[k] for k in range(16)) @ np.append(vp[v], 1.0) for v in range(778)])[
+        :, :3
+    ]
+    return dict(v_shaped=vs, joints=J, feature=feat, v_posed=vp, G=np.array(G), A=np.array(A), vertices=verts, rots=R)
 
 
 def _loop_forward(model, aa, betas):
@@ -60,9 +62,10 @@ def test_forward_matches_loop_route(rng):  # MANO-7/8, exact to 1e-12 m
 
 def test_each_lbs_step_matches_loop_route(rng):  # MANO-7/8 step by step (the named functions of lbs.py)
     from deformer_ref.mano import lbs
+
     aa, b = rng.normal(scale=0.7, size=(2, 48)), rng.normal(size=(2, 10))
     ref = [_loop_route(MODEL, aa[i], b[i]) for i in range(2)]
-    stack = lambda k: np.stack([r[k] for r in ref])  # noqa: E731
+    stack = lambda k: np.stack([r[k] for r in ref])
     rots = stack("rots")
     vs = lbs.shape_blend(MODEL.v_template, MODEL.shapedirs, b)
     np.testing.assert_allclose(vs, stack("v_shaped"), rtol=0, atol=1e-15)
@@ -87,7 +90,7 @@ def test_batch_invariance(rng, preset):  # MANO-22: batch of N vs batch of 1, wi
     pose, b = rng.normal(scale=0.7, size=(n, width)), rng.normal(size=(n, 10))
     out = mano.forward(MODEL, pose, b, config=cfg)
     for i in (0, 1, 33, n - 1):
-        one = mano.forward(MODEL, pose[i:i + 1], b[i:i + 1], config=cfg)
+        one = mano.forward(MODEL, pose[i : i + 1], b[i : i + 1], config=cfg)
         for name in MANOOutput._fields:
             got, ref = getattr(out, name)[i], getattr(one, name)[0]
             assert np.abs(got - ref).max() <= 2e-15 * np.abs(ref).max(), (name, i)
@@ -140,7 +143,9 @@ def test_pca_45_and_round_trip(rng):  # MANO-6, MANO-15
         b = mano.forward(MODEL, np.concatenate([g, hand], -1), config=dataclasses.replace(EXACT, flat_hand_mean=True))
         np.testing.assert_allclose(a.vertices, b.vertices, atol=1e-12)
     # not a transpose: the basis is not orthonormal
-    assert np.abs(hand @ MODEL.hands_components.T - mano.pca_coefficients(MODEL, hand, flat_hand_mean=True)).max() > 1e-3
+    assert (
+        np.abs(hand @ MODEL.hands_components.T - mano.pca_coefficients(MODEL, hand, flat_hand_mean=True)).max() > 1e-3
+    )
 
 
 def test_mean_added_after_pca(rng):  # MANO-6
@@ -148,8 +153,9 @@ def test_mean_added_after_pca(rng):  # MANO-6
     cfg = dataclasses.replace(EXACT, pose_space="pca", ncomps=6, flat_hand_mean=False)
     hand = c @ MODEL.hands_components[:6] + MODEL.hands_mean
     ref = mano.forward(MODEL, np.concatenate([np.zeros(3), hand]), config=EXACT)
-    np.testing.assert_allclose(mano.forward(MODEL, np.concatenate([np.zeros(3), c]), config=cfg).vertices,
-                               ref.vertices, atol=1e-13)
+    np.testing.assert_allclose(
+        mano.forward(MODEL, np.concatenate([np.zeros(3), c]), config=cfg).vertices, ref.vertices, atol=1e-13
+    )
 
 
 def test_rotmat_space_equals_axis_angle(rng):
@@ -177,8 +183,9 @@ def test_tips_orders_units_centring(rng):  # MANO-10..12
     c = dataclasses.replace(EXACT, center_idx=0)
     np.testing.assert_allclose(mano.forward(MODEL, pose, config=c).joints[0], 0, atol=1e-15)
     np.testing.assert_allclose(mano.forward(MODEL, pose, trans=np.zeros(3), config=c).joints[0], 0, atol=1e-15)
-    np.testing.assert_allclose(mano.forward(MODEL, pose, trans=tr, config=c).joints, mano.forward(MODEL, pose).joints + tr,
-                               atol=1e-14)
+    np.testing.assert_allclose(
+        mano.forward(MODEL, pose, trans=tr, config=c).joints, mano.forward(MODEL, pose).joints + tr, atol=1e-14
+    )
     a = mano.forward(MODEL, pose, trans=tr, config=dataclasses.replace(c, center_mode="always"))
     np.testing.assert_allclose(a.joints[0], tr, atol=1e-14)
     cc = mano.forward(MODEL, pose, config=dataclasses.replace(EXACT, coord_change=np.diag([1.0, -1, -1])))
@@ -209,11 +216,20 @@ def test_presets_reproduce_their_defaults():  # MANO-14
     assert set(PRESETS) >= {"manopth", "smplx", "manotorch", "deformer_dexycb", "deformer_ho3d"}
     d = PRESETS["deformer_dexycb"]
     assert (d.pose_space, d.ncomps, d.flat_hand_mean, d.units, d.center_idx, d.rodrigues) == (
-        "pca", 45, False, "m", None, "manopth")
+        "pca",
+        45,
+        False,
+        "m",
+        None,
+        "manopth",
+    )
     h = PRESETS["deformer_ho3d"]
     assert (h.pose_space, h.flat_hand_mean, h.center_idx, h.tips) == ("axis_angle", True, 0, "ho3d")
-    out = mano.forward(MODEL, np.zeros(48), config=PRESETS["manopth"].__class__(**{
-        **dataclasses.asdict(PRESETS["manopth"]), "ncomps": 45}))
+    out = mano.forward(
+        MODEL,
+        np.zeros(48),
+        config=PRESETS["manopth"].__class__(**{**dataclasses.asdict(PRESETS["manopth"]), "ncomps": 45}),
+    )
     assert out.joints.shape == (21, 3)
 
 
@@ -229,6 +245,7 @@ def test_bad_config_and_input():
 
 
 # ---- model container and loader ----------------------------------------------------------
+
 
 def test_synthetic_structure():  # MANO-4
     m = MODEL
@@ -260,6 +277,7 @@ def test_model_validation():
 @pytest.mark.parametrize("model", [MODEL, LEFT], ids=["right", "left"])
 def test_official_pkl_loads_bit_exact_without_chumpy(tmp_path, model):  # MANO-2
     import sys
+
     assert "chumpy" not in sys.modules
     path = tmp_path / f"MANO_{model.side.upper()}.pkl"
     write_official(model, path)
@@ -275,6 +293,7 @@ def test_official_pkl_loads_bit_exact_without_chumpy(tmp_path, model):  # MANO-2
 class _Evil:
     def __reduce__(self):
         import os
+
         return os.system, ("touch EVIL_RAN",)
 
 

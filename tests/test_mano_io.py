@@ -1,5 +1,6 @@
 """mano.load against hostile files (spec/mano.md MANO-17..MANO-21): every attack ends in a
 MANOLoadError naming the file, before any large allocation; save paths are used exactly."""
+
 import io
 import os
 import pickle
@@ -57,6 +58,7 @@ def _refused(path, match, side="right"):
 
 # ---- MANO-17: only regular files, refused before opening -----------------------------------------
 
+
 def test_directory_fifo_and_device_are_refused(tmp_path):
     _refused(tmp_path, "not a regular file \\(a directory\\)")
     fifo = tmp_path / "MANO_RIGHT.pkl"
@@ -75,6 +77,7 @@ def test_oversized_file_is_refused_before_reading(tmp_path, monkeypatch):
 
 
 # ---- MANO-19: pickled arrays are built only from exactly-sized raw bytes -------------------------
+
 
 def test_zero_stride_kintree_table_is_refused(tmp_path):
     d = official_dict(MODEL)
@@ -154,6 +157,7 @@ def test_nested_records_and_missing_state_are_refused(tmp_path):
 
 # ---- MANO-18/19: npz members checked against their declared sizes before reading ------------------
 
+
 def _npz_with(tmp_path, name, member, data, compress=zipfile.ZIP_STORED):
     path = tmp_path / name
     mano.save_npz(MODEL, path)
@@ -212,6 +216,7 @@ def test_truncated_npz(tmp_path):
 
 # ---- MANO-21: the side comes from the contents or the argument ------------------------------------
 
+
 def test_side_from_file_or_argument_never_the_name(tmp_path):
     left = mano.synthetic("left", 0)
     path = tmp_path / "MANO_RIGHT.npz"  # a misleading name
@@ -230,6 +235,7 @@ def test_side_from_file_or_argument_never_the_name(tmp_path):
 
 
 # ---- INPUT-10: saving at exactly the given path, atomically ---------------------------------------
+
 
 def test_save_paths_are_used_exactly(tmp_path):
     p = tmp_path / "model_without_suffix"
@@ -253,7 +259,9 @@ def test_failed_save_leaves_the_old_file(tmp_path, monkeypatch):
     def half_then_fail(fh, **arrays):  # a crash in the middle of writing
         fh.write(b"PK\x03\x04 partial")
         raise OSError("disk full")
+
     from deformer_ref import _io
+
     monkeypatch.setattr(_io.np, "savez", half_then_fail)
     with pytest.raises(OSError, match="disk full"):
         P.save_params({"x": np.zeros(3)}, p)
@@ -261,6 +269,7 @@ def test_failed_save_leaves_the_old_file(tmp_path, monkeypatch):
 
 
 # ---- every bomb under a 3 GB address-space limit, in a subprocess ---------------------------------
+
 
 def test_bombs_under_a_memory_limit(tmp_path):
     d = official_dict(MODEL)
@@ -285,13 +294,20 @@ def test_bombs_under_a_memory_limit(tmp_path):
             except mano.MANOLoadError as exc:
                 print(name, "REFUSED", name in str(exc))
     """)
-    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1",
-           "PYTHONPATH": os.getcwd() + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    env = {
+        **os.environ,
+        "OPENBLAS_NUM_THREADS": "1",
+        "OMP_NUM_THREADS": "1",
+        "PYTHONPATH": os.getcwd() + os.pathsep + os.environ.get("PYTHONPATH", ""),
+    }
     res = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env, timeout=120)
     assert res.returncode == 0, res.stderr[-2000:]
-    assert res.stdout.split("\n")[:4] == ["stride.pkl REFUSED True", "select.pkl REFUSED True",
-                                          "bomb.npz REFUSED True", "bytes8.pkl REFUSED True"], \
-        res.stdout + res.stderr[-2000:]
+    assert res.stdout.split("\n")[:4] == [
+        "stride.pkl REFUSED True",
+        "select.pkl REFUSED True",
+        "bomb.npz REFUSED True",
+        "bytes8.pkl REFUSED True",
+    ], res.stdout + res.stderr[-2000:]
 
 
 def test_pickle_protocols_round_trip(tmp_path):

@@ -1,7 +1,9 @@
 """metrics: MET-1..MET-6 against independent routes (scipy) and invariants."""
+
 import numpy as np
 import pytest
-from hypothesis import given, strategies as st
+from hypothesis import given
+from hypothesis import strategies as st
 from scipy.linalg import orthogonal_procrustes
 from scipy.spatial.transform import Rotation
 
@@ -27,7 +29,7 @@ def _vibe_similarity(S1, S2):
     Z = np.eye(3)
     Z[-1, -1] = np.sign(np.linalg.det(U @ Vh))
     R = Vh.T @ Z @ U.T
-    scale = np.trace(R @ K) / np.sum(X1c ** 2)
+    scale = np.trace(R @ K) / np.sum(X1c**2)
     t = mu2 - scale * R @ mu1
     return (scale * R @ X1 + t).T
 
@@ -37,7 +39,9 @@ def test_align_matches_scipy_and_vibe(seed):  # MET-1
     rng = np.random.default_rng(seed)
     gt, pred = rng.normal(size=(21, 3)), rng.normal(size=(21, 3))
     np.testing.assert_allclose(M.procrustes_align(pred, gt), _align_w_scale(gt, pred), atol=1e-12)
-    np.testing.assert_allclose(M.procrustes_align(pred, gt, allow_reflection=False), _vibe_similarity(pred, gt), atol=1e-12)
+    np.testing.assert_allclose(
+        M.procrustes_align(pred, gt, allow_reflection=False), _vibe_similarity(pred, gt), atol=1e-12
+    )
 
 
 def test_batched_align(rng):
@@ -114,12 +118,12 @@ def test_accel_error(rng):  # MET-5
     gt = rng.normal(size=(10, 21, 3))
     t = np.arange(10.0)[:, None, None]
     np.testing.assert_allclose(M.accel_error(gt + 0.3 * t + 1.0, gt), 0, atol=1e-13)
-    q = M.accel_error(gt + 0.01 * t ** 2, gt)
+    q = M.accel_error(gt + 0.01 * t**2, gt)
     np.testing.assert_allclose(q, 0.02 * np.sqrt(3), rtol=1e-10)
-    assert M.accel_error(gt + 0.02 * t ** 2, gt).mean() > q.mean()
+    assert M.accel_error(gt + 0.02 * t**2, gt).mean() > q.mean()
     vis = np.ones(10, bool)
     vis[4] = False
-    assert M.accel_error(gt + 0.01 * t ** 2, gt, visible=vis).shape == (5,)  # t = 2, 3, 4 dropped
+    assert M.accel_error(gt + 0.01 * t**2, gt, visible=vis).shape == (5,)  # t = 2, 3, 4 dropped
 
 
 def test_reorder_joints(rng):  # MET-6

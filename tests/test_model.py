@@ -1,10 +1,12 @@
 """model: MODEL-1..MODEL-14 invariants on the tiny config (torch agreement in tests/crosscheck)."""
+
 import dataclasses
 
 import numpy as np
 import pytest
 
-from deformer_ref import fusion, mano, model, params as P
+from deformer_ref import fusion, mano, model
+from deformer_ref import params as P
 from deformer_ref.model import DeformerConfig, decode_pose6d
 
 CFG = DeformerConfig.tiny()
@@ -57,9 +59,11 @@ def test_zero_motion_equal_confidence_fuses_to_mean():  # MODEL-11
 def test_pose_feature_has_joints2d():  # MODEL-7, errata E-5
     out = model.forward(_feats(), PARAMS, CFG, MODELS, return_intermediates=True)
     it = out["intermediates"]
-    np.testing.assert_array_equal(it["pose_input"][..., :CFG.channels], it[f"temporal_encoder.{CFG.temporal_layers - 1}"])
+    np.testing.assert_array_equal(
+        it["pose_input"][..., : CFG.channels], it[f"temporal_encoder.{CFG.temporal_layers - 1}"]
+    )
     assert f"spatial_encoder.{CFG.spatial_layers - 1}" in it
-    np.testing.assert_array_equal(it["pose_input"][..., CFG.channels:], out["joints2d"].reshape(2, 5, 42))
+    np.testing.assert_array_equal(it["pose_input"][..., CFG.channels :], out["joints2d"].reshape(2, 5, 42))
 
 
 def test_roots_and_coordinate_change():  # MODEL-12
@@ -67,8 +71,9 @@ def test_roots_and_coordinate_change():  # MODEL-12
     roots = np.random.default_rng(2).normal(size=(2, 5, 3))
     a = model.forward(f, PARAMS, CFG, MODELS)
     b = model.forward(f, PARAMS, CFG, MODELS, roots3d=roots)
-    np.testing.assert_allclose(b["verts3d"] - a["verts3d"], np.broadcast_to((roots[:, 2] * [1, -1, -1])[:, None], (2, 778, 3)),
-                               atol=1e-14)
+    np.testing.assert_allclose(
+        b["verts3d"] - a["verts3d"], np.broadcast_to((roots[:, 2] * [1, -1, -1])[:, None], (2, 778, 3)), atol=1e-14
+    )
 
 
 def test_dexycb_reads_pca_slots():  # MODEL-10, errata E-10
@@ -76,8 +81,12 @@ def test_dexycb_reads_pca_slots():  # MODEL-10, errata E-10
     m = MODELS["right"]
     direct = mano.forward(m, out["mano_pose_aa"], out["mano_shape"], config=mano.PRESETS["deformer_dexycb"])
     np.testing.assert_allclose(out["verts3d"], direct.vertices * [1, -1, -1], atol=1e-15)
-    as_aa = mano.forward(m, out["mano_pose_aa"], out["mano_shape"],
-                         config=dataclasses.replace(mano.PRESETS["deformer_dexycb"], pose_space="axis_angle"))
+    as_aa = mano.forward(
+        m,
+        out["mano_pose_aa"],
+        out["mano_shape"],
+        config=dataclasses.replace(mano.PRESETS["deformer_dexycb"], pose_space="axis_angle"),
+    )
     assert np.abs(as_aa.vertices * [1, -1, -1] - out["verts3d"]).max() > 1e-4  # PCA reading is not axis-angle
 
 
@@ -86,9 +95,11 @@ def test_ho3d_preset_and_fusion_all():  # errata E-3
     out = model.forward(_feats(), PARAMS, cfg, MODELS, return_intermediates=True)
     assert out["verts3d"].shape == (2, 5, 778, 3)
     it = out["intermediates"]
-    np.testing.assert_allclose(it["fused_pose6d"][:, 2],
-                               fusion.fuse_center(it["pose6d"], it["d_fw"], it["d_bw"], it["confidence_logits"]),
-                               atol=1e-15)
+    np.testing.assert_allclose(
+        it["fused_pose6d"][:, 2],
+        fusion.fuse_center(it["pose6d"], it["d_fw"], it["d_bw"], it["confidence_logits"]),
+        atol=1e-15,
+    )
     np.testing.assert_allclose(out["joints3d"][:, :, 0], 0, atol=1e-15)  # wrist-centred HO3D layer, no roots
 
 
@@ -128,8 +139,16 @@ def test_batch_invariance(mode):  # MODEL-15: one sequence alone vs inside a bat
     out = model.forward(f, PARAMS, CFG, MODELS, side=side, roots3d=roots, mode=mode, return_intermediates=True)
     mesh = {k for k in out if "verts3d" in k or "joints3d" in k}  # MANO outputs: whole-batch GEMMs (MANO-22)
     for i in range(B):
-        one = model.forward(f[i:i + 1], PARAMS, CFG, MODELS, side=side[i:i + 1], roots3d=roots[i:i + 1], mode=mode,
-                            return_intermediates=True)
+        one = model.forward(
+            f[i : i + 1],
+            PARAMS,
+            CFG,
+            MODELS,
+            side=side[i : i + 1],
+            roots3d=roots[i : i + 1],
+            mode=mode,
+            return_intermediates=True,
+        )
         for k, v in one.items():
             if k == "intermediates":
                 for name, a in v.items():

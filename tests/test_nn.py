@@ -1,7 +1,9 @@
 """nn: NN-1..NN-6."""
+
 import numpy as np
 import pytest
-from hypothesis import given, strategies as st
+from hypothesis import given
+from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from deformer_ref import nn
@@ -12,8 +14,9 @@ finite = st.floats(-50, 50, allow_nan=False, width=64)
 def test_linear_matches_loop(rng):  # NN-1
     x, w, b = rng.normal(size=(2, 3, 4)), rng.normal(size=(5, 4)), rng.normal(size=5)
     y = nn.linear(x, w, b)
-    ref = np.array([[[sum(x[i, j, k] * w[o, k] for k in range(4)) + b[o] for o in range(5)]
-                     for j in range(3)] for i in range(2)])
+    ref = np.array(
+        [[[sum(x[i, j, k] * w[o, k] for k in range(4)) + b[o] for o in range(5)] for j in range(3)] for i in range(2)]
+    )
     np.testing.assert_allclose(y, ref, rtol=1e-13, atol=1e-13)
     assert y.dtype == np.float64
     np.testing.assert_allclose(nn.linear(x, w), ref - b, rtol=1e-13, atol=1e-13)
@@ -70,6 +73,7 @@ def test_softmax_shift_invariant_and_masked_row(rng):
 
 def test_softmax_accuracy_at_any_magnitude(rng):  # NN-4: the max shift keeps every slice finite and accurate
     import mpmath as mp
+
     mp.mp.dps = 40
 
     def exact(row):
@@ -91,8 +95,8 @@ def test_softmax_is_batch_invariant(seed, n, length):  # NN-4: a slice's result 
     x = rng.normal(scale=5.0, size=(n, length)) + rng.choice([0.0, 650.0, -800.0, 1e5], size=(n, 1))
     batch = nn.softmax(x, axis=-1)
     for i in range(n):
-        assert np.array_equal(batch[i], nn.softmax(x[i])), i          # bit-identical, row by row
-        assert np.array_equal(batch[i], nn.softmax(x[i:i + 1])[0]), i
+        assert np.array_equal(batch[i], nn.softmax(x[i])), i  # bit-identical, row by row
+        assert np.array_equal(batch[i], nn.softmax(x[i : i + 1])[0]), i
     cols = nn.softmax(x.T, axis=0)
     for i in range(n):
         assert np.array_equal(cols[:, i], nn.softmax(x[i])), i
@@ -101,15 +105,19 @@ def test_softmax_is_batch_invariant(seed, n, length):  # NN-4: a slice's result 
 @given(st.integers(0, 10_000))
 def test_softmax_shift_invariant_per_slice(seed):  # NN-4: softmax(x + c_row) = softmax(x), exactly
     rng = np.random.default_rng(seed)
-    x = np.round(rng.normal(scale=4.0, size=(5, 7)) * 2 ** 20) / 2 ** 20  # on a grid: x + c and x - max are exact
-    c = rng.integers(-1000, 1000, size=(5, 1)).astype(np.float64)       # a different shift per row
+    x = np.round(rng.normal(scale=4.0, size=(5, 7)) * 2**20) / 2**20  # on a grid: x + c and x - max are exact
+    c = rng.integers(-1000, 1000, size=(5, 1)).astype(np.float64)  # a different shift per row
     assert np.array_equal(nn.softmax(x + c), nn.softmax(x))
 
 
 def test_mlp_and_scope(rng):  # NN-5, NN-6
-    p = {"head.layers.0.weight": rng.normal(size=(4, 3)), "head.layers.0.bias": rng.normal(size=4),
-         "head.layers.1.weight": rng.normal(size=(2, 4)), "head.layers.1.bias": rng.normal(size=2),
-         "other.x": np.zeros(1)}
+    p = {
+        "head.layers.0.weight": rng.normal(size=(4, 3)),
+        "head.layers.0.bias": rng.normal(size=4),
+        "head.layers.1.weight": rng.normal(size=(2, 4)),
+        "head.layers.1.bias": rng.normal(size=2),
+        "other.x": np.zeros(1),
+    }
     sub = nn.scope(p, "head")
     assert sorted(sub) == ["layers.0.bias", "layers.0.weight", "layers.1.bias", "layers.1.weight"]
     x = rng.normal(size=(5, 3))

@@ -1,4 +1,5 @@
 """params: PARAM-1..PARAM-7."""
+
 import numpy as np
 import pytest
 
@@ -16,8 +17,8 @@ def test_paper_scale_count():  # PARAM-1, errata E-9
     mha = 3 * C * C + 3 * C + C * C + C
     ffn = FF * C + FF + C * FF + C
     enc, dec = mha + ffn + 2 * 2 * C, 2 * mha + ffn + 3 * 2 * C
-    stacks = 2 * (3 * enc + 3 * dec + 2 * C)                       # spatial and temporal, each with decoder.norm
-    heads = 2 * C + (C * C + C) * 2 + J * C + J + J                 # two queries, hand_hm_embed, betas
+    stacks = 2 * (3 * enc + 3 * dec + 2 * C)  # spatial and temporal, each with decoder.norm
+    heads = 2 * C + (C * C + C) * 2 + J * C + J + J  # two queries, hand_hm_embed, betas
     mano = (C + 2 * J) * 1024 + 1024 + 1024 * 512 + 512 + 3 * (96 * 512 + 96) + 512 + 1 + 10 * C + 10
     assert sum(int(np.prod(v)) for v in s.values()) == stacks + heads + mano
     assert s["hand_transformer.encoder.layers.0.linear1.weight"] == (256, 256)  # dim_feedforward 256
@@ -28,7 +29,9 @@ def test_paper_scale_count():  # PARAM-1, errata E-9
 
 def test_init_deterministic_and_scaled():  # PARAM-2
     a, b, c = P.init_params(TINY, 0), P.init_params(TINY, 0), P.init_params(TINY, 1)
-    assert all(np.array_equal(a[k], b[k]) for k in a) and not np.array_equal(a["hand_query_embed.weight"], c["hand_query_embed.weight"])
+    assert all(np.array_equal(a[k], b[k]) for k in a) and not np.array_equal(
+        a["hand_query_embed.weight"], c["hand_query_embed.weight"]
+    )
     assert list(a) == list(P.param_shapes(TINY))
     w = a["mano_branch.mano_base_layer.0.weight"]
     assert np.abs(w).max() <= np.sqrt(6 / sum(w.shape))
@@ -57,8 +60,12 @@ def test_one_error_lists_everything():  # PARAM-5
     with pytest.raises(ValueError) as e:
         P.from_state_dict(p, TINY)
     msg = str(e.value)
-    for part in ("missing 1: hand_query_embed.weight", "unexpected 1: extra.weight",
-                 "mano_branch.pose_reg.weight: expected (96, 16), got (95, 16)", "non-finite 1: hand_hm_layer.betas"):
+    for part in (
+        "missing 1: hand_query_embed.weight",
+        "unexpected 1: extra.weight",
+        "mano_branch.pose_reg.weight: expected (96, 16), got (95, 16)",
+        "non-finite 1: hand_hm_layer.betas",
+    ):
         assert part in msg
 
 

@@ -1,7 +1,9 @@
 """posenc: POS-1..POS-5."""
+
 import numpy as np
 import pytest
-from hypothesis import given, strategies as st
+from hypothesis import given
+from hypothesis import strategies as st
 
 from deformer_ref import posenc
 

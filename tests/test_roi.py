@@ -1,10 +1,12 @@
 """roi_align (spec/roi.md) against a per-sample Python loop of the bilinear formula, plus the
 special cases and invariants the spec lists."""
+
 import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from deformer_ref.roi import roi_align
 
@@ -28,8 +30,12 @@ def _bilinear(fmap, y, x, pure=False):
     else:
         xh = xl + 1
     ly, lx = y - yl, x - xl
-    return ((1 - ly) * (1 - lx) * fmap[:, yl, xl] + (1 - ly) * lx * fmap[:, yl, xh]
-            + ly * (1 - lx) * fmap[:, yh, xl] + ly * lx * fmap[:, yh, xh])
+    return (
+        (1 - ly) * (1 - lx) * fmap[:, yl, xl]
+        + (1 - ly) * lx * fmap[:, yl, xh]
+        + ly * (1 - lx) * fmap[:, yh, xl]
+        + ly * lx * fmap[:, yh, xh]
+    )
 
 
 def loop_roi_align(features, boxes, output_size, spatial_scale=1.0, sampling_ratio=-1, aligned=False, pure=False):
@@ -60,16 +66,18 @@ def loop_roi_align(features, boxes, output_size, spatial_scale=1.0, sampling_rat
 
 RNG = np.random.default_rng(14)
 FEATS = RNG.normal(size=(2, 3, 7, 9))
-BOXES = np.array([
-    [0, 1.0, 1.5, 6.0, 5.0],        # inside
-    [1, -3.0, -2.0, 4.0, 3.0],      # partly outside (top-left)
-    [0, 5.0, 4.0, 14.0, 11.0],      # partly outside (bottom-right)
-    [1, 12.0, 10.0, 20.0, 16.0],    # fully outside
-    [0, 3.0, 3.0, 3.0, 3.0],        # zero size
-    [1, 6.0, 5.0, 2.0, 1.0],        # negative size
-    [0, -0.9, -0.9, 9.4, 7.6],      # samples near -1 and H, W
-    [1, 0.2, 0.3, 30.0, 25.0],      # large box: adaptive grid > 2
-])
+BOXES = np.array(
+    [
+        [0, 1.0, 1.5, 6.0, 5.0],  # inside
+        [1, -3.0, -2.0, 4.0, 3.0],  # partly outside (top-left)
+        [0, 5.0, 4.0, 14.0, 11.0],  # partly outside (bottom-right)
+        [1, 12.0, 10.0, 20.0, 16.0],  # fully outside
+        [0, 3.0, 3.0, 3.0, 3.0],  # zero size
+        [1, 6.0, 5.0, 2.0, 1.0],  # negative size
+        [0, -0.9, -0.9, 9.4, 7.6],  # samples near -1 and H, W
+        [1, 0.2, 0.3, 30.0, 25.0],  # large box: adaptive grid > 2
+    ]
+)
 
 
 @pytest.mark.parametrize("aligned", [False, True])
@@ -83,8 +91,13 @@ def test_matches_per_sample_loop(aligned, sampling_ratio, output_size):  # ROI-2
 
 
 @settings(max_examples=40, deadline=None, derandomize=True)
-@given(st.lists(st.tuples(*[st.floats(-12, 20, allow_nan=False, width=32)] * 4), min_size=1, max_size=4),
-       st.booleans(), st.sampled_from([-1, 1, 2]), st.integers(1, 4), st.integers(1, 4))
+@given(
+    st.lists(st.tuples(*[st.floats(-12, 20, allow_nan=False, width=32)] * 4), min_size=1, max_size=4),
+    st.booleans(),
+    st.sampled_from([-1, 1, 2]),
+    st.integers(1, 4),
+    st.integers(1, 4),
+)
 def test_random_boxes_match_loop(coords, aligned, sr, oh, ow):  # ROI-2..6
     boxes = np.array([[k % 2, *c] for k, c in enumerate(coords)], dtype=float)
     got = roi_align(FEATS, boxes, (oh, ow), 0.75, sr, aligned)
@@ -101,9 +114,10 @@ def test_pure_torch_compat_matches_loop(aligned, sampling_ratio):  # ROI-10
         np.testing.assert_allclose(got, want, rtol=1e-13, atol=1e-13)
     # the two routes agree where every sample is in range and the grid fits the map
     inside = np.array([[0, 1.0, 1.5, 6.0, 5.0], [1, 0.5, 0.5, 8.0, 6.0]])
-    np.testing.assert_allclose(roi_align(FEATS, inside, 2, compat="pure_torch"), roi_align(FEATS, inside, 2),
-                               rtol=1e-14, atol=1e-14)
-    far = np.array([[0, 12.0, 10.0, 20.0, 16.0]])   # fully outside: 0 for the kernels, the border for pure torch
+    np.testing.assert_allclose(
+        roi_align(FEATS, inside, 2, compat="pure_torch"), roi_align(FEATS, inside, 2), rtol=1e-14, atol=1e-14
+    )
+    far = np.array([[0, 12.0, 10.0, 20.0, 16.0]])  # fully outside: 0 for the kernels, the border for pure torch
     assert np.all(roi_align(FEATS, far, 2) == 0) and np.all(roi_align(FEATS, far, 2, compat="pure_torch") != 0)
 
 
@@ -111,7 +125,7 @@ def test_batch_invariance_exact():  # ROI-8: one box at a time == all at once, b
     for aligned in (False, True):
         whole = roi_align(FEATS, BOXES, (3, 2), 0.5, -1, aligned)
         for k in range(len(BOXES)):
-            assert np.array_equal(roi_align(FEATS, BOXES[k:k + 1], (3, 2), 0.5, -1, aligned)[0], whole[k])
+            assert np.array_equal(roi_align(FEATS, BOXES[k : k + 1], (3, 2), 0.5, -1, aligned)[0], whole[k])
         perm = RNG.permutation(len(BOXES))
         assert np.array_equal(roi_align(FEATS, BOXES[perm], (3, 2), 0.5, -1, aligned), whole[perm])
 
@@ -137,19 +151,22 @@ def test_empty_and_shapes():  # ROI-1/7
     assert roi_align(FEATS, BOXES[:1].tolist(), (2, 3)).dtype == np.float64
 
 
-@pytest.mark.parametrize("kwargs, err", [
-    (dict(boxes=np.zeros((2, 4))), "boxes: expected shape (K, 5)"),
-    (dict(boxes=[[2, 0, 0, 1, 1]]), "boxes[:, 0]: expected integer batch indices in [0, 1]"),
-    (dict(boxes=[[0.5, 0, 0, 1, 1]]), "boxes[:, 0]"),
-    (dict(boxes=[[-1, 0, 0, 1, 1]]), "boxes[:, 0]"),
-    (dict(boxes=[[0, np.nan, 0, 1, 1]]), "boxes: expected finite"),
-    (dict(features=np.zeros((3, 4, 5))), "features: expected shape (N, C, H, W)"),
-    (dict(output_size=0), "output_size[0]"),
-    (dict(output_size=(2, 3, 4)), "output_size"),
-    (dict(sampling_ratio=1.5), "sampling_ratio"),
-    (dict(spatial_scale=float("inf")), "spatial_scale"),
-    (dict(compat="torchvision"), "compat"),
-])
+@pytest.mark.parametrize(
+    "kwargs, err",
+    [
+        (dict(boxes=np.zeros((2, 4))), "boxes: expected shape (K, 5)"),
+        (dict(boxes=[[2, 0, 0, 1, 1]]), "boxes[:, 0]: expected integer batch indices in [0, 1]"),
+        (dict(boxes=[[0.5, 0, 0, 1, 1]]), "boxes[:, 0]"),
+        (dict(boxes=[[-1, 0, 0, 1, 1]]), "boxes[:, 0]"),
+        (dict(boxes=[[0, np.nan, 0, 1, 1]]), "boxes: expected finite"),
+        (dict(features=np.zeros((3, 4, 5))), "features: expected shape (N, C, H, W)"),
+        (dict(output_size=0), "output_size[0]"),
+        (dict(output_size=(2, 3, 4)), "output_size"),
+        (dict(sampling_ratio=1.5), "sampling_ratio"),
+        (dict(spatial_scale=float("inf")), "spatial_scale"),
+        (dict(compat="torchvision"), "compat"),
+    ],
+)
 def test_errors(kwargs, err):  # ROI-7
     args = dict(features=FEATS, boxes=BOXES[:1], output_size=2)
     args.update(kwargs)

@@ -1,7 +1,9 @@
 """rotation: ROT-1..ROT-10, against scipy.spatial.transform.Rotation and invariants."""
+
 import numpy as np
 import pytest
-from hypothesis import given, strategies as st
+from hypothesis import given
+from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 from scipy.spatial.transform import Rotation
 
@@ -16,14 +18,14 @@ def _axes(rng, n):
 
 
 def _angles():
-    return np.concatenate([[0.0, 1e-12, 1e-9, 1e-6, 1e-4, 1e-3, 2e-3, 0.5, 2.0, np.pi - 1e-3],
-                           np.pi - np.array([1e-6, 1e-9])])
+    return np.concatenate(
+        [[0.0, 1e-12, 1e-9, 1e-6, 1e-4, 1e-3, 2e-3, 0.5, 2.0, np.pi - 1e-3], np.pi - np.array([1e-6, 1e-9])]
+    )
 
 
 def test_axis_angle_to_matrix_vs_scipy(rng):  # ROT-1
     aa = np.concatenate([_axes(rng, 12) * _angles()[:, None], rng.normal(size=(200, 3)) * 2])
-    np.testing.assert_allclose(R.axis_angle_to_matrix(aa), Rotation.from_rotvec(aa).as_matrix(),
-                               rtol=0, atol=1e-15 * 4)
+    np.testing.assert_allclose(R.axis_angle_to_matrix(aa), Rotation.from_rotvec(aa).as_matrix(), rtol=0, atol=1e-15 * 4)
 
 
 def test_matrix_to_axis_angle_vs_scipy_near_0_and_pi(rng):  # ROT-8

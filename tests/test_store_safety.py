@@ -3,6 +3,7 @@
 Each test is one attack from the portability/safety issue: it must end with nothing executed,
 nothing written or deleted outside the store, no traceback, and a message naming the case or file.
 """
+
 import dataclasses
 import json
 import os
@@ -45,15 +46,18 @@ def _result(rep, cid):
 
 
 def _cli(*args, cwd=ROOT, timeout=120):
-    return subprocess.run([sys.executable, "-m", "deformer_ref", *args], capture_output=True, text=True, cwd=cwd,
-                          timeout=timeout)
+    return subprocess.run(
+        [sys.executable, "-m", "deformer_ref", *args], capture_output=True, text=True, cwd=cwd, timeout=timeout
+    )
 
 
 # ------------------------------------------------------------------------------------ portability
 def test_verify_and_check_never_rebuild_an_input(monkeypatch):
     """GOLD-10: with every builder patched to raise, the store still verifies and checks."""
+
     def boom(*a, **k):
         raise AssertionError("an input was rebuilt")
+
     monkeypatch.setattr(mano, "synthetic", boom)
     monkeypatch.setattr(builders, "synthetic", boom)
     monkeypatch.setattr(builders, "synthetic_model", boom)
@@ -73,6 +77,7 @@ def test_verify_ignores_a_synthetic_model_one_ulp_off(monkeypatch):
         m = real(side, seed)
         arrays = {k: (np.nextafter(v, np.inf) if v.dtype.kind == "f" else v) for k, v in m.arrays().items()}
         return mano.MANOModel(**arrays, side=side)
+
     monkeypatch.setattr(mano, "synthetic", off)
     monkeypatch.setattr(builders, "synthetic", off)
     builders.synthetic_model.cache_clear()
@@ -126,8 +131,9 @@ def test_paths_in_the_manifest_are_ignored(copy, tmp_path):
     assert len(rep.passed) == len(rep.results) - 1
     commands.regenerate(golden_dir=copy, only="nn/*")
     assert victim.read_bytes() == b"precious" and not (tmp_path / "x").exists()
-    assert sorted(p.name for p in copy.iterdir()) == sorted(p.name for p in store.default_dir().iterdir()
-                                                            if p.name != "large")
+    assert sorted(p.name for p in copy.iterdir()) == sorted(
+        p.name for p in store.default_dir().iterdir() if p.name != "large"
+    )
 
 
 def test_regenerate_keeps_foreign_files_and_refuses_a_non_store(tmp_path):
@@ -153,7 +159,7 @@ def test_regenerate_deletes_only_what_the_old_manifest_owned(copy, monkeypatch):
     (copy / "stray.npz").write_bytes(b"x")
     m = _manifest(copy)
     for cid in [k for k in m["cases"] if k.startswith("posenc/")]:
-        del m["cases"][cid]     # the store no longer owns posenc.npz
+        del m["cases"][cid]  # the store no longer owns posenc.npz
     _write_manifest(copy, m)
     commands.regenerate(golden_dir=copy, only="nn/relu")
     assert (copy / "stray.npz").exists() and (copy / "posenc.npz").exists()  # not owned: never deleted
@@ -168,8 +174,12 @@ def test_regenerate_deletes_only_what_the_old_manifest_owned(copy, monkeypatch):
 def test_sigkill_during_regenerate_never_leaves_a_half_file(copy):
     before = {p.name: p.read_bytes() for p in copy.iterdir() if p.is_file()}
     for delay in (0.6, 0.9, 1.2, 1.5, 1.8, 2.2):
-        proc = subprocess.Popen([sys.executable, "-m", "deformer_ref", "golden", "regenerate", "--golden-dir", str(copy),
-                                 "-q"], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "deformer_ref", "golden", "regenerate", "--golden-dir", str(copy), "-q"],
+            cwd=ROOT,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
         time.sleep(delay)
         proc.send_signal(signal.SIGKILL)
         proc.wait()
@@ -216,14 +226,15 @@ def test_damaged_npz_is_reported_per_case(copy, damage):
 def test_zip_bomb_member_is_refused_before_allocation(copy):
     m = _manifest(copy)
     e = m["cases"]["nn/relu"]
-    e["arrays"]["in/args/0"]["shape"] = [1 << 26]     # claims 512 MB
+    e["arrays"]["in/args/0"]["shape"] = [1 << 26]  # claims 512 MB
     _write_manifest(copy, m)
     r = _result(golden.verify(golden_dir=copy), "nn/relu")
     assert r.status == "error" and "store damaged: " in r.message
 
 
-@pytest.mark.parametrize("text", ["", "{", "[]", '{"schema_version": 2}', '{"schema_version": 1, "cases": {}}',
-                                  "\xff\xfe"])
+@pytest.mark.parametrize(
+    "text", ["", "{", "[]", '{"schema_version": 2}', '{"schema_version": 1, "cases": {}}', "\xff\xfe"]
+)
 def test_bad_manifest_is_one_clear_error(copy, text):
     (copy / "manifest.json").write_bytes(text.encode("latin1"))
     rep = golden.verify(golden_dir=copy)
@@ -268,7 +279,9 @@ def test_backend_exceptions_become_case_errors():
         class T:
             def __array__(self, *a, **k):
                 raise RuntimeError("Can't call numpy() on Tensor that requires grad")
+
         return T()
+
     be = _ns(nn={"relu": exits, "leaky_relu": grad, "linear": lambda *a: 1 / 0})
     rep = golden.check(be, profile="float32", only="nn/*")
     msgs = {r.id: r.message for r in rep.results}
@@ -285,8 +298,10 @@ def test_hanging_backend_times_out():
 
 
 def test_cli_timeout_with_a_hanging_backend(tmp_path):
-    (tmp_path / "hangs.py").write_text("import time\nclass nn:\n    @staticmethod\n    def relu(x):\n"
-                                       "        while True:\n            time.sleep(0.01)\n")
+    (tmp_path / "hangs.py").write_text(
+        "import time\nclass nn:\n    @staticmethod\n    def relu(x):\n"
+        "        while True:\n            time.sleep(0.01)\n"
+    )
     out = _cli("check", "hangs", "--only", "nn/relu", "--timeout", "1", "-q", cwd=tmp_path, timeout=60)
     assert out.returncode == 1 and "timeout" in out.stdout and "Traceback" not in out.stderr
 
@@ -296,15 +311,21 @@ def test_backend_that_changes_its_inputs_fails():
         y = np.maximum(x, 0)
         x[...] = 0
         return y
+
     rep = golden.check(_ns(nn={"relu": zeroing}), profile="float32", only="nn/relu")
     assert rep.failed == ["nn/relu"] and "modified its input in/args/0" in rep.results[0].message
 
 
-@pytest.mark.parametrize("out, why", [(lambda x: np.maximum(x, 0) + 0j, "complex"),
-                                      (lambda x: np.maximum(x, 0).astype(str), "not numeric"),
-                                      (lambda x: np.maximum(x, 0) > 0, "bool output"),
-                                      (lambda x: np.maximum(x, 0)[None], "shape"),
-                                      (lambda x: "0.0", "not numeric")])
+@pytest.mark.parametrize(
+    "out, why",
+    [
+        (lambda x: np.maximum(x, 0) + 0j, "complex"),
+        (lambda x: np.maximum(x, 0).astype(str), "not numeric"),
+        (lambda x: np.maximum(x, 0) > 0, "bool output"),
+        (lambda x: np.maximum(x, 0)[None], "shape"),
+        (lambda x: "0.0", "not numeric"),
+    ],
+)
 def test_wrong_output_types_fail(out, why):
     rep = golden.check(_ns(nn={"relu": out}), profile="float32", only="nn/relu")
     assert rep.failed == ["nn/relu"] and why in rep.results[0].message, rep.results[0].message
@@ -315,6 +336,7 @@ def test_nan_is_reported_as_nan():
         y = np.maximum(x, 0)
         y[0, 0] = np.nan
         return y
+
     r = golden.check(_ns(nn={"relu": nan_relu}), profile="float32", only="nn/relu").results[0]
     assert r.status == "fail" and "NaN" in r.message and "inf" not in r.message
     assert "NaN" in golden.check(_ns(nn={"relu": nan_relu}), profile="float32", only="nn/relu").to_markdown()
@@ -323,6 +345,7 @@ def test_nan_is_reported_as_nan():
 def test_nothing_ran_is_not_a_pass():
     def nope(*a, **k):
         raise NotImplementedError("not this variant")
+
     be = _ns(**{c: {f: nope for f in getattr(deformer_ref, c).__all__} for c in deformer_ref.COMPONENTS})
     rep = golden.check(be, profile="float32")
     assert not rep.passed and len(rep.skipped) == len(rep.results) and not rep.ok
@@ -342,6 +365,7 @@ def test_not_provided_outputs_pass_partially():
         out = deformer_ref.model.forward(*a, **k)
         out.pop("intermediates", None)
         return out
+
     be = _ns(mano={"forward": mano_no_frames}, model={"forward": model_without_intermediates})
     rep = golden.check(be, profile="float64", only="mano/preset_manotorch,model/tiny_eval_intermediates")
     assert rep.ok and sorted(rep.partial) == ["mano/preset_manotorch", "model/tiny_eval_intermediates"]
@@ -350,6 +374,7 @@ def test_not_provided_outputs_pass_partially():
 
     def wrong_and_missing(*a, **k):
         return deformer_ref.mano.forward(*a, **k)._replace(transforms=golden.NOT_PROVIDED, joints=np.zeros(1))
+
     rep = golden.check(_ns(mano={"forward": wrong_and_missing}), profile="float64", only="mano/preset_manotorch")
     assert rep.failed == ["mano/preset_manotorch"]
 
@@ -360,8 +385,9 @@ def test_profile_hook_and_repro_line(tmp_path):
     be.set_profile = seen.append
     rep = golden.check(be, profile="bfloat16", only="nn/relu", golden_dir=store.default_dir(), name="my.pkg:BE")
     assert seen == ["bfloat16"]
-    assert rep.results[0].repro == (f"deformer-ref check my.pkg:BE --profile bfloat16 --only nn/relu "
-                                    f"--golden-dir {store.default_dir()}")
+    assert rep.results[0].repro == (
+        f"deformer-ref check my.pkg:BE --profile bfloat16 --only nn/relu --golden-dir {store.default_dir()}"
+    )
 
 
 def test_known_errata_and_allow_errata(monkeypatch):
@@ -371,21 +397,23 @@ def test_known_errata_and_allow_errata(monkeypatch):
     def official(pred, target, reduction="mean"):
         e = np.sum((np.asarray(pred) - np.asarray(target)) ** 2, -1)
         with np.errstate(invalid="ignore"):
-            per = np.sum(e ** 2, -1) / np.sum(e, -1)   # 0/0 = NaN at zero error, as the official code
+            per = np.sum(e**2, -1) / np.sum(e, -1)  # 0/0 = NaN at zero error, as the official code
         return per if reduction == "none" else per.mean()
+
     be = _ns(losses={"max_mse": official})
     rep = golden.check(be, profile="float32", only="losses/max_mse_none_with_zero_error")
     assert rep.known == ["losses/max_mse_none_with_zero_error"] and not rep.ok
     assert rep.results[0].message.startswith("known difference E-8: ")
     rep = golden.check(be, profile="float32", only="losses/max_mse_none_with_zero_error", allow_errata=True)
-    assert not rep.ok and rep.passed == []   # nothing passed: not a green run on its own
+    assert not rep.ok and rep.passed == []  # nothing passed: not a green run on its own
     rep = golden.check(be, profile="float32", only="losses/max_mse*", allow_errata=True)
     assert rep.ok and rep.known == ["losses/max_mse_none_with_zero_error"]
 
 
 def test_cli_handles_a_closed_pipe():
-    p = subprocess.run(f"{sys.executable} -m deformer_ref golden cases | head -1", shell=True, capture_output=True,
-                       text=True, cwd=ROOT)
+    p = subprocess.run(
+        f"{sys.executable} -m deformer_ref golden cases | head -1", shell=True, capture_output=True, text=True, cwd=ROOT
+    )
     assert p.returncode == 0 and "Traceback" not in p.stderr and p.stdout.count("\n") == 1
 
 

@@ -1,12 +1,14 @@
 """transformer: TF-1..TF-7 (explicit composition from the attention and nn primitives)."""
+
 import numpy as np
 import pytest
-from hypothesis import given, strategies as st
+from hypothesis import given
+from hypothesis import strategies as st
 
 from deformer_ref import transformer as T
 from deformer_ref.attention import multi_head_attention
-from deformer_ref.nn import layer_norm, scope
 from deformer_ref.golden.builders import layer_params, stack_params
+from deformer_ref.nn import layer_norm, scope
 
 
 def _ln(x, p, n):
@@ -23,11 +25,17 @@ def test_encoder_layer_post_and_pre(rng):  # TF-3
     x, pos = rng.normal(size=(2, 5, 8)), rng.normal(size=(2, 5, 8))
     a = multi_head_attention(x + pos, x + pos, x, scope(p, "self_attn"), 2)[0]
     y = _ln(x + a, p, "norm1")
-    np.testing.assert_allclose(T.encoder_layer(x, p, 2, pos=pos), _ln(y + _ffn(y, p), p, "norm2"), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(
+        T.encoder_layer(x, p, 2, pos=pos), _ln(y + _ffn(y, p), p, "norm2"), rtol=1e-12, atol=1e-12
+    )
     n = _ln(x, p, "norm1")
     y = x + multi_head_attention(n + pos, n + pos, n, scope(p, "self_attn"), 2)[0]
-    np.testing.assert_allclose(T.encoder_layer(x, p, 2, pos=pos, normalize_before=True),
-                               y + _ffn(_ln(y, p, "norm2"), p), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(
+        T.encoder_layer(x, p, 2, pos=pos, normalize_before=True),
+        y + _ffn(_ln(y, p, "norm2"), p),
+        rtol=1e-12,
+        atol=1e-12,
+    )
 
 
 def test_pos_is_not_added_to_values(rng):  # TF-1
@@ -101,7 +109,7 @@ def test_layers_are_batch_invariant(seed, n):  # TF-8: a sequence's output does 
     mem = T.encoder(x, enc, 2, 2, pos=pos)
     out = T.decoder(t, mem, dec, 2, 2, pos=pos, query_pos=qp, return_intermediate=True)
     for i in range(n):
-        m1 = T.encoder(x[i:i + 1], enc, 2, 2, pos=pos)
+        m1 = T.encoder(x[i : i + 1], enc, 2, 2, pos=pos)
         assert np.array_equal(mem[i], m1[0]), i
-        o1 = T.decoder(t[i:i + 1], m1, dec, 2, 2, pos=pos, query_pos=qp, return_intermediate=True)
+        o1 = T.decoder(t[i : i + 1], m1, dec, 2, 2, pos=pos, query_pos=qp, return_intermediate=True)
         assert np.array_equal(out[:, i], o1[:, 0]), i

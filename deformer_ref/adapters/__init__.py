@@ -5,4 +5,5 @@ the PyTorch glue: dtype-explicit conversion, a dtype-safe state_dict loader, for
 the MANO `ready_arguments` dict of a MANOModel, and `model_backend` for the model/* cases.
 This package imports nothing optional; import the submodule you need.
 """
+
 __all__ = ["torch"]

@@ -12,6 +12,7 @@ deformer_ref never imports torch. Contents (PORT-2..6):
 - `model_backend(build, dtype)`: a backend for the model/* golden cases from a function that
   builds an official-layout DeformerNet (attribute names of deformer-official.md section 6).
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -22,13 +23,26 @@ import numpy as np
 try:
     import torch
 except ImportError as exc:  # pragma: no cover - exercised only without torch
-    raise ImportError("deformer_ref.adapters.torch needs PyTorch: pip install 'deformer-ref[torch]' "
-                      "(torch==2.13.0)") from exc
+    raise ImportError(
+        "deformer_ref.adapters.torch needs PyTorch: pip install 'deformer-ref[torch]' (torch==2.13.0)"
+    ) from exc
 
 from ..mano import MANOModel
 
-__all__ = ["PROFILE_DTYPES", "to_torch", "to_numpy", "load_state_dict", "capture", "Captured", "default_dtype",
-           "official_mano_arrays", "ChLike", "model_backend", "ModelBackend", "intermediate_hooks"]
+__all__ = [
+    "PROFILE_DTYPES",
+    "to_torch",
+    "to_numpy",
+    "load_state_dict",
+    "capture",
+    "Captured",
+    "default_dtype",
+    "official_mano_arrays",
+    "ChLike",
+    "model_backend",
+    "ModelBackend",
+    "intermediate_hooks",
+]
 
 # PORT-3: the torch dtype a backend runs in for each checker profile
 PROFILE_DTYPES = {"float64": torch.float64, "float32": torch.float32, "bfloat16": torch.bfloat16}
@@ -86,25 +100,45 @@ def load_state_dict(module, state, dtype, *, allow_missing=()):
     params = {n for n, _ in module.named_parameters()}
     missing = sorted(n for n in params - set(state) if not n.startswith(tuple(allow_missing)))
     unexpected = sorted(set(state) - set(own))
-    shapes = [f"{k}: given {tuple(np.shape(v))}, module {tuple(own[k].shape)}" for k, v in state.items()
-              if k in own and tuple(np.shape(v)) != tuple(own[k].shape)]
+    shapes = [
+        f"{k}: given {tuple(np.shape(v))}, module {tuple(own[k].shape)}"
+        for k, v in state.items()
+        if k in own and tuple(np.shape(v)) != tuple(own[k].shape)
+    ]
     if missing or unexpected or shapes:
-        raise ValueError("state: does not fit the module: " + "; ".join(
-            x for x in (f"missing {missing}" if missing else "", f"unexpected {unexpected}" if unexpected else "",
-                        f"mis-shaped {shapes}" if shapes else "") if x))
+        raise ValueError(
+            "state: does not fit the module: "
+            + "; ".join(
+                x
+                for x in (
+                    f"missing {missing}" if missing else "",
+                    f"unexpected {unexpected}" if unexpected else "",
+                    f"mis-shaped {shapes}" if shapes else "",
+                )
+                if x
+            )
+        )
     converted = {k: to_torch(v, own[k].dtype if not own[k].is_floating_point() else dtype) for k, v in state.items()}
     with torch.no_grad():
         for k, v in converted.items():
             own[k].copy_(v)
-    wrong = [f"{n} ({t.dtype})" for n, t in list(module.named_parameters()) + list(module.named_buffers())
-             if t.is_floating_point() and t.dtype != dtype]
+    wrong = [
+        f"{n} ({t.dtype})"
+        for n, t in list(module.named_parameters()) + list(module.named_buffers())
+        if t.is_floating_point() and t.dtype != dtype
+    ]
     if wrong:
-        raise ValueError(f"module: after .to({dtype}) and loading, these tensors are not {dtype} (their values "
-                         f"would be rounded or mixed): {wrong[:8]}{' ...' if len(wrong) > 8 else ''}")
+        raise ValueError(
+            f"module: after .to({dtype}) and loading, these tensors are not {dtype} (their values "
+            f"would be rounded or mixed): {wrong[:8]}{' ...' if len(wrong) > 8 else ''}"
+        )
     if dtype == torch.float64:
         after = module.state_dict()
-        rounded = [k for k, v in state.items() if np.asarray(to_numpy(v)).dtype == np.float64
-                   and not np.array_equal(to_numpy(after[k]), to_numpy(v))]
+        rounded = [
+            k
+            for k, v in state.items()
+            if np.asarray(to_numpy(v)).dtype == np.float64 and not np.array_equal(to_numpy(after[k]), to_numpy(v))
+        ]
         if rounded:
             raise ValueError(f"state: float64 values were rounded on the way into the module: {rounded[:8]}")
     return module
@@ -145,12 +179,16 @@ def capture(module, names, *, inputs=(), strict=True):
     got, handles = Captured(), []
     for n in names:
         if n in mods:
-            handles.append(mods[n].register_forward_hook(
-                lambda m, a, out, n=n: got.setdefault(n, []).append(_as_numpy_tree(out))))
+            handles.append(
+                mods[n].register_forward_hook(lambda m, a, out, n=n: got.setdefault(n, []).append(_as_numpy_tree(out)))
+            )
     for n in inputs:
         if n in mods:
-            handles.append(mods[n].register_forward_hook(
-                lambda m, a, out, n=n: got.inputs.setdefault(n, []).append(_as_numpy_tree(a[0]) if a else None)))
+            handles.append(
+                mods[n].register_forward_hook(
+                    lambda m, a, out, n=n: got.inputs.setdefault(n, []).append(_as_numpy_tree(a[0]) if a else None)
+                )
+            )
     try:
         yield got
     finally:
@@ -204,6 +242,7 @@ def official_mano_arrays(model: MANOModel) -> dict:
     bs_type "lrotmin".
     """
     import scipy.sparse
+
     if not isinstance(model, MANOModel):
         raise TypeError(f"model: expected a MANOModel, got {type(model).__name__}")
     parents = np.asarray(model.parents, dtype=np.int64).copy()
@@ -211,15 +250,24 @@ def official_mano_arrays(model: MANOModel) -> dict:
     kintree = np.stack([parents, np.arange(parents.shape[0], dtype=np.int64)])
     zeros3 = np.zeros(3)
     return {
-        "v_template": ChLike(model.v_template), "shapedirs": ChLike(model.shapedirs),
-        "posedirs": ChLike(model.posedirs), "weights": ChLike(model.weights),
+        "v_template": ChLike(model.v_template),
+        "shapedirs": ChLike(model.shapedirs),
+        "posedirs": ChLike(model.posedirs),
+        "weights": ChLike(model.weights),
         "J_regressor": scipy.sparse.csc_matrix(model.J_regressor),
-        "J": ChLike(model.J_regressor @ model.v_template), "kintree_table": kintree,
-        "f": np.asarray(model.faces, dtype=np.uint32), "hands_components": np.array(model.hands_components),
-        "hands_mean": np.array(model.hands_mean), "hands_coeffs": np.zeros((1554, 45)),
-        "betas": ChLike(np.zeros(model.shapedirs.shape[-1])), "pose": ChLike(np.zeros(3 * parents.shape[0])),
-        "trans": ChLike(zeros3), "v_shaped": ChLike(model.v_template), "v_posed": ChLike(model.v_template),
-        "bs_style": "lbs", "bs_type": "lrotmin",
+        "J": ChLike(model.J_regressor @ model.v_template),
+        "kintree_table": kintree,
+        "f": np.asarray(model.faces, dtype=np.uint32),
+        "hands_components": np.array(model.hands_components),
+        "hands_mean": np.array(model.hands_mean),
+        "hands_coeffs": np.zeros((1554, 45)),
+        "betas": ChLike(np.zeros(model.shapedirs.shape[-1])),
+        "pose": ChLike(np.zeros(3 * parents.shape[0])),
+        "trans": ChLike(zeros3),
+        "v_shaped": ChLike(model.v_template),
+        "v_posed": ChLike(model.v_template),
+        "bs_style": "lbs",
+        "bs_type": "lrotmin",
     }
 
 
@@ -271,9 +319,24 @@ def _mapping(cfg, B, T):
 
 
 # the oracle's intermediates in pipeline order (model.md MODEL-3..11); used to order the result
-_ORDER = ("spatial_pos", "spatial_encoder", "spatial_decoder", "heatmap_logits", "heatmaps", "temporal_pos",
-          "temporal_encoder", "shape_feature", "pose_input", "pose_features", "pose6d", "d_fw", "d_bw",
-          "confidence_logits", "confidences", "fused_pose6d")
+_ORDER = (
+    "spatial_pos",
+    "spatial_encoder",
+    "spatial_decoder",
+    "heatmap_logits",
+    "heatmaps",
+    "temporal_pos",
+    "temporal_encoder",
+    "shape_feature",
+    "pose_input",
+    "pose_features",
+    "pose6d",
+    "d_fw",
+    "d_bw",
+    "confidence_logits",
+    "confidences",
+    "fused_pose6d",
+)
 
 
 def intermediate_hooks(config, B, T) -> dict:
@@ -288,8 +351,9 @@ def _models(mano):
         return {mano.side: mano}
     if hasattr(mano, "items") and all(isinstance(v, MANOModel) for v in mano.values()):
         return dict(mano)
-    raise TypeError("mano: expected a MANOModel or {'right': MANOModel, 'left': MANOModel}, got "
-                    f"{type(mano).__name__}")
+    raise TypeError(
+        f"mano: expected a MANOModel or {{'right': MANOModel, 'left': MANOModel}}, got {type(mano).__name__}"
+    )
 
 
 class ModelBackend:
@@ -309,8 +373,9 @@ class ModelBackend:
             raise ValueError(f"profile: expected one of {sorted(PROFILE_DTYPES)}, got {profile!r}")
         self.dtype = PROFILE_DTYPES[profile]
 
-    def forward(self, features, params, config, mano, *, side=None, roots3d=None, mode="eval",
-                return_intermediates=False) -> dict:
+    def forward(
+        self, features, params, config, mano, *, side=None, roots3d=None, mode="eval", return_intermediates=False
+    ) -> dict:
         """model.forward's signature (spec/model.md): features (B, T, C, H, W) -> the oracle's dict."""
         if mode not in ("eval", "train"):
             raise ValueError(f"mode: expected 'eval' or 'train', got {mode!r}")
@@ -328,8 +393,12 @@ class ModelBackend:
         net.eval()
         hooks = _mapping(config, B, T)
         with torch.no_grad(), capture(net, list(hooks), inputs=["mano_branch"], strict=False) as got:
-            res = net.net_forward(to_torch(feats, self.dtype), None, mano_side=to_torch(side, torch.long),
-                                  roots3d=None if roots3d is None else to_torch(roots3d, self.dtype))
+            res = net.net_forward(
+                to_torch(feats, self.dtype),
+                None,
+                mano_side=to_torch(side, torch.long),
+                roots3d=None if roots3d is None else to_torch(roots3d, self.dtype),
+            )
         joints2d, preds = res[0], res[1]
         preds = preds[-1] if isinstance(preds, (list, tuple)) else preds
         out = {"joints2d": to_numpy(joints2d).reshape(B, T, -1, 2)}
@@ -363,6 +432,7 @@ class ModelBackend:
         def order(kv):
             stem, _, idx = kv[0].partition(".")
             return rank.get(stem, len(rank)), int(idx) if idx.isdigit() else -1
+
         return dict(sorted(inter.items(), key=order))
 
 

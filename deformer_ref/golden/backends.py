@@ -5,6 +5,7 @@ by attribute access, or nested mappings `{"attention": {"multi_head_attention": 
 Optional hook: a callable `backend.set_profile(profile)` is called once before a run with the
 tolerance profile ("float64" | "float32" | "bfloat16"), so one backend can pick its precision.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -81,7 +82,7 @@ def call(fn, args, kwargs, timeout):
     def target():
         try:
             box["value"] = fn(*args, **kwargs)
-        except BaseException as exc:  # noqa: BLE001 - a backend may fail in any way
+        except BaseException as exc:
             text = str(exc)
             box["error"] = f"{type(exc).__name__}: {text}" if text else type(exc).__name__
             box["kind"] = type(exc).__name__
@@ -128,5 +129,6 @@ def fingerprint(value) -> str:
         elif isinstance(v, MANOModel):
             for x in v.arrays().values():
                 walk(x)
+
     walk(value)
     return h.hexdigest()

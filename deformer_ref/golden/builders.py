@@ -3,6 +3,7 @@
 Parameters come out in the official layouts (torch state_dict names, torch shapes). Every
 builder draws from the `rng` it is given, in a fixed order, so a case's inputs follow from its seed.
 """
+
 from __future__ import annotations
 
 import functools
@@ -12,8 +13,20 @@ import numpy as np
 from ..mano import MANOModel, synthetic
 from ..rotation import axis_angle_to_matrix
 
-__all__ = ["normal", "mha_params", "layer_params", "stack_params", "gru_params", "discriminator_params",
-           "unit_axes", "rotmats", "synthetic_model", "roi_boxes", "bottleneck_params", "backbone_params"]
+__all__ = [
+    "normal",
+    "mha_params",
+    "layer_params",
+    "stack_params",
+    "gru_params",
+    "discriminator_params",
+    "unit_axes",
+    "rotmats",
+    "synthetic_model",
+    "roi_boxes",
+    "bottleneck_params",
+    "backbone_params",
+]
 
 
 def normal(rng, *shape, scale=1.0):  # -> shape
@@ -22,10 +35,12 @@ def normal(rng, *shape, scale=1.0):  # -> shape
 
 def mha_params(rng, e, prefix=""):
     """torch.nn.MultiheadAttention(e, h) state_dict: in_proj (3e, e), (3e,); out_proj (e, e), (e,)."""
-    return {f"{prefix}in_proj_weight": normal(rng, 3 * e, e, scale=0.3),
-            f"{prefix}in_proj_bias": normal(rng, 3 * e, scale=0.1),
-            f"{prefix}out_proj.weight": normal(rng, e, e, scale=0.3),
-            f"{prefix}out_proj.bias": normal(rng, e, scale=0.1)}
+    return {
+        f"{prefix}in_proj_weight": normal(rng, 3 * e, e, scale=0.3),
+        f"{prefix}in_proj_bias": normal(rng, 3 * e, scale=0.1),
+        f"{prefix}out_proj.weight": normal(rng, e, e, scale=0.3),
+        f"{prefix}out_proj.bias": normal(rng, e, scale=0.1),
+    }
 
 
 def layer_params(rng, e, ff, decoder=False, prefix=""):
@@ -33,11 +48,15 @@ def layer_params(rng, e, ff, decoder=False, prefix=""):
     p = mha_params(rng, e, prefix + "self_attn.")
     if decoder:
         p.update(mha_params(rng, e, prefix + "multihead_attn."))
-    p.update({prefix + "linear1.weight": normal(rng, ff, e, scale=e ** -0.5),
-              prefix + "linear1.bias": normal(rng, ff, scale=0.1),
-              prefix + "linear2.weight": normal(rng, e, ff, scale=ff ** -0.5),
-              prefix + "linear2.bias": normal(rng, e, scale=0.1)})
-    for nm in (("norm1", "norm2", "norm3") if decoder else ("norm1", "norm2")):
+    p.update(
+        {
+            prefix + "linear1.weight": normal(rng, ff, e, scale=e**-0.5),
+            prefix + "linear1.bias": normal(rng, ff, scale=0.1),
+            prefix + "linear2.weight": normal(rng, e, ff, scale=ff**-0.5),
+            prefix + "linear2.bias": normal(rng, e, scale=0.1),
+        }
+    )
+    for nm in ("norm1", "norm2", "norm3") if decoder else ("norm1", "norm2"):
         p[f"{prefix}{nm}.weight"] = 1 + normal(rng, e, scale=0.1)
         p[f"{prefix}{nm}.bias"] = normal(rng, e, scale=0.1)
     return p
@@ -57,7 +76,7 @@ def gru_params(rng, i, h, layers, bi):
     """torch.nn.GRU(i, h, layers, bidirectional=bi) state_dict (gate rows r | z | n)."""
     p = {}
     for k in range(layers):
-        for sfx in ([""] + (["_reverse"] if bi else [])):
+        for sfx in [""] + (["_reverse"] if bi else []):
             ins = i if k == 0 else h * (2 if bi else 1)
             p[f"weight_ih_l{k}{sfx}"] = normal(rng, 3 * h, ins, scale=0.3)
             p[f"weight_hh_l{k}{sfx}"] = normal(rng, 3 * h, h, scale=0.3)
@@ -107,13 +126,20 @@ def roi_boxes(rng, n, batch, height, width, scale=1.0, spread=0.5):
 def bottleneck_params(rng, cin, planes, downsample):
     """One official Bottleneck's state_dict (conv1..3, bn1..3, optional downsample.0/.1), PARAM-6 init."""
     from ..params import backbone_shapes, init_backbone
-    names = {k[len("layer1.0.0."):]: v for k, v in backbone_shapes(planes, 1, (1,)).items() if k.startswith("layer1.0.0.")}
-    names = {k: ((v[0], cin) + v[2:] if k in ("conv1.weight", "downsample.0.weight") else v) for k, v in names.items()
-             if downsample or not k.startswith("downsample.")}
+
+    names = {
+        k[len("layer1.0.0.") :]: v for k, v in backbone_shapes(planes, 1, (1,)).items() if k.startswith("layer1.0.0.")
+    }
+    names = {
+        k: ((v[0], cin) + v[2:] if k in ("conv1.weight", "downsample.0.weight") else v)
+        for k, v in names.items()
+        if downsample or not k.startswith("downsample.")
+    }
     return init_backbone(rng, names)
 
 
 def backbone_params(rng, base=2, out_channels=16):
     """The official FPN state_dict (ResNet-50 layout, widths from `base`), PARAM-6 init."""
     from ..params import backbone_shapes, init_backbone
+
     return init_backbone(rng, backbone_shapes(base, out_channels))

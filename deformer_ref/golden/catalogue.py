@@ -1,5 +1,6 @@
 """The mutant catalogue: realistic one-bug backends (deformer_ref.golden.mutants), and how many of
 them the golden cases, or the invariants alone, catch (spec/golden-format.md GOLD-9)."""
+
 from __future__ import annotations
 
 import importlib
@@ -9,7 +10,6 @@ import sys
 import time
 
 from .commands import check
-
 
 MUTANTS_PACKAGE = "deformer_ref.golden.mutants"
 
@@ -43,11 +43,12 @@ def load_mutants(directory=None):
     sys.modules (use absolute imports: `from deformer_ref.golden.mutants._base import mutate`).
     """
     import pkgutil
+
     pkg = importlib.import_module(MUTANTS_PACKAGE)
     pkg_dir = pathlib.Path(pkg.__file__).resolve().parent
     if directory is None or pathlib.Path(directory).resolve() == pkg_dir:
         names = sorted(m.name for m in pkgutil.iter_modules([str(pkg_dir)]) if m.name.startswith("mutant_"))
-        return [_mutant_row(importlib.import_module(f"{MUTANTS_PACKAGE}.{n}"), n[len("mutant_"):]) for n in names]
+        return [_mutant_row(importlib.import_module(f"{MUTANTS_PACKAGE}.{n}"), n[len("mutant_") :]) for n in names]
     directory = pathlib.Path(directory)
     dotted = _package_name(directory)
     out = []
@@ -58,12 +59,20 @@ def load_mutants(directory=None):
             spec = importlib.util.spec_from_file_location(f"deformer_ref_extra_mutant_{f.stem}", f)
             mod = importlib.util.module_from_spec(spec)
             spec.loader.exec_module(mod)
-        out.append(_mutant_row(mod, f.stem[len("mutant_"):]))
+        out.append(_mutant_row(mod, f.stem[len("mutant_") :]))
     return out
 
 
-def mutants(directory=None, golden_dir=None, profile="float32", *, invariants=False, hypothesis_profile="ci",
-            extra_dirs=(), only=None):
+def mutants(
+    directory=None,
+    golden_dir=None,
+    profile="float32",
+    *,
+    invariants=False,
+    hypothesis_profile="ci",
+    extra_dirs=(),
+    only=None,
+):
     """[(name, killed, what, evidence, seconds)] for every mutant (packaged, or `directory`, plus extra_dirs).
 
     invariants=False: the golden check under `profile`; evidence = the failed case ids.
@@ -78,6 +87,7 @@ def mutants(directory=None, golden_dir=None, profile="float32", *, invariants=Fa
         t = time.perf_counter()
         if invariants:
             from .invariants import run as run_invariants
+
             rep = run_invariants(be, only=only, profile=profile, hypothesis_profile=hypothesis_profile)
             evidence = [f"{r.id}:{r.name}" for r in rep.results if r.status in ("fail", "error")]
         else:

@@ -8,6 +8,7 @@ rebuilt from a seed or a builder when a case is read back.
 Decoding treats the spec as untrusted data: every node is type-checked and an unknown kind,
 field or a malformed value raises CaseDamaged naming the input, never another exception.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -27,6 +28,7 @@ class CaseDamaged(Exception):
 
 def _configs():
     from ..model import DeformerConfig
+
     return {"mano_config": MANOConfig, "deformer_config": DeformerConfig}
 
 
@@ -149,8 +151,11 @@ def model_from_arrays(arrays: dict, side) -> MANOModel:
     if side not in ("right", "left"):
         raise CaseDamaged(f"MANO model: side {side!r}")
     try:
-        return MANOModel(**{k: np.asarray(arrays[k], dtype=np.float64) for k in MODEL_FLOATS},
-                         **{k: np.asarray(arrays[k], dtype=np.int64) for k in MODEL_INTS}, side=side)
+        return MANOModel(
+            **{k: np.asarray(arrays[k], dtype=np.float64) for k in MODEL_FLOATS},
+            **{k: np.asarray(arrays[k], dtype=np.int64) for k in MODEL_INTS},
+            side=side,
+        )
     except (KeyError, TypeError, ValueError) as exc:
         raise CaseDamaged(f"MANO model: {exc}") from None
 

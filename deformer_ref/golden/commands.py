@@ -4,6 +4,7 @@ The registry decides what runs: a case's function, component and file come from 
 the manifest only describes the stored bytes, and an entry that disagrees with the registry is a
 tamper error naming the case (GOLD-11). Every per-case problem becomes that case's result.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -21,7 +22,7 @@ from .tolerances import TOLERANCES, VERIFY, tolerance
 
 _HEX = re.compile(r"^[0-9a-f]{32,64}$")
 _MEMBER = re.compile(r"^(in|out)(/[A-Za-z0-9_.\-]+)+$")
-OPTIONAL = {"mano.forward": {"transforms"}}   # outputs a backend may leave out (GOLD-12), besides intermediates
+OPTIONAL = {"mano.forward": {"transforms"}}  # outputs a backend may leave out (GOLD-12), besides intermediates
 
 
 class RefusedWrite(Exception):
@@ -38,8 +39,11 @@ def _meta(m, where):
     if not isinstance(m, dict):
         raise StoreDamaged(store.MANIFEST, f"{where}: expected an object")
     shape, dtype, digest = m.get("shape"), m.get("dtype"), m.get("sha256")
-    if (not isinstance(shape, list) or len(shape) > 8
-            or not all(isinstance(s, int) and not isinstance(s, bool) and 0 <= s <= 1 << 26 for s in shape)):
+    if (
+        not isinstance(shape, list)
+        or len(shape) > 8
+        or not all(isinstance(s, int) and not isinstance(s, bool) and 0 <= s <= 1 << 26 for s in shape)
+    ):
         raise StoreDamaged(store.MANIFEST, f"{where}: bad shape {shape!r}")
     try:
         dt = np.dtype(dtype) if isinstance(dtype, str) and len(dtype) <= 8 else None
@@ -93,8 +97,11 @@ class Store:
         if not isinstance(e, dict):
             raise StoreDamaged(store.MANIFEST, f"case {case.id}: missing or not an object")
         if e.get("function") != case.function:
-            raise StoreDamaged(store.MANIFEST, f"case {case.id}: function {e.get('function')!r} is not the "
-                                               f"registry's {case.function!r} (tampered manifest)")
+            raise StoreDamaged(
+                store.MANIFEST,
+                f"case {case.id}: function {e.get('function')!r} is not the "
+                f"registry's {case.function!r} (tampered manifest)",
+            )
         for key, kind in (("arrays", dict), ("outputs", list), ("inputs", dict)):
             if not isinstance(e.get(key), kind):
                 raise StoreDamaged(store.MANIFEST, f"case {case.id}: '{key}' must be a {kind.__name__}")
@@ -106,8 +113,10 @@ class Store:
             if not isinstance(spec, dict) or not isinstance(spec.get("arrays"), dict):
                 raise codec.CaseDamaged(f"MANO model {digest[:16]!r} is not in the store")
             fname = store.file_of(store.MODELS)
-            arrays = {k: self._array(fname, f"{digest}/{k}", spec["arrays"].get(k), f"model {digest[:16]}: {k}")
-                      for k in codec.MODEL_FLOATS + codec.MODEL_INTS}
+            arrays = {
+                k: self._array(fname, f"{digest}/{k}", spec["arrays"].get(k), f"model {digest[:16]}: {k}")
+                for k in codec.MODEL_FLOATS + codec.MODEL_INTS
+            }
             self._models[digest] = codec.model_from_arrays(arrays, spec.get("side"))
         return self._models[digest]
 
@@ -118,21 +127,29 @@ class Store:
             if name not in e["arrays"] or not _MEMBER.match(name):
                 raise codec.CaseDamaged(f"{name}: no such stored array")
             return self._array(fname, f"{case.local}/{name}", e["arrays"][name], f"case {case.id}: {name}")
+
         return codec.decode_inputs(e["inputs"], get_array, self.model)
 
     def input_arrays(self, case, e):
         """{name: array} of every stored input array of the case."""
         fname = store.file_of(case.component)
-        return {k: self._array(fname, f"{case.local}/{k}", m, f"case {case.id}: {k}") for k, m in e["arrays"].items()
-                if _MEMBER.match(k)}
+        return {
+            k: self._array(fname, f"{case.local}/{k}", m, f"case {case.id}: {k}")
+            for k, m in e["arrays"].items()
+            if _MEMBER.match(k)
+        }
 
     def outputs(self, case, e):
         """[(name, path, expected array)] in stored (pipeline) order."""
         fname, out = store.file_of(case.component), []
         for i, o in enumerate(e["outputs"]):
             name, path = (o.get("name"), o.get("path")) if isinstance(o, dict) else (None, None)
-            if (not isinstance(name, str) or not _MEMBER.match("out/" + name.replace(".", "/").replace("out/", "", 1))
-                    or not isinstance(path, list) or not all(isinstance(s, (str, int)) for s in path)):
+            if (
+                not isinstance(name, str)
+                or not _MEMBER.match("out/" + name.replace(".", "/").replace("out/", "", 1))
+                or not isinstance(path, list)
+                or not all(isinstance(s, (str, int)) for s in path)
+            ):
                 raise StoreDamaged(store.MANIFEST, f"case {case.id}: output {i} is malformed")
             out.append((name, path, self._array(fname, f"{case.local}/out/{name}", o, f"case {case.id}: {name}")))
         return out
@@ -264,16 +281,31 @@ def verify(golden_dir=None, include_large=None, progress=None) -> Report:
             if progress:
                 progress(f"[{i + 1}/{len(cases)}] {c.id}")
             if c.id not in st.ids():
-                rep.results.append(CaseResult(c.id, c.function, "error",
-                                              message="missing from the store (run deformer-ref golden regenerate)"))
+                rep.results.append(
+                    CaseResult(
+                        c.id, c.function, "error", message="missing from the store (run deformer-ref golden regenerate)"
+                    )
+                )
                 continue
-            rep.results.append(run_case(registry.oracle_function(c), st, c, atol, rtol, f"deformer-ref golden show {c.id}"))
+            rep.results.append(
+                run_case(registry.oracle_function(c), st, c, atol, rtol, f"deformer-ref golden show {c.id}")
+            )
     return rep
 
 
 # ------------------------------------------------------------------------------------------- check
-def check(backend, *, profile="float32", only=None, golden_dir=None, include_large=None, progress=None,
-          timeout=None, allow_errata=False, name=None) -> Report:
+def check(
+    backend,
+    *,
+    profile="float32",
+    only=None,
+    golden_dir=None,
+    include_large=None,
+    progress=None,
+    timeout=None,
+    allow_errata=False,
+    name=None,
+) -> Report:
     """Run `backend` on every stored case (or those matching `only`) and compare under `profile`.
 
     Never raises for a per-case problem; `timeout` (seconds) bounds each call.
@@ -298,13 +330,21 @@ def check(backend, *, profile="float32", only=None, golden_dir=None, include_lar
                     progress(f"[{i + 1}/{len(cases)}] {c.id}")
                 repro = f"deformer-ref check {shlex.quote(name)} --profile {profile} --only {c.id}{extra}"
                 if c.id not in st.ids():
-                    rep.results.append(CaseResult(c.id, c.function, "error", repro=repro,
-                                                  message=f"store damaged: {store.MANIFEST}: case missing"))
+                    rep.results.append(
+                        CaseResult(
+                            c.id,
+                            c.function,
+                            "error",
+                            repro=repro,
+                            message=f"store damaged: {store.MANIFEST}: case missing",
+                        )
+                    )
                     continue
                 fn = backends.lookup(be, c.function)
                 if fn is None:
-                    rep.results.append(CaseResult(c.id, c.function, "skip", repro=repro,
-                                                  message=f"the backend has no {c.function}"))
+                    rep.results.append(
+                        CaseResult(c.id, c.function, "skip", repro=repro, message=f"the backend has no {c.function}")
+                    )
                     continue
                 atol, rtol, _ = tolerance(c.id, c.component, profile)
                 rep.results.append(run_case(fn, st, c, atol, rtol, repro, timeout, profile))
@@ -319,8 +359,10 @@ def _built(c):
     """(input spec, input arrays, models, outputs) of case c, computed by the oracle."""
     args, kwargs = c.build(np.random.default_rng(c.seed))
     arrays, models = {}, {}
-    spec = {"args": [codec.encode(a, f"in/args/{i}", arrays, models) for i, a in enumerate(args)],
-            "kwargs": {k: codec.encode(v, f"in/kwargs/{k}", arrays, models) for k, v in kwargs.items()}}
+    spec = {
+        "args": [codec.encode(a, f"in/args/{i}", arrays, models) for i, a in enumerate(args)],
+        "kwargs": {k: codec.encode(v, f"in/kwargs/{k}", arrays, models) for k, v in kwargs.items()},
+    }
     built = {d: codec.model_from_arrays(a, side) for d, (side, a) in models.items()}
     args, kwargs = codec.decode_inputs(spec, arrays.__getitem__, built.__getitem__)  # the stored form is what runs
     outs = codec.flatten(registry.oracle_function(c)(*args, **kwargs))
@@ -331,14 +373,33 @@ def _built(c):
 
 
 def _entry(c, spec, arrays, outs):
-    return {"function": c.function, "component": c.component, "local": c.local, "seed": c.seed, "note": c.note,
-            "erratum": c.erratum, "inputs": spec,
-            "arrays": {k: {"shape": list(v.shape), "dtype": v.dtype.str, "sha256": store.sha256(v)}
-                       for k, v in sorted(arrays.items())},
-            "outputs": [{"name": n, "path": p, "shape": list(a.shape), "dtype": a.dtype.str,
-                         "sha256": store.sha256(a), "stats": store.stats(a)} for n, p, a in outs],
-            "tolerance": {prof: dict(zip(("atol", "rtol", "reason"), tolerance(c.id, c.component, prof)))
-                          for prof in TOLERANCES}}
+    return {
+        "function": c.function,
+        "component": c.component,
+        "local": c.local,
+        "seed": c.seed,
+        "note": c.note,
+        "erratum": c.erratum,
+        "inputs": spec,
+        "arrays": {
+            k: {"shape": list(v.shape), "dtype": v.dtype.str, "sha256": store.sha256(v)}
+            for k, v in sorted(arrays.items())
+        },
+        "outputs": [
+            {
+                "name": n,
+                "path": p,
+                "shape": list(a.shape),
+                "dtype": a.dtype.str,
+                "sha256": store.sha256(a),
+                "stats": store.stats(a),
+            }
+            for n, p, a in outs
+        ],
+        "tolerance": {
+            prof: dict(zip(("atol", "rtol", "reason"), tolerance(c.id, c.component, prof))) for prof in TOLERANCES
+        },
+    }
 
 
 def _owned_files(manifest):
@@ -373,7 +434,7 @@ def regenerate(only=None, include_large=False, golden_dir=None, progress=None):
             old = Store(d)
             old_manifest = old.manifest
         except StoreDamaged:
-            old, old_manifest = None, {"cases": {}, "models": {}}   # a damaged store: rebuild every case of it
+            old, old_manifest = None, {"cases": {}, "models": {}}  # a damaged store: rebuild every case of it
         entries, models, files = {}, {}, {}
         rebuild = list(group)
         for c in registry.CASES:
@@ -412,11 +473,24 @@ def regenerate(only=None, include_large=False, golden_dir=None, progress=None):
         owned = _owned_files(old_manifest) if is_store else set()
         clash = [f for f in sorted(files) if not is_store and os.path.lexists(d / f)]
         if clash:
-            raise RefusedWrite(f"refusing to overwrite {d / clash[0]}: {d} has no {store.MANIFEST}, so it is not a store")
-        manifest = {"schema_version": store.SCHEMA_VERSION, "provenance": store.provenance(), "cases": entries,
-                    "models": {dg: {"side": side, "arrays": {k: {"shape": list(v.shape), "dtype": v.dtype.str,
-                                                                 "sha256": store.sha256(v)} for k, v in a.items()}}
-                               for dg, (side, a) in models.items()}}
+            raise RefusedWrite(
+                f"refusing to overwrite {d / clash[0]}: {d} has no {store.MANIFEST}, so it is not a store"
+            )
+        manifest = {
+            "schema_version": store.SCHEMA_VERSION,
+            "provenance": store.provenance(),
+            "cases": entries,
+            "models": {
+                dg: {
+                    "side": side,
+                    "arrays": {
+                        k: {"shape": list(v.shape), "dtype": v.dtype.str, "sha256": store.sha256(v)}
+                        for k, v in a.items()
+                    },
+                }
+                for dg, (side, a) in models.items()
+            },
+        }
         for fname, arrs in sorted(files.items()):
             store.write_atomic(d / fname, store.npz_bytes(arrs))
         store.write_atomic(d / store.MANIFEST, store.manifest_bytes(manifest))
@@ -473,15 +547,22 @@ def show(case_id, golden_dir=None) -> str:
 
 def _describe(v, depth=0):
     if isinstance(v, np.ndarray):
-        return [f"array {v.shape} {v.dtype}" + (f" = {np.array2string(v, threshold=8, precision=4)}" if v.size <= 8 else "")]
+        return [
+            f"array {v.shape} {v.dtype}" + (f" = {np.array2string(v, threshold=8, precision=4)}" if v.size <= 8 else "")
+        ]
     if isinstance(v, codec.MANOModel):
         return [f"MANOModel(side={v.side!r}, stored in {store.file_of(store.MODELS)})"]
     if dataclasses.is_dataclass(v):
-        return [f"{type(v).__name__}(" + ", ".join(f"{f.name}={getattr(v, f.name)!r}" for f in dataclasses.fields(v)) + ")"]
+        return [
+            f"{type(v).__name__}(" + ", ".join(f"{f.name}={getattr(v, f.name)!r}" for f in dataclasses.fields(v)) + ")"
+        ]
     if isinstance(v, dict):
         if len(v) > 12 and all(isinstance(x, np.ndarray) for x in v.values()):
-            return [f"dict of {len(v)} arrays ({sum(x.size for x in v.values())} values): "
-                    + ", ".join(list(v)[:4]) + ", ..."]
+            return [
+                f"dict of {len(v)} arrays ({sum(x.size for x in v.values())} values): "
+                + ", ".join(list(v)[:4])
+                + ", ..."
+            ]
         out = ["{"]
         for k, x in v.items():
             sub = _describe(x, depth + 1)

@@ -8,6 +8,7 @@ It does not calibrate tolerances: `spec/tolerances.md` is calibrated with a real
 implementation, the torch backend `tests/backends/torch32.py`.
 Use: `deformer-ref check deformer_ref.golden.float32_backend --profile float32`.
 """
+
 from __future__ import annotations
 
 import types
@@ -45,8 +46,10 @@ def _out(v):
 
 def _wrap(fn):
     """fn with float32-rounded inputs and outputs (the oracle itself computes in float64)."""
+
     def call(*args, **kwargs):
         return _out(fn(*_in(list(args)), **_in(kwargs)))
+
     call.__name__, call.__doc__ = fn.__name__, fn.__doc__
     return call
 

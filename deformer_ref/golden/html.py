@@ -13,6 +13,7 @@ Input: the report's JSON form (a dict; a Report object is accepted through its t
 "headroom", "worst_index", "got", "expected", "message"}]}]}. Optional fields may be missing;
 non-finite numbers may be floats or the strings "NaN", "Infinity", "-Infinity".
 """
+
 from __future__ import annotations
 
 import json
@@ -102,24 +103,37 @@ def _summary(results) -> str:
         st = str(_get(r, "status", "error"))
         row = comps.setdefault(comp, dict.fromkeys(STATUSES, 0))
         row[st if st in row else "error"] += 1
-    rows = [[_text(c)] + [_el("span", str(v[s]), class_=s) if v[s] else "0" for s in STATUSES] + [str(sum(v.values()))]
-            for c, v in sorted(comps.items())]
+    rows = [
+        [_text(c)] + [_el("span", str(v[s]), class_=s) if v[s] else "0" for s in STATUSES] + [str(sum(v.values()))]
+        for c, v in sorted(comps.items())
+    ]
     return _el("h2", "Summary per component") + _table(["component", *STATUSES, "total"], rows)
 
 
 def _worst_line(o) -> str:
     idx = _get(o, "worst_index") or []
-    return (f"worst: <code>{_text(_get(o, 'name', '?'))}{_text(list(idx))}</code> got {_fmt(_get(o, 'got'), 8)}, "
-            f"expected {_fmt(_get(o, 'expected'), 8)}; max abs {_fmt(_get(o, 'max_abs'))}, max rel "
-            f"{_fmt(_get(o, 'max_rel'))}, headroom {_fmt(_get(o, 'headroom'))}")
+    return (
+        f"worst: <code>{_text(_get(o, 'name', '?'))}{_text(list(idx))}</code> got {_fmt(_get(o, 'got'), 8)}, "
+        f"expected {_fmt(_get(o, 'expected'), 8)}; max abs {_fmt(_get(o, 'max_abs'))}, max rel "
+        f"{_fmt(_get(o, 'max_rel'))}, headroom {_fmt(_get(o, 'headroom'))}"
+    )
 
 
 def _case_block(r, errata) -> str:
     st = str(_get(r, "status", "error"))
     parts = [_el("h3", _text(_get(r, "id", "?")) + " " + _el("span", _text(st), class_=st))]
     if _get(r, "function"):
-        parts.append(_el("p", "function <code>" + _text(r["function"]) + "</code>, atol " + _fmt(_get(r, "atol"))
-                         + ", rtol " + _fmt(_get(r, "rtol"))))
+        parts.append(
+            _el(
+                "p",
+                "function <code>"
+                + _text(r["function"])
+                + "</code>, atol "
+                + _fmt(_get(r, "atol"))
+                + ", rtol "
+                + _fmt(_get(r, "rtol")),
+            )
+        )
     if _get(r, "message"):
         parts.append(_el("p", _text(r["message"])))
     eid = _get(r, "erratum")
@@ -128,15 +142,29 @@ def _case_block(r, errata) -> str:
     w = _worst(r)
     if w is not None:
         parts.append(_el("p", _worst_line(w)))
-    first = next((str(o["name"]).split(_INTER, 1)[1] for o in _outputs(r)
-                  if not _get(o, "passed", True) and _INTER in str(_get(o, "name", ""))), None)
+    first = next(
+        (
+            str(o["name"]).split(_INTER, 1)[1]
+            for o in _outputs(r)
+            if not _get(o, "passed", True) and _INTER in str(_get(o, "name", ""))
+        ),
+        None,
+    )
     if first:
         parts.append(_el("p", "first failing intermediate (pipeline order): " + _el("code", _text(first))))
     bad = [o for o in _outputs(r) if not _get(o, "passed", True)]
     if bad:
-        rows = [[_el("code", _text(_get(o, "name", "?"))), _fmt(_get(o, "max_abs")), _fmt(_get(o, "max_rel")),
-                 _fmt(_get(o, "headroom")), _text(list(_get(o, "worst_index") or [])), _text(_get(o, "message", ""))]
-                for o in bad]
+        rows = [
+            [
+                _el("code", _text(_get(o, "name", "?"))),
+                _fmt(_get(o, "max_abs")),
+                _fmt(_get(o, "max_rel")),
+                _fmt(_get(o, "headroom")),
+                _text(list(_get(o, "worst_index") or [])),
+                _text(_get(o, "message", "")),
+            ]
+            for o in bad
+        ]
         parts.append(_table(["failing output", "max abs", "max rel", "headroom", "worst index", "message"], rows))
     if _get(r, "not_provided"):
         parts.append(_el("p", "not provided: " + _text(", ".join(map(str, r["not_provided"])))))
@@ -147,8 +175,11 @@ def _case_block(r, errata) -> str:
 
 def chart_points(r) -> list:
     """[(intermediate name, headroom float)] of a model case's intermediates, in pipeline order."""
-    return [(str(o["name"]).split(_INTER, 1)[1], _num(_get(o, "headroom", math.nan)))
-            for o in _outputs(r) if _INTER in str(_get(o, "name", ""))]
+    return [
+        (str(o["name"]).split(_INTER, 1)[1], _num(_get(o, "headroom", math.nan)))
+        for o in _outputs(r)
+        if _INTER in str(_get(o, "name", ""))
+    ]
 
 
 def _svg_chart(points) -> str:
@@ -174,32 +205,80 @@ def _svg_chart(points) -> str:
     first = next((i for i, (_, h) in enumerate(points) if not h <= 1.0), None)  # NaN counts as over
     g = [_el("rect", x=L, y=TOP, width=W - L - R, height=H - TOP - BOT, fill="#fafafa", stroke="#999")]
     for e in range(lo, hi + 1):
-        yy = y_of(10.0 ** e)
+        yy = y_of(10.0**e)
         g.append(f'<line x1="{L}" y1="{yy:.1f}" x2="{W - R}" y2="{yy:.1f}" stroke="#e0e0e0"/>')
         g.append(_el("text", _text(f"1e{e}"), x=L - 6, y=f"{yy + 4:.1f}", text_anchor="end", font_size="11"))
     yt = y_of(1.0)
-    g.append(f'<line class="tolerance" x1="{L}" y1="{yt:.1f}" x2="{W - R}" y2="{yt:.1f}" stroke="#cf222e" '
-             f'stroke-dasharray="6,4"/>')
-    g.append(_el("text", "tolerance (headroom 1)", x=W - R - 4, y=f"{yt - 5:.1f}", text_anchor="end", font_size="11",
-                 fill="#cf222e"))
+    g.append(
+        f'<line class="tolerance" x1="{L}" y1="{yt:.1f}" x2="{W - R}" y2="{yt:.1f}" stroke="#cf222e" '
+        f'stroke-dasharray="6,4"/>'
+    )
+    g.append(
+        _el(
+            "text",
+            "tolerance (headroom 1)",
+            x=W - R - 4,
+            y=f"{yt - 5:.1f}",
+            text_anchor="end",
+            font_size="11",
+            fill="#cf222e",
+        )
+    )
     if n > 1:
-        g.append(_el("polyline", points=" ".join(f"{x:.1f},{y_of(h):.1f}" for x, (_, h) in zip(xs, points)),
-                     fill="none", stroke="#888"))
+        g.append(
+            _el(
+                "polyline",
+                points=" ".join(f"{x:.1f},{y_of(h):.1f}" for x, (_, h) in zip(xs, points)),
+                fill="none",
+                stroke="#888",
+            )
+        )
     for i, ((name, h), x) in enumerate(zip(points, xs)):
         over = not h <= 1.0
         cls = "point first-over" if i == first else ("point over" if over else "point")
         tip = f"{name}: headroom {_fmt(h)}" + (" (first over tolerance)" if i == first else "")
-        g.append(_el("circle", _el("title", _text(tip)), class_=cls, cx=f"{x:.1f}", cy=f"{y_of(h):.1f}",
-                     r=7 if i == first else 4, fill="#cf222e" if over else "#1a7f37",
-                     stroke="#000" if i == first else "none", data_name=name, data_headroom=_fmt(h)))
+        g.append(
+            _el(
+                "circle",
+                _el("title", _text(tip)),
+                class_=cls,
+                cx=f"{x:.1f}",
+                cy=f"{y_of(h):.1f}",
+                r=7 if i == first else 4,
+                fill="#cf222e" if over else "#1a7f37",
+                stroke="#000" if i == first else "none",
+                data_name=name,
+                data_headroom=_fmt(h),
+            )
+        )
         ty = H - BOT + 12
-        g.append(_el("text", _text(name), x=f"{x:.1f}", y=ty, font_size="10", text_anchor="end",
-                     transform=f"rotate(-50 {x:.1f} {ty})"))
+        g.append(
+            _el(
+                "text",
+                _text(name),
+                x=f"{x:.1f}",
+                y=ty,
+                font_size="10",
+                text_anchor="end",
+                transform=f"rotate(-50 {x:.1f} {ty})",
+            )
+        )
     if first is not None:
-        g.append(_el("text", _text(f"first over tolerance: {points[first][0]}"), x=f"{xs[first] + 9:.1f}",
-                     y=f"{y_of(points[first][1]) - 8:.1f}", font_size="12", font_weight="bold", fill="#cf222e"))
-    return (f'<svg xmlns="http://www.w3.org/2000/svg" class="divergence" width="{W}" height="{H}" '
-            f'viewBox="0 0 {W} {H}" role="img">' + "".join(g) + "</svg>")
+        g.append(
+            _el(
+                "text",
+                _text(f"first over tolerance: {points[first][0]}"),
+                x=f"{xs[first] + 9:.1f}",
+                y=f"{y_of(points[first][1]) - 8:.1f}",
+                font_size="12",
+                font_weight="bold",
+                fill="#cf222e",
+            )
+        )
+    return (
+        f'<svg xmlns="http://www.w3.org/2000/svg" class="divergence" width="{W}" height="{H}" '
+        f'viewBox="0 0 {W} {H}" role="img">' + "".join(g) + "</svg>"
+    )
 
 
 def _model_section(results) -> str:
@@ -209,11 +288,21 @@ def _model_section(results) -> str:
         if not pts:
             continue
         first = next((name for name, h in pts if not h <= 1.0), None)
-        note = (f"first intermediate over tolerance: <code>{_text(first)}</code>" if first
-                else "every intermediate within tolerance")
-        body = [_el("h3", _text(_get(r, "id", "?")) + " " + _el("span", _text(_get(r, "status", "")),
-                                                                class_=str(_get(r, "status", "")))),
-                _el("p", note), _svg_chart(pts)]
+        note = (
+            f"first intermediate over tolerance: <code>{_text(first)}</code>"
+            if first
+            else "every intermediate within tolerance"
+        )
+        body = [
+            _el(
+                "h3",
+                _text(_get(r, "id", "?"))
+                + " "
+                + _el("span", _text(_get(r, "status", "")), class_=str(_get(r, "status", ""))),
+            ),
+            _el("p", note),
+            _svg_chart(pts),
+        ]
         np_ = [str(x) for x in (_get(r, "not_provided") or []) if _INTER in str(x) or "." not in str(x)]
         if np_:
             body.append(_el("p", "not provided (not plotted): " + _text(", ".join(np_))))
@@ -222,15 +311,22 @@ def _model_section(results) -> str:
         blocks.append(_el("div", "".join(body), class_="model", id=f"chart-{_get(r, 'id', '?')}".replace("/", "-")))
     if not blocks:
         return ""
-    return (_el("h2", "Model divergence charts") + _el(
-        "p", "headroom = worst error / allowed error of each intermediate, in pipeline order (log scale); the dashed "
-             "line is the tolerance (headroom 1). The first point above it is the first layer that leaves the oracle: "
-             "look there first, later layers inherit its error.") + "".join(blocks))
+    return (
+        _el("h2", "Model divergence charts")
+        + _el(
+            "p",
+            "headroom = worst error / allowed error of each intermediate, in pipeline order (log scale); the dashed "
+            "line is the tolerance (headroom 1). The first point above it is the first layer that leaves the oracle: "
+            "look there first, later layers inherit its error.",
+        )
+        + "".join(blocks)
+    )
 
 
 def _errata():
     try:
         from .errata import ERRATA
+
         return dict(ERRATA)
     except Exception:  # the page must render even without the errata table
         return {}
@@ -264,13 +360,23 @@ def render(report) -> str:
     partial = by("partial")
     if partial:
         body.append(_el("h2", f"Partially checked ({len(partial)})"))
-        body.append(_table(["case", "not provided"], [[_text(r.get("id", "?")), _text(", ".join(
-            map(str, r.get("not_provided") or [])))] for r in partial]))
+        body.append(
+            _table(
+                ["case", "not provided"],
+                [[_text(r.get("id", "?")), _text(", ".join(map(str, r.get("not_provided") or [])))] for r in partial],
+            )
+        )
     skipped = by("skip")
     if skipped:
         body.append(_el("h2", f"Skipped ({len(skipped)})"))
         rows = [[_text(r.get("id", "?")), _text(r.get("message", ""))] for r in skipped]
         body.append(_table(["case", "reason"], rows))
-    return ("<!DOCTYPE html>\n" '<html xmlns="http://www.w3.org/1999/xhtml" lang="en"><head><meta charset="utf-8"/>'
-            + _el("title", _text(title)) + _el("style", _text(_CSS)) + "</head><body>" + "".join(body)
-            + "</body></html>\n")
+    return (
+        "<!DOCTYPE html>\n"
+        '<html xmlns="http://www.w3.org/1999/xhtml" lang="en"><head><meta charset="utf-8"/>'
+        + _el("title", _text(title))
+        + _el("style", _text(_CSS))
+        + "</head><body>"
+        + "".join(body)
+        + "</body></html>\n"
+    )

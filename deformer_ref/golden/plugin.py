@@ -8,6 +8,7 @@ by id, name or component; --deformer-only-invariants PATTERN keeps only matching
 --deformer-hypothesis-profile ci|fast|long picks the hypothesis settings; --deformer-profile float64
 tightens the invariant tolerances, float32 and bfloat16 use the float32 ones).
 """
+
 from __future__ import annotations
 
 import pytest
@@ -16,14 +17,26 @@ import pytest
 def pytest_addoption(parser):
     g = parser.getgroup("deformer-ref")
     g.addoption("--deformer-backend", default=None, help="backend (pkg.module:attr) to run against the golden cases")
-    g.addoption("--deformer-profile", default="float32", choices=["float64", "float32", "bfloat16"],
-                help="tolerance profile (default float32)")
+    g.addoption(
+        "--deformer-profile",
+        default="float32",
+        choices=["float64", "float32", "bfloat16"],
+        help="tolerance profile (default float32)",
+    )
     g.addoption("--deformer-invariants", action="store_true", help="also run the invariant suite on the backend")
     g.addoption("--deformer-golden-dir", default=None, help="golden store (default: the packaged one)")
-    g.addoption("--deformer-hypothesis-profile", default="ci", choices=["ci", "fast", "long"],
-                help="invariants: ci = derandomized, few examples (default); long = a long random search")
-    g.addoption("--deformer-only-invariants", default=None, metavar="PATTERN",
-                help="invariants: only ids / names / components matching PATTERN (fnmatch, comma-separated)")
+    g.addoption(
+        "--deformer-hypothesis-profile",
+        default="ci",
+        choices=["ci", "fast", "long"],
+        help="invariants: ci = derandomized, few examples (default); long = a long random search",
+    )
+    g.addoption(
+        "--deformer-only-invariants",
+        default=None,
+        metavar="PATTERN",
+        help="invariants: only ids / names / components matching PATTERN (fnmatch, comma-separated)",
+    )
 
 
 class GoldenItem(pytest.Item):
@@ -33,8 +46,14 @@ class GoldenItem(pytest.Item):
 
     def runtest(self):
         from .commands import check
-        rep = check(self.backend, profile=self.profile, only=self.case_id, golden_dir=self.golden_dir,
-                    name=self.config.getoption("deformer_backend"))
+
+        rep = check(
+            self.backend,
+            profile=self.profile,
+            only=self.case_id,
+            golden_dir=self.golden_dir,
+            name=self.config.getoption("deformer_backend"),
+        )
         res = [r for r in rep.results if r.id == self.case_id]
         if not res:
             raise AssertionError(f"{self.case_id}: not in the golden store")
@@ -43,11 +62,20 @@ class GoldenItem(pytest.Item):
             pytest.skip(res.message)
         if res.status not in ("pass", "partial"):
             worst = max(res.outputs, key=lambda o: o.headroom, default=None)
-            detail = "" if worst is None else (f"\n  worst: {worst.name}{list(worst.worst_index)} got {worst.got!r} "
-                                               f"expected {worst.expected!r} (max abs {worst.max_abs:.3g}, "
-                                               f"headroom {worst.headroom:.3g})")
-            raise AssertionError(f"{self.case_id}: " + "; ".join(x for x in (res.first_failure, res.message) if x)
-                                 + f"{detail}\n  repro: {res.repro}")
+            detail = (
+                ""
+                if worst is None
+                else (
+                    f"\n  worst: {worst.name}{list(worst.worst_index)} got {worst.got!r} "
+                    f"expected {worst.expected!r} (max abs {worst.max_abs:.3g}, "
+                    f"headroom {worst.headroom:.3g})"
+                )
+            )
+            raise AssertionError(
+                f"{self.case_id}: "
+                + "; ".join(x for x in (res.first_failure, res.message) if x)
+                + f"{detail}\n  repro: {res.repro}"
+            )
 
     def repr_failure(self, excinfo):
         return str(excinfo.value) if isinstance(excinfo.value, AssertionError) else super().repr_failure(excinfo)
@@ -64,6 +92,7 @@ class InvariantItem(pytest.Item):
 
     def runtest(self):
         from .invariants import _core
+
         try:
             _core.run_one(self.inv, self.backend, _core.Ctx(self.profile), self.hypothesis_profile)
         except _core.Unsupported as exc:
@@ -73,8 +102,10 @@ class InvariantItem(pytest.Item):
         exc = excinfo.value
         if isinstance(exc, AssertionError):
             notes = "\n".join(getattr(exc, "__notes__", []))
-            return (f"{self.inv.id} {self.inv.name}: {exc}\n{notes}\n  repro: deformer-ref invariants "
-                    f"{self.config.getoption('deformer_backend')} --profile {self.profile} --only {self.inv.id}")
+            return (
+                f"{self.inv.id} {self.inv.name}: {exc}\n{notes}\n  repro: deformer-ref invariants "
+                f"{self.config.getoption('deformer_backend')} --profile {self.profile} --only {self.inv.id}"
+            )
         return super().repr_failure(excinfo)
 
     def reportinfo(self):
@@ -87,22 +118,37 @@ def pytest_collection_modifyitems(session, config, items):
         return
     from . import registry
     from .backends import load_backend
+
     backend = load_backend(spec)
     profile = config.getoption("deformer_profile")
     gdir = config.getoption("deformer_golden_dir")
-    new = [GoldenItem.from_parent(session, name=f"golden[{c.id}]", case_id=c.id, backend=backend, profile=profile,
-                                  golden_dir=gdir) for c in registry.select()]
+    new = [
+        GoldenItem.from_parent(
+            session, name=f"golden[{c.id}]", case_id=c.id, backend=backend, profile=profile, golden_dir=gdir
+        )
+        for c in registry.select()
+    ]
     if config.getoption("deformer_invariants"):
         from . import invariants  # needs hypothesis (the `test` extra)
+
         proxy = invariants.Proxy(backend, label=spec)
         iprof = "float64" if profile == "float64" else "float32"
-        new += [InvariantItem.from_parent(session, name=f"invariant[{inv.item_name}]", inv=inv, backend=proxy,
-                                          profile=iprof, hypothesis_profile=config.getoption("deformer_hypothesis_profile"))
-                for inv in invariants.select(config.getoption("deformer_only_invariants"))]
+        new += [
+            InvariantItem.from_parent(
+                session,
+                name=f"invariant[{inv.item_name}]",
+                inv=inv,
+                backend=proxy,
+                profile=iprof,
+                hypothesis_profile=config.getoption("deformer_hypothesis_profile"),
+            )
+            for inv in invariants.select(config.getoption("deformer_only_invariants"))
+        ]
     kw = config.getoption("keyword")
     if kw:
         from _pytest.mark import KeywordMatcher
         from _pytest.mark.expression import Expression
+
         expr = Expression.compile(kw)
         new = [it for it in new if expr.evaluate(KeywordMatcher.from_item(it))]
     items.extend(new)

@@ -5,6 +5,7 @@ a seeded input builder, and (through its component) its tolerances. regenerate /
 the pytest plugin all read CASES; nothing else lists cases, and nothing read from a store file
 decides which function a case runs (GOLD-11).
 """
+
 from __future__ import annotations
 
 import fnmatch
@@ -17,11 +18,11 @@ from typing import Callable
 @dataclass(frozen=True)
 class Case:
     id: str
-    function: str                 # e.g. "attention.multi_head_attention"
-    build: Callable               # rng -> (args list, kwargs dict)
-    large: bool = False           # generated on demand only (--include-large), never committed
+    function: str  # e.g. "attention.multi_head_attention"
+    build: Callable  # rng -> (args list, kwargs dict)
+    large: bool = False  # generated on demand only (--include-large), never committed
     note: str = ""
-    erratum: str = ""             # the spec/errata.md ID this case pins, if any ("E-8")
+    erratum: str = ""  # the spec/errata.md ID this case pins, if any ("E-8")
 
     @property
     def component(self):
@@ -41,6 +42,7 @@ CASES: list = []
 
 def case(id, function, note="", large=False, erratum=""):
     """Decorator for a builder `rng -> (args, kwargs)`: declares the golden case `id`."""
+
     def deco(fn):
         if any(c.id == id for c in CASES):
             raise ValueError(f"duplicate golden case id {id!r}")
@@ -49,6 +51,7 @@ def case(id, function, note="", large=False, erratum=""):
             raise ValueError(f"golden case id {id!r}: expected 'component/name' of letters, digits and _")
         CASES.append(Case(id, function, fn, large=large, note=note, erratum=erratum))
         return fn
+
     return deco
 
 
@@ -82,6 +85,7 @@ def select(only=None, include_large=False):
 
 def _gather():
     from .cases import FILES
+
     for name in FILES:
         importlib.import_module(f"{__package__}.cases.{name}")
 

@@ -3,6 +3,7 @@
 A value passes when |got - expected| <= atol + rtol |expected| elementwise; NaN must meet NaN,
 +-inf must meet the same infinity, integer and bool outputs must match exactly.
 """
+
 from __future__ import annotations
 
 import json
@@ -14,6 +15,7 @@ import numpy as np
 
 class _NotProvided:
     """The sentinel a backend returns for an output or intermediate it does not produce (GOLD-12)."""
+
     _instance = None
 
     def __new__(cls):
@@ -50,7 +52,7 @@ class OutputResult:
 class CaseResult:
     id: str
     function: str
-    status: str                      # pass | partial | fail | error | skip | known
+    status: str  # pass | partial | fail | error | skip | known
     outputs: list = field(default_factory=list)
     message: str = ""
     first_failure: str = ""
@@ -91,7 +93,7 @@ class Report:
     profile: str
     results: list = field(default_factory=list)
     allow_errata: bool = False
-    notes: list = field(default_factory=list)   # run-level remarks (e.g. interrupted)
+    notes: list = field(default_factory=list)  # run-level remarks (e.g. interrupted)
 
     def _ids(self, *statuses):
         return [r.id for r in self.results if r.status in statuses]
@@ -137,13 +139,25 @@ class Report:
         for r in self.results:
             d = {k: _num(v) for k, v in r.__dict__.items() if k != "outputs"}
             d["component"] = r.component
-            d["outputs"] = [{k: ([int(i) for i in v] if k == "worst_index" else _num(v)) for k, v in o.__dict__.items()}
-                            for o in r.outputs]
+            d["outputs"] = [
+                {k: ([int(i) for i in v] if k == "worst_index" else _num(v)) for k, v in o.__dict__.items()}
+                for o in r.outputs
+            ]
             res.append(d)
-        return {"backend": self.backend, "profile": self.profile, "summary": self.summary(), "ok": self.ok,
-                "allow_errata": self.allow_errata, "notes": list(self.notes), "passed": self.passed,
-                "partial": self.partial, "failed": self.failed, "known": self.known, "skipped": self.skipped,
-                "results": res}
+        return {
+            "backend": self.backend,
+            "profile": self.profile,
+            "summary": self.summary(),
+            "ok": self.ok,
+            "allow_errata": self.allow_errata,
+            "notes": list(self.notes),
+            "passed": self.passed,
+            "partial": self.partial,
+            "failed": self.failed,
+            "known": self.known,
+            "skipped": self.skipped,
+            "results": res,
+        }
 
     def to_json(self):
         return json.dumps(self.to_dict(), indent=1, allow_nan=False)
@@ -151,13 +165,14 @@ class Report:
     def to_markdown(self):
         lines = [f"# deformer-ref check: `{self.backend}` (profile {self.profile})", "", f"**{self.summary()}**", ""]
         lines += [f"- {n}" for n in self.notes] + ([""] if self.notes else [])
-        lines += ["| case | status | max abs | max rel | headroom | worst index (got / expected) | message |",
-                  "|---|---|---|---|---|---|---|"]
+        lines += [
+            "| case | status | max abs | max rel | headroom | worst index (got / expected) | message |",
+            "|---|---|---|---|---|---|---|",
+        ]
         for r in self.results:
             if r.status == "skip":
                 continue
-            worst = max(r.outputs, key=lambda o: (o.headroom if not math.isnan(o.headroom) else math.inf),
-                        default=None)
+            worst = max(r.outputs, key=lambda o: o.headroom if not math.isnan(o.headroom) else math.inf, default=None)
             msg = (r.first_failure + "; " if r.first_failure else "") + r.message
             if r.not_provided:
                 msg += ("; " if msg else "") + f"not provided: {', '.join(r.not_provided)}"
@@ -165,9 +180,11 @@ class Report:
             if worst is None:
                 lines.append(f"| {r.id} | {r.status} | | | | | {msg} |")
                 continue
-            lines.append(f"| {r.id} | {r.status} | {_g(worst.max_abs)} | {_g(worst.max_rel)} | {_g(worst.headroom)} | "
-                         f"{worst.name}{list(worst.worst_index)} ({_g(worst.got, '.6g')} / {_g(worst.expected, '.6g')}) "
-                         f"| {msg} |")
+            lines.append(
+                f"| {r.id} | {r.status} | {_g(worst.max_abs)} | {_g(worst.max_rel)} | {_g(worst.headroom)} | "
+                f"{worst.name}{list(worst.worst_index)} ({_g(worst.got, '.6g')} / {_g(worst.expected, '.6g')}) "
+                f"| {msg} |"
+            )
         bad = [r for r in self.results if r.status in FAILING + ("known",)]
         if bad:
             lines += ["", "## Reproduce", ""] + [f"- `{r.repro}`" for r in bad if r.repro]
@@ -178,6 +195,7 @@ class Report:
 
     def to_html(self):
         from .html import render
+
         return render(self.to_dict())
 
 
@@ -206,10 +224,18 @@ def compare(name, got, expected, atol, rtol):
     if got is None:
         return OutputResult(name, False, math.nan, math.nan, math.inf, message=f"{name}: {why}")
     if got.shape != expected.shape:
-        return OutputResult(name, False, math.nan, math.nan, math.inf,
-                            message=f"{name}: shape {tuple(got.shape)}, expected {tuple(expected.shape)}")
+        return OutputResult(
+            name,
+            False,
+            math.nan,
+            math.nan,
+            math.inf,
+            message=f"{name}: shape {tuple(got.shape)}, expected {tuple(expected.shape)}",
+        )
     if expected.dtype.kind in "fc" and got.dtype.kind == "b":
-        return OutputResult(name, False, math.nan, math.nan, math.inf, message=f"{name}: bool output, expected {expected.dtype}")
+        return OutputResult(
+            name, False, math.nan, math.nan, math.inf, message=f"{name}: bool output, expected {expected.dtype}"
+        )
     if expected.size == 0:
         return OutputResult(name, True)
     if expected.dtype.kind in "biu":
@@ -217,8 +243,17 @@ def compare(name, got, expected, atol, rtol):
         if not bad.any():
             return OutputResult(name, True)
         idx = tuple(int(i) for i in np.unravel_index(int(np.argmax(bad)), bad.shape))
-        return OutputResult(name, False, float(bad.sum()), 0.0, math.inf, idx, float(got[idx]), float(expected[idx]),
-                            f"{name}: {int(bad.sum())} integer/bool values differ (they must match exactly)")
+        return OutputResult(
+            name,
+            False,
+            float(bad.sum()),
+            0.0,
+            math.inf,
+            idx,
+            float(got[idx]),
+            float(expected[idx]),
+            f"{name}: {int(bad.sum())} integer/bool values differ (they must match exactly)",
+        )
     g, e = got.astype(np.float64), expected.astype(np.float64)
     nan_e, nan_g = np.isnan(e), np.isnan(g)
     same_inf = np.isinf(e) & (g == e)
@@ -243,8 +278,10 @@ def compare(name, got, expected, atol, rtol):
         exp = "NaN" if nan_e.flat[k] else f"{e.flat[k]:.6g}"
         res.message = f"{name}: {n} NaN mismatch(es), first at {list(idx)}: got {what}, expected {exp}"
     elif not res.passed:
-        res.message = (f"{name}: max abs {_g(max_abs)}, headroom {_g(head)} at {list(idx)} "
-                       f"(got {g.flat[k]:.6g}, expected {e.flat[k]:.6g})")
+        res.message = (
+            f"{name}: max abs {_g(max_abs)}, headroom {_g(head)} at {list(idx)} "
+            f"(got {g.flat[k]:.6g}, expected {e.flat[k]:.6g})"
+        )
     return res
 
 

@@ -8,6 +8,7 @@ members must be uncompressed .npy arrays whose header matches the shape and dtyp
 declares. Every write goes to a temporary file in the same directory and is `os.replace`d, the
 manifest last, so a killed regenerate leaves either the old or the new file, never half of one.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -24,10 +25,10 @@ import numpy as np
 
 SCHEMA_VERSION = 2
 MANIFEST = "manifest.json"
-MODELS = "models"                       # models.npz: the MANO models the cases share
-MAX_FILE_BYTES = 64 << 20               # any store file (the whole store is <= 12 MB)
-MAX_MEMBER_BYTES = 16 << 20             # any single array
-ARRAY_KINDS = "biuf"                    # bool, int, uint, float: nothing else is stored
+MODELS = "models"  # models.npz: the MANO models the cases share
+MAX_FILE_BYTES = 64 << 20  # any store file (the whole store is <= 12 MB)
+MAX_MEMBER_BYTES = 16 << 20  # any single array
+ARRAY_KINDS = "biuf"  # bool, int, uint, float: nothing else is stored
 _EPOCH = (1980, 1, 1, 0, 0, 0)
 
 
@@ -43,6 +44,7 @@ class StoreDamaged(Exception):
 def default_dir() -> pathlib.Path:
     """golden/ next to the package in a source checkout (editable install), else the packaged copy."""
     import deformer_ref
+
     src = pathlib.Path(deformer_ref.__file__).resolve().parent.parent
     if (src / "pyproject.toml").exists() and (src / "golden").is_dir():
         return src / "golden"
@@ -85,8 +87,14 @@ def provenance() -> dict:
     import scipy
 
     import deformer_ref
-    return {"deformer_ref": deformer_ref.__version__, "numpy": np.__version__, "scipy": scipy.__version__,
-            "python": platform.python_version(), "platform": f"{platform.system()}-{platform.machine()}"}
+
+    return {
+        "deformer_ref": deformer_ref.__version__,
+        "numpy": np.__version__,
+        "scipy": scipy.__version__,
+        "python": platform.python_version(),
+        "platform": f"{platform.system()}-{platform.machine()}",
+    }
 
 
 # ----------------------------------------------------------------------------------------- reads
@@ -133,8 +141,11 @@ def read_manifest(directory) -> dict | None:
     if not isinstance(m, dict):
         raise StoreDamaged(path, f"expected a JSON object, got {type(m).__name__}")
     if m.get("schema_version") != SCHEMA_VERSION:
-        raise StoreDamaged(path, f"schema_version {m.get('schema_version')!r}, this deformer-ref reads "
-                                 f"{SCHEMA_VERSION} (regenerate the store)")
+        raise StoreDamaged(
+            path,
+            f"schema_version {m.get('schema_version')!r}, this deformer-ref reads "
+            f"{SCHEMA_VERSION} (regenerate the store)",
+        )
     for key in ("cases", "models"):
         if not isinstance(m.get(key), dict):
             raise StoreDamaged(path, f"'{key}' must be an object")
@@ -172,8 +183,9 @@ class Archive:
         dt = np.dtype(dtype)
         want = int(np.prod(shape, dtype=np.int64)) * dt.itemsize
         if want > MAX_MEMBER_BYTES or info.file_size > want + 65536:
-            raise StoreDamaged(self.name, f"array {member!r}: {info.file_size} bytes for a declared "
-                                          f"{tuple(shape)} {dt.str}")
+            raise StoreDamaged(
+                self.name, f"array {member!r}: {info.file_size} bytes for a declared {tuple(shape)} {dt.str}"
+            )
         try:
             raw = self._zip.read(info)
         except (zipfile.BadZipFile, OSError, ValueError) as exc:  # CRC errors, truncation
@@ -181,15 +193,18 @@ class Archive:
         buf = io.BytesIO(raw)
         try:
             major, _ = np.lib.format.read_magic(buf)
-            header = (np.lib.format.read_array_header_1_0 if major == 1 else np.lib.format.read_array_header_2_0)
+            header = np.lib.format.read_array_header_1_0 if major == 1 else np.lib.format.read_array_header_2_0
             got_shape, fortran, got_dtype = header(buf)
         except (ValueError, OSError, SyntaxError) as exc:
             raise StoreDamaged(self.name, f"array {member!r}: bad .npy header ({exc})") from None
         if fortran or got_dtype != dt or tuple(got_shape) != tuple(shape) or got_dtype.kind not in ARRAY_KINDS:
-            raise StoreDamaged(self.name, f"array {member!r} is {tuple(got_shape)} {got_dtype.str}"
-                                          f"{' (Fortran order)' if fortran else ''}, the manifest declares "
-                                          f"{tuple(shape)} {dt.str}")
-        body = raw[buf.tell():]
+            raise StoreDamaged(
+                self.name,
+                f"array {member!r} is {tuple(got_shape)} {got_dtype.str}"
+                f"{' (Fortran order)' if fortran else ''}, the manifest declares "
+                f"{tuple(shape)} {dt.str}",
+            )
+        body = raw[buf.tell() :]
         if len(body) != want:
             raise StoreDamaged(self.name, f"array {member!r}: {len(body)} data bytes, expected {want}")
         arr = np.frombuffer(body, dtype=dt).reshape(shape)

@@ -9,17 +9,46 @@ margin >= 2x over the worst error of both, and every mutant of the catalogue sti
 
 VERIFY = (1e-12, 1e-11)  # golden verify: the oracle against itself across platforms / BLAS builds
 
-_F64 = (1e-10, 1e-9, "float64 backends differ from the oracle by summation order and libm only (~1e-15); "
-                      "the margin allows long reductions")
+_F64 = (
+    1e-10,
+    1e-9,
+    "float64 backends differ from the oracle by summation order and libm only (~1e-15); "
+    "the margin allows long reductions",
+)
 
 TOLERANCES = {
-    "float64": {c: _F64 for c in ("nn", "attention", "transformer", "posenc", "heatmap", "rotation", "mano",
-                                  "fusion", "losses", "discriminator", "metrics", "model", "roi", "backbone")},
+    "float64": {
+        c: _F64
+        for c in (
+            "nn",
+            "attention",
+            "transformer",
+            "posenc",
+            "heatmap",
+            "rotation",
+            "mano",
+            "fusion",
+            "losses",
+            "discriminator",
+            "metrics",
+            "model",
+            "roi",
+            "backbone",
+        )
+    },
     "float32": {
-        "nn": (1e-5, 1e-5, "single ops and short MLPs of O(1) values; a running-sum float32 dot of 1024 terms "
-                           "errs by ~2 sqrt(N) u sum of abs(x) (SUM-2)"),
+        "nn": (
+            1e-5,
+            1e-5,
+            "single ops and short MLPs of O(1) values; a running-sum float32 dot of 1024 terms "
+            "errs by ~2 sqrt(N) u sum of abs(x) (SUM-2)",
+        ),
         "attention": (1e-5, 2e-5, "softmax over up to 1024 keys and two contractions: running-sum bound (SUM-2)"),
-        "transformer": (2e-5, 1e-4, "layer norm divides by a float32 std; errors grow with depth, FF width and L (SUM-2)"),
+        "transformer": (
+            2e-5,
+            1e-4,
+            "layer norm divides by a float32 std; errors grow with depth, FF width and L (SUM-2)",
+        ),
         "posenc": (2e-6, 2e-6, "sin/cos of arguments up to 2 pi: the absolute ulp error of the argument"),
         "heatmap": (2e-6, 1e-5, "softmax and expectation over H*W <= 1024 cells, coordinates in [0, 1] (SUM-2)"),
         "rotation": (2e-6, 1e-5, "trigonometric and square-root routes; near 0 and pi float32 loses ~3e-7 rad"),
@@ -29,10 +58,17 @@ TOLERANCES = {
         "discriminator": (1e-5, 2e-5, "GRU recurrences over T steps, matvecs over hidden + input (SUM-2)"),
         "metrics": (1e-6, 1e-5, "SVD-based Procrustes in float32, means over 778 points; distances in metres"),
         "model": (2e-5, 2e-4, "the whole network: errors of every stage compound (intermediates are compared too)"),
-        "roi": (2e-6, 1e-5, "bilinear weights and a mean over at most a few dozen samples of O(1) features; "
-                            "float32 sample coordinates move by ~1e-7 pixel"),
-        "backbone": (5e-5, 5e-5, "convs sum up to 4608 products per output and the FPN stacks 53 of them; "
-                                 "relative to O(10) activations"),
+        "roi": (
+            2e-6,
+            1e-5,
+            "bilinear weights and a mean over at most a few dozen samples of O(1) features; "
+            "float32 sample coordinates move by ~1e-7 pixel",
+        ),
+        "backbone": (
+            5e-5,
+            5e-5,
+            "convs sum up to 4608 products per output and the FPN stacks 53 of them; relative to O(10) activations",
+        ),
     },
 }
 TOLERANCES["bfloat16"] = {
@@ -44,8 +80,13 @@ TOLERANCES["bfloat16"] = {
 OVERRIDES = {
     "mano/mm_centred": {"float32": (1e-3, 1e-5, "millimetres: the metre tolerance x 1000")},
     "mano/preset_manopth": {"float32": (1e-3, 1e-5, "manopth outputs millimetres: the metre tolerance x 1000")},
-    "model/forward_images": {"float32": (5e-5, 5e-4, "from pixels: the backbone's 53 float32 convs (P2 abs error "
-                                                     "~1e-5 of O(10) values) feed the whole head")},
+    "model/forward_images": {
+        "float32": (
+            5e-5,
+            5e-4,
+            "from pixels: the backbone's 53 float32 convs (P2 abs error ~1e-5 of O(10) values) feed the whole head",
+        )
+    },
 }
 
 

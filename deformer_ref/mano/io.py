@@ -1,5 +1,6 @@
 """Loading MANO models: the official .pkl (no chumpy, no code execution) and .npz (MANO-2, MANO-3,
 MANO-17..MANO-21): every size is checked before anything is allocated."""
+
 from __future__ import annotations
 
 import io
@@ -18,10 +19,10 @@ __all__ = ["load", "save_npz", "MANOLoadError"]
 # MANO-18: limits. The largest array of a MANO file is posedirs (778 x 3 x 135 = 315,090 values,
 # 2.5 MB) or hands_coeffs (1554 x 45); the release pkl is ~4 MB.
 MAX_FILE_BYTES = 64 * 2**20
-MAX_ARRAY_ELEMENTS = 2**21          # per array (16 MB as float64)
-MAX_TOTAL_ELEMENTS = 2**23          # per file, every array counted
-_MAX_DEPTH = 8                      # nesting of chumpy records (Select of Ch of ...)
-MAX_PICKLE_OPS = 2**20              # the release pkl has a few hundred opcodes
+MAX_ARRAY_ELEMENTS = 2**21  # per array (16 MB as float64)
+MAX_TOTAL_ELEMENTS = 2**23  # per file, every array counted
+_MAX_DEPTH = 8  # nesting of chumpy records (Select of Ch of ...)
+MAX_PICKLE_OPS = 2**20  # the release pkl has a few hundred opcodes
 
 
 class MANOLoadError(ValueError):
@@ -30,8 +31,10 @@ class MANOLoadError(ValueError):
 
 # ---- inert records: the unpickler builds nothing but these, plain containers and bytes -----------
 
+
 class _Record:
     """An inert stand-in for a pickled object: it only keeps its constructor args and state."""
+
     kind = "record"
     args = ()
     state = None
@@ -103,8 +106,10 @@ class _RestrictedUnpickler(pickle.Unpickler):
     def find_class(self, module, name):
         obj = _ALLOWED.get((module, name))
         if obj is None:
-            raise MANOLoadError(f"refused global '{module}.{name}': a MANO file only needs numpy arrays, "
-                                f"chumpy Ch/Select records and a scipy csc_matrix")
+            raise MANOLoadError(
+                f"refused global '{module}.{name}': a MANO file only needs numpy arrays, "
+                f"chumpy Ch/Select records and a scipy csc_matrix"
+            )
         return obj
 
 
@@ -252,15 +257,25 @@ def _csc_shape(value, where):
 
 # ---- the two formats ------------------------------------------------------------------------------
 
-_NEED = ["v_template", "shapedirs", "posedirs", "J_regressor", "weights", "kintree_table", "f",
-         "hands_components", "hands_mean"]
+_NEED = [
+    "v_template",
+    "shapedirs",
+    "posedirs",
+    "J_regressor",
+    "weights",
+    "kintree_table",
+    "f",
+    "hands_components",
+    "hands_mean",
+]
 
 
 def _kintree(kt, path):
     """MANO-20: kintree_table (2, 16) integers, row 1 = 0..15 (the joint ids); row 0 the parents."""
     if kt.shape != (2, NUM_JOINTS) or kt.dtype.kind not in "iuf":
-        raise MANOLoadError(f"{path}: kintree_table: expected shape (2, {NUM_JOINTS}) integers, got "
-                            f"{tuple(kt.shape)} {kt.dtype}")
+        raise MANOLoadError(
+            f"{path}: kintree_table: expected shape (2, {NUM_JOINTS}) integers, got {tuple(kt.shape)} {kt.dtype}"
+        )
     if kt.dtype.kind == "f" and not np.all(kt == np.round(kt)):
         raise MANOLoadError(f"{path}: kintree_table: expected integers")
     if not np.array_equal(kt[1], np.arange(NUM_JOINTS)):
@@ -270,11 +285,18 @@ def _kintree(kt, path):
 
 def _model(vals, path, side):
     try:
-        return MANOModel(v_template=vals["v_template"], shapedirs=vals["shapedirs"],
-                         posedirs=vals["posedirs"], J_regressor=vals["J_regressor"],
-                         weights=vals["weights"], parents=_kintree(vals["kintree_table"], path),
-                         faces=vals["f"], hands_components=vals["hands_components"],
-                         hands_mean=vals["hands_mean"], side=side)
+        return MANOModel(
+            v_template=vals["v_template"],
+            shapedirs=vals["shapedirs"],
+            posedirs=vals["posedirs"],
+            J_regressor=vals["J_regressor"],
+            weights=vals["weights"],
+            parents=_kintree(vals["kintree_table"], path),
+            faces=vals["f"],
+            hands_components=vals["hands_components"],
+            hands_mean=vals["hands_mean"],
+            side=side,
+        )
     except MANOLoadError:
         raise
     except (ValueError, TypeError) as exc:
@@ -291,8 +313,10 @@ def _side(path, side, from_file):
         raise MANOLoadError(f"{path}: side: the file is a {from_file!r} model, side={side!r} was passed")
     got = side or from_file
     if got is None:
-        raise MANOLoadError(f"{path}: side: the file does not record its side (the official .pkl does not); "
-                            f"pass side='right' or side='left'")
+        raise MANOLoadError(
+            f"{path}: side: the file does not record its side (the official .pkl does not); "
+            f"pass side='right' or side='left'"
+        )
     return got
 
 
@@ -319,8 +343,18 @@ def _load_pkl(path, raw, side):
         raise MANOLoadError(f"{path}: pickle nested too deeply") from None
     except MemoryError:
         raise MANOLoadError(f"{path}: pickle needs more memory than a MANO file can") from None
-    except (pickle.UnpicklingError, EOFError, ValueError, TypeError, AttributeError, IndexError, KeyError,
-            OverflowError, UnicodeDecodeError, struct.error) as exc:
+    except (
+        pickle.UnpicklingError,
+        EOFError,
+        ValueError,
+        TypeError,
+        AttributeError,
+        IndexError,
+        KeyError,
+        OverflowError,
+        UnicodeDecodeError,
+        struct.error,
+    ) as exc:
         raise MANOLoadError(f"{path}: truncated or corrupt pickle ({type(exc).__name__}: {exc})") from None
     if not isinstance(d, dict):
         raise MANOLoadError(f"{path}: expected a pickled dict, got {_kind(d)}")
@@ -333,8 +367,14 @@ def _load_pkl(path, raw, side):
 
 
 def _load_npz(path, side):
-    d = _io.read_npz(path, MANOLoadError, max_bytes=MAX_FILE_BYTES, max_elements=MAX_ARRAY_ELEMENTS,
-                     max_total=MAX_TOTAL_ELEMENTS, text_members=("side",))
+    d = _io.read_npz(
+        path,
+        MANOLoadError,
+        max_bytes=MAX_FILE_BYTES,
+        max_elements=MAX_ARRAY_ELEMENTS,
+        max_total=MAX_TOTAL_ELEMENTS,
+        text_members=("side",),
+    )
     from_file = str(d.pop("side")[()]) if "side" in d else None
     if "kintree_table" not in d and "parents" in d:
         p = d["parents"]

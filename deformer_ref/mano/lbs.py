@@ -1,6 +1,6 @@
 """MANO forward pass (linear blend skinning) with every convention in circulation (MANO-5..MANO-14)."""
-from __future__ import annotations
 
+from __future__ import annotations
 
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -11,8 +11,16 @@ from .. import _checks as C
 from ..rotation import axis_angle_to_matrix
 from .model import NUM_BETAS, NUM_JOINTS, NUM_POSE_FEATURES, NUM_VERTS, MANOModel
 
-__all__ = ["MANOConfig", "MANOOutput", "PRESETS", "forward", "TIPS", "MANOPTH21_FROM_MANO",
-           "pca_coefficients", "mirror_pose"]
+__all__ = [
+    "MANOConfig",
+    "MANOOutput",
+    "PRESETS",
+    "forward",
+    "TIPS",
+    "MANOPTH21_FROM_MANO",
+    "pca_coefficients",
+    "mirror_pose",
+]
 
 # MANO-11: fingertip vertex ids (thumb, index, middle, ring, pinky)
 TIPS = {
@@ -59,7 +67,11 @@ class MANOConfig:
         C.choice(self.pose_space, "MANOConfig.pose_space", {"axis_angle", "pca", "rotmat"})  # INPUT-8: every field
         C.real_bool(self.flat_hand_mean, "MANOConfig.flat_hand_mean")
         C.real_bool(self.fix_left_shapedirs, "MANOConfig.fix_left_shapedirs")
-        if isinstance(self.ncomps, bool) or not isinstance(self.ncomps, (int, np.integer)) or not 1 <= self.ncomps <= 45:
+        if (
+            isinstance(self.ncomps, bool)
+            or not isinstance(self.ncomps, (int, np.integer))
+            or not 1 <= self.ncomps <= 45
+        ):
             raise ValueError(f"MANOConfig.ncomps: expected an int in 1..45, got {self.ncomps!r}")
         C.choice(self.tips, "MANOConfig.tips", {None, *TIPS})
         C.choice(self.joint_order, "MANOConfig.joint_order", {"mano16", "manopth21"})
@@ -69,8 +81,11 @@ class MANOConfig:
         C.choice(self.units, "MANOConfig.units", {"m", "mm"})
         C.choice(self.rodrigues, "MANOConfig.rodrigues", set(_RODRIGUES))
         njoints = 16 if self.tips is None else 21
-        if self.center_idx is not None and (isinstance(self.center_idx, (bool, np.bool_)) or not isinstance(
-                self.center_idx, (int, np.integer)) or not 0 <= self.center_idx < njoints):
+        if self.center_idx is not None and (
+            isinstance(self.center_idx, (bool, np.bool_))
+            or not isinstance(self.center_idx, (int, np.integer))
+            or not 0 <= self.center_idx < njoints
+        ):
             raise ValueError(f"MANOConfig.center_idx: expected None or 0..{njoints - 1}, got {self.center_idx!r}")
         if self.coord_change is not None:
             m = C.finite_matrix(self.coord_change, "MANOConfig.coord_change", (3, 3))
@@ -79,24 +94,62 @@ class MANOConfig:
 
 # MANO-14: each library's layer with its own defaults (override with dataclasses.replace)
 PRESETS = {
-    "manopth": MANOConfig(pose_space="pca", ncomps=6, flat_hand_mean=True, tips="manopth",
-                          joint_order="manopth21", center_mode="manopth", units="mm", rodrigues="manopth"),
-    "smplx": MANOConfig(pose_space="pca", ncomps=6, flat_hand_mean=False, tips=None, joint_order="mano16",
-                        center_mode="always", units="m", rodrigues="smplx"),
-    "manotorch": MANOConfig(pose_space="axis_angle", flat_hand_mean=True, tips="manopth",
-                            joint_order="manopth21", center_mode="always", units="m", rodrigues="exact"),
-    "deformer_dexycb": MANOConfig(pose_space="pca", ncomps=45, flat_hand_mean=False, tips="manopth",
-                                  joint_order="manopth21", center_mode="manopth", units="m",
-                                  rodrigues="manopth"),
-    "deformer_ho3d": MANOConfig(pose_space="axis_angle", flat_hand_mean=True, tips="ho3d",
-                                joint_order="manopth21", center_idx=0, center_mode="manopth", units="m",
-                                rodrigues="manopth"),
+    "manopth": MANOConfig(
+        pose_space="pca",
+        ncomps=6,
+        flat_hand_mean=True,
+        tips="manopth",
+        joint_order="manopth21",
+        center_mode="manopth",
+        units="mm",
+        rodrigues="manopth",
+    ),
+    "smplx": MANOConfig(
+        pose_space="pca",
+        ncomps=6,
+        flat_hand_mean=False,
+        tips=None,
+        joint_order="mano16",
+        center_mode="always",
+        units="m",
+        rodrigues="smplx",
+    ),
+    "manotorch": MANOConfig(
+        pose_space="axis_angle",
+        flat_hand_mean=True,
+        tips="manopth",
+        joint_order="manopth21",
+        center_mode="always",
+        units="m",
+        rodrigues="exact",
+    ),
+    "deformer_dexycb": MANOConfig(
+        pose_space="pca",
+        ncomps=45,
+        flat_hand_mean=False,
+        tips="manopth",
+        joint_order="manopth21",
+        center_mode="manopth",
+        units="m",
+        rodrigues="manopth",
+    ),
+    "deformer_ho3d": MANOConfig(
+        pose_space="axis_angle",
+        flat_hand_mean=True,
+        tips="ho3d",
+        joint_order="manopth21",
+        center_idx=0,
+        center_mode="manopth",
+        units="m",
+        rodrigues="manopth",
+    ),
 }
 
 
 class MANOOutput(NamedTuple):
     """vertices (..., 778, 3), joints (..., 21 or 16, 3), joints16 (..., 16, 3) in the output frame;
     transforms (..., 16, 4, 4): the global joint frames G_k of the kinematic chain (model frame, metres)."""
+
     vertices: np.ndarray
     joints: np.ndarray
     joints16: np.ndarray
@@ -117,12 +170,13 @@ def _rotations(model, pose, config):
         hand = pose[..., 3:] + _finger_mean(model, config)
     else:
         pose = C.tail(pose, "pose", (3 + config.ncomps,))
-        hand = pose[..., 3:] @ model.hands_components[:config.ncomps] + _finger_mean(model, config)
+        hand = pose[..., 3:] @ model.hands_components[: config.ncomps] + _finger_mean(model, config)
     aa = np.concatenate([pose[..., :3], hand], axis=-1).reshape(pose.shape[:-1] + (NUM_JOINTS, 3))
     return pose.shape[:-1], axis_angle_to_matrix(aa, compat=_RODRIGUES[config.rodrigues])
 
 
 # ---- MANO-7/8 as the paper's numbered steps (n = flattened batch, V = 778 vertices, K = 16 joints)
+
 
 def shape_blend(v_template, shapedirs, betas):
     """MANO-7 (1). v_shaped = T + S beta.
@@ -190,12 +244,12 @@ def skin(weights, A, v_posed):
     Entry (i, j) of T_v for every sample and vertex is one product A[:, :, i, j] (n, K) @ W^T (K, V);
     output coordinate i is v_i = T_v[i, 3] + sum_j T_v[i, j] v_posed_j.
     """
-    a = A[:, :, :3].transpose(2, 3, 0, 1).copy()                   # a[i, j] = A[:, :, i, j]: (n, K)
+    a = A[:, :, :3].transpose(2, 3, 0, 1).copy()  # a[i, j] = A[:, :, i, j]: (n, K)
     v = np.empty_like(v_posed)
     for i in range(3):
-        v_i = a[i, 3] @ weights.T                                    # T_v[i, 3]: (n, V)
+        v_i = a[i, 3] @ weights.T  # T_v[i, 3]: (n, V)
         for j in range(3):
-            v_i += (a[i, j] @ weights.T) * v_posed[:, :, j]          # T_v[i, j] v_posed_j
+            v_i += (a[i, j] @ weights.T) * v_posed[:, :, j]  # T_v[i, j] v_posed_j
         v[:, :, i] = v_i
     return v
 
@@ -241,7 +295,7 @@ def forward(model: MANOModel, pose, betas=None, trans=None, config: MANOConfig =
     v_posed = pose_blend(v_shaped, model.posedirs, pose_feature(rots))
     transforms, A = rigid_transforms(rots, joints, model.parents)
     verts = skin(model.weights, A, v_posed)
-    j16 = transforms[..., :3, 3]                                     # posed joints: translations of G_k
+    j16 = transforms[..., :3, 3]  # posed joints: translations of G_k
     out_j = j16
     if config.tips is not None:  # MANO-11/12
         out_j = np.concatenate([j16, verts[:, list(TIPS[config.tips][model.side])]], axis=1)
@@ -251,7 +305,7 @@ def forward(model: MANOModel, pose, betas=None, trans=None, config: MANOConfig =
     zero_trans = trans is None or not np.any(trans)
     shift = 0.0
     if config.center_idx is not None and (config.center_mode == "always" or zero_trans):
-        shift = -out_j[:, config.center_idx:config.center_idx + 1]
+        shift = -out_j[:, config.center_idx : config.center_idx + 1]
     if trans is not None and (config.center_mode == "always" or not zero_trans):
         shift = shift + trans
     if not isinstance(shift, float):
@@ -261,8 +315,12 @@ def forward(model: MANOModel, pose, betas=None, trans=None, config: MANOConfig =
     if config.coord_change is not None:
         m = np.asarray(config.coord_change)
         verts, out_j, j16 = verts @ m, out_j @ m, j16 @ m
-    return MANOOutput(verts.reshape(batch + (NUM_VERTS, 3)), out_j.reshape(batch + out_j.shape[1:]),
-                      j16.reshape(batch + (NUM_JOINTS, 3)), transforms.reshape(batch + (NUM_JOINTS, 4, 4)))
+    return MANOOutput(
+        verts.reshape(batch + (NUM_VERTS, 3)),
+        out_j.reshape(batch + out_j.shape[1:]),
+        j16.reshape(batch + (NUM_JOINTS, 3)),
+        transforms.reshape(batch + (NUM_JOINTS, 4, 4)),
+    )
 
 
 def pca_coefficients(model: MANOModel, hand_pose, ncomps=45, flat_hand_mean=False):
@@ -288,6 +346,3 @@ def mirror_pose(pose):
     if pose.ndim < 1 or pose.shape[-1] % 3:
         raise ValueError(f"pose: expected shape (..., 3k), got {tuple(pose.shape)}")
     return pose * np.tile([1.0, -1.0, -1.0], pose.shape[-1] // 3)
-
-
-

@@ -1,4 +1,5 @@
 """MANOModel: the validated, immutable container of a MANO hand model (spec/mano.md MANO-1)."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass, fields
@@ -63,24 +64,34 @@ class MANOModel:
             i = int(np.argmax(np.abs(rows - 1.0)))
             raise ValueError(f"MANOModel.weights: rows must sum to 1, row {i} sums to {rows[i]!r}")
         parents = C.as_array(self.parents, "MANOModel.parents")
-        if parents.shape != (NUM_JOINTS,) or not np.issubdtype(parents.dtype, np.integer) and not (
-                np.issubdtype(parents.dtype, np.floating) and np.all(parents == np.round(parents))):
-            raise ValueError(f"MANOModel.parents: expected shape ({NUM_JOINTS},) integers, got "
-                             f"{tuple(parents.shape)} {parents.dtype}")
+        if (
+            parents.shape != (NUM_JOINTS,)
+            or not np.issubdtype(parents.dtype, np.integer)
+            and not (np.issubdtype(parents.dtype, np.floating) and np.all(parents == np.round(parents)))
+        ):
+            raise ValueError(
+                f"MANOModel.parents: expected shape ({NUM_JOINTS},) integers, got "
+                f"{tuple(parents.shape)} {parents.dtype}"
+            )
         parents = parents.astype(np.int64)
         parents[parents == 4294967295] = -1
         if parents[0] != -1 or np.any(parents[1:] < 0) or np.any(parents[1:] >= np.arange(1, NUM_JOINTS)):
             raise ValueError(f"MANOModel.parents: expected root -1 and parent < child, got {parents.tolist()}")
         object.__setattr__(self, "parents", _frozen(parents))
         faces = C.as_array(self.faces, "MANOModel.faces")
-        if faces.shape != (NUM_FACES, 3) or not np.issubdtype(faces.dtype, np.integer) and not (
-                np.issubdtype(faces.dtype, np.floating) and np.all(faces == np.round(faces))):
-            raise ValueError(f"MANOModel.faces: expected shape ({NUM_FACES}, 3) integers, got "
-                             f"{tuple(faces.shape)} {faces.dtype}")
+        if (
+            faces.shape != (NUM_FACES, 3)
+            or not np.issubdtype(faces.dtype, np.integer)
+            and not (np.issubdtype(faces.dtype, np.floating) and np.all(faces == np.round(faces)))
+        ):
+            raise ValueError(
+                f"MANOModel.faces: expected shape ({NUM_FACES}, 3) integers, got {tuple(faces.shape)} {faces.dtype}"
+            )
         faces = faces.astype(np.int64)
         if faces.min() < 0 or faces.max() >= NUM_VERTS:
-            raise ValueError(f"MANOModel.faces: indices must lie in [0, {NUM_VERTS}), got "
-                             f"[{faces.min()}, {faces.max()}]")
+            raise ValueError(
+                f"MANOModel.faces: indices must lie in [0, {NUM_VERTS}), got [{faces.min()}, {faces.max()}]"
+            )
         object.__setattr__(self, "faces", _frozen(faces))
         C.choice(self.side, "MANOModel.side", {"right", "left"})
         object.__setattr__(self, "side", str(self.side))

@@ -1,6 +1,7 @@
 """A torch float32 backend for the golden checker (a subset of the oracle's layout), built from
 torch.nn modules and the torch assemblies of tests/crosscheck. It stands in for the official
 PyTorch code run in float32 when the tolerances are calibrated and tested."""
+
 import types
 
 import numpy as np
@@ -61,8 +62,10 @@ def multi_head_attention(query, key, value, params, num_heads, *, key_padding_ma
         am = torch.as_tensor(am) if am.dtype == bool else _t(am)
     with torch.no_grad():
         o, w = m(q, k, v, key_padding_mask=kpm, attn_mask=am)
-    return (_n(o.transpose(0, 1)).reshape(tuple(lead) + (q.shape[0], e)),
-            _n(w).reshape(tuple(lead) + tuple(w.shape[1:])))
+    return (
+        _n(o.transpose(0, 1)).reshape(tuple(lead) + (q.shape[0], e)),
+        _n(w).reshape(tuple(lead) + tuple(w.shape[1:])),
+    )
 
 
 attention = types.SimpleNamespace(multi_head_attention=multi_head_attention)
@@ -82,8 +85,9 @@ def encoder_layer(src, params, num_heads, *, pos=None, key_padding_mask=None, no
     return _n(out.transpose(0, 1)).reshape(np.shape(src))
 
 
-def decoder_layer(tgt, memory, params, num_heads, *, pos=None, query_pos=None, memory_key_padding_mask=None,
-                  normalize_before=False):
+def decoder_layer(
+    tgt, memory, params, num_heads, *, pos=None, query_pos=None, memory_key_padding_mask=None, normalize_before=False
+):
     e = np.shape(tgt)[-1]
     ff = np.shape(params["linear1.weight"])[0]
     layer = DecLayer(e, num_heads, ff, pre=normalize_before)
@@ -114,8 +118,10 @@ def sine_2d(height, width, num_pos_feats=128, temperature=10000.0, normalize=Tru
     return _n(torch.cat((py, px), dim=3)[0])
 
 
-posenc = types.SimpleNamespace(sine_2d=sine_2d,
-                               sine_1d=lambda length, num_pos_feats=256, **kw: sine_2d(length, 1, num_pos_feats, **kw)[:, 0, :num_pos_feats])
+posenc = types.SimpleNamespace(
+    sine_2d=sine_2d,
+    sine_1d=lambda length, num_pos_feats=256, **kw: sine_2d(length, 1, num_pos_feats, **kw)[:, 0, :num_pos_feats],
+)
 
 
 def spatial_soft_argmax(logits, betas):
@@ -141,8 +147,13 @@ def _mat2aa(R, compat=None):
     return _n(mat2aa(R.reshape(-1, 3, 3)).reshape(*R.shape[:-2], 3))
 
 
-rotation = types.SimpleNamespace(rot6d_to_matrix=_rot6d, matrix_to_axis_angle=_mat2aa,
-                                 matrix_to_rot6d=lambda R: np.concatenate([np.asarray(R)[..., :, 0], np.asarray(R)[..., :, 1]], -1).astype(np.float32))
+rotation = types.SimpleNamespace(
+    rot6d_to_matrix=_rot6d,
+    matrix_to_axis_angle=_mat2aa,
+    matrix_to_rot6d=lambda R: np.concatenate([np.asarray(R)[..., :, 0], np.asarray(R)[..., :, 1]], -1).astype(
+        np.float32
+    ),
+)
 
 
 # ------------------------------------------------------------------------------- discriminator
@@ -173,8 +184,16 @@ def forward(features, params, config, mano, *, side=None, roots3d=None, mode="ev
 
 
 model = types.SimpleNamespace(forward=forward)
-BACKEND = types.SimpleNamespace(nn=nn, attention=attention, transformer=transformer, posenc=posenc, heatmap=heatmap,
-                                rotation=rotation, discriminator=discriminator, model=model)
+BACKEND = types.SimpleNamespace(
+    nn=nn,
+    attention=attention,
+    transformer=transformer,
+    posenc=posenc,
+    heatmap=heatmap,
+    rotation=rotation,
+    discriminator=discriminator,
+    model=model,
+)
 
 
 # ---------------------------------------------------------------------------------------- mano
@@ -184,10 +203,16 @@ def mano_forward(model_, pose, betas=None, trans=None, config=None):
 
     from deformer_ref import mano as M
     from tests.crosscheck.test_smplx_mano import _torch_manopth_layer
+
     config = config or M.MANOConfig()
-    if (config.pose_space == "rotmat" or config.tips is None or config.joint_order != "manopth21"
-            or config.coord_change is not None or config.fix_left_shapedirs
-            or (config.center_idx is not None and config.center_mode == "always")):
+    if (
+        config.pose_space == "rotmat"
+        or config.tips is None
+        or config.joint_order != "manopth21"
+        or config.coord_change is not None
+        or config.fix_left_shapedirs
+        or (config.center_idx is not None and config.center_mode == "always")
+    ):
         raise NotImplementedError("torch32 mano: manopth semantics only")
     pose = np.asarray(pose)
     lead = pose.shape[:-1]
@@ -201,12 +226,24 @@ def mano_forward(model_, pose, betas=None, trans=None, config=None):
     b = np.zeros((n, 10)) if betas is None else np.broadcast_to(np.asarray(betas), (n, 10))
     tr = None if trans is None else _t(np.broadcast_to(np.asarray(trans), (n, 3)).copy())
     with torch.no_grad():
-        v, j, j16, G = _torch_manopth_layer(model_, _t(pose), _t(b.copy()), tr, ncomps, config.flat_hand_mean,
-                                            M.TIPS[config.tips][model_.side], config.units == "mm", config.center_idx,
-                                            return_frames=True)
-    return M.MANOOutput(_n(v).reshape(lead + (778, 3)), _n(j).reshape(lead + (21, 3)), _n(j16).reshape(lead + (16, 3)),
-                        _n(G).reshape(lead + (16, 4, 4)))
-
+        v, j, j16, G = _torch_manopth_layer(
+            model_,
+            _t(pose),
+            _t(b.copy()),
+            tr,
+            ncomps,
+            config.flat_hand_mean,
+            M.TIPS[config.tips][model_.side],
+            config.units == "mm",
+            config.center_idx,
+            return_frames=True,
+        )
+    return M.MANOOutput(
+        _n(v).reshape(lead + (778, 3)),
+        _n(j).reshape(lead + (21, 3)),
+        _n(j16).reshape(lead + (16, 3)),
+        _n(G).reshape(lead + (16, 4, 4)),
+    )
 
 
 mano = types.SimpleNamespace(forward=mano_forward)

@@ -1,6 +1,7 @@
 """deformer_ref.adapters.torch: an official-layout torch DeformerNet (written here from
 spec/model.md, spec/transformer.md, spec/posenc.md and the official attribute names of
 deformer-official.md section 6; not copied) checked through model_backend on the shipped store."""
+
 import math
 
 import numpy as np
@@ -8,14 +9,14 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from torch import nn  # noqa: E402
-from torch.nn import functional as F  # noqa: E402
+from torch import nn
+from torch.nn import functional as F
 
-from deformer_ref import golden  # noqa: E402
-from deformer_ref import mano as M  # noqa: E402
-from deformer_ref.adapters import torch as A  # noqa: E402
-from tests.crosscheck.test_smplx_mano import _torch_quat_rodrigues  # noqa: E402
-from tests.crosscheck.torch_deformer import mat2aa, rot6d2mat  # noqa: E402
+from deformer_ref import golden
+from deformer_ref import mano as M
+from deformer_ref.adapters import torch as A
+from tests.crosscheck.test_smplx_mano import _torch_quat_rodrigues
+from tests.crosscheck.torch_deformer import mat2aa, rot6d2mat
 
 
 # --------------------------------------------------------------- official-layout modules (DETR style)
@@ -80,8 +81,9 @@ class TransformerDecoderLayer(nn.Module):
     def forward(self, tgt, memory, pos=None, query_pos=None):  # TF-4 post-norm
         q = _with(tgt, query_pos)
         tgt = self.norm1(tgt + self.self_attn(q, q, tgt, need_weights=False)[0])
-        tgt = self.norm2(tgt + self.multihead_attn(_with(tgt, query_pos), _with(memory, pos), memory,
-                                                   need_weights=False)[0])
+        tgt = self.norm2(
+            tgt + self.multihead_attn(_with(tgt, query_pos), _with(memory, pos), memory, need_weights=False)[0]
+        )
         return self.norm3(tgt + self.linear2(F.relu(self.linear1(tgt))))
 
 
@@ -157,7 +159,7 @@ class ManoLayer(nn.Module):
 
     def __init__(self, smpl_data, side):
         super().__init__()
-        buf = lambda name, a: self.register_buffer(name, torch.as_tensor(np.array(a, dtype=np.float64)))  # noqa: E731
+        buf = lambda name, a: self.register_buffer(name, torch.as_tensor(np.array(a, dtype=np.float64)))
         buf("th_v_template", smpl_data["v_template"].r)
         buf("th_shapedirs", smpl_data["shapedirs"].r)
         buf("th_posedirs", smpl_data["posedirs"].r)
@@ -201,8 +203,12 @@ class DynamicFusionModule(nn.Module):
         self.register_buffer("coord_change_mat", torch.diag(torch.tensor([1.0, -1.0, -1.0], dtype=torch.float64)))
 
     def mano_transform(self, side, aa, shape):  # per element, as the official loop
-        vs, js = zip(*[(self.mano_layer_right if int(s) == 0 else self.mano_layer_left)(aa[i:i + 1], shape[i:i + 1])
-                       for i, s in enumerate(side)])
+        vs, js = zip(
+            *[
+                (self.mano_layer_right if int(s) == 0 else self.mano_layer_left)(aa[i : i + 1], shape[i : i + 1])
+                for i, s in enumerate(side)
+            ]
+        )
         return torch.cat(vs), torch.cat(js)
 
     @staticmethod
@@ -213,8 +219,8 @@ class DynamicFusionModule(nn.Module):
     def center(self, shape, p6, dfw, dbw, conf, side, B, T):  # FUSION-5
         c, e = T // 2, p6.view(B, T, 96)
         fw = e[:, :c] + dfw.view(B, T, 96)[:, :c].flip(1).cumsum(1).flip(1)
-        bw = e[:, c + 1:] + dbw.view(B, T, 96)[:, c + 1:].cumsum(1)
-        fused = (torch.cat([fw, e[:, c:c + 1], bw], 1) * torch.softmax(conf.view(B, T, 1), 1)).sum(1)
+        bw = e[:, c + 1 :] + dbw.view(B, T, 96)[:, c + 1 :].cumsum(1)
+        fused = (torch.cat([fw, e[:, c : c + 1], bw], 1) * torch.softmax(conf.view(B, T, 1), 1)).sum(1)
         R, aa = self.decode(fused)
         v, j = self.mano_transform(side.view(B, T).to(p6.dtype).mean(1), aa, shape)
         return R, aa, v, j
@@ -228,16 +234,27 @@ class DynamicFusionModule(nn.Module):
         dfw, dbw = self.fw_dynamic_pose_reg(h), self.bw_dynamic_pose_reg(h)
         R, aa, v, j = self.center(shape, p6, dfw, dbw, conf, mano_side, B, T)
         if roots3d is not None:
-            r = roots3d.view(B, T, 3)[:, T // 2:T // 2 + 1]
-            return {"verts3d": (v + r) @ self.coord_change_mat, "joints3d": (j + r) @ self.coord_change_mat,
-                    "mano_shape": shape, "mano_pose": R, "mano_pose_aa": aa,
-                    "confidences": torch.softmax(conf.view(B, T), 1)}
+            r = roots3d.view(B, T, 3)[:, T // 2 : T // 2 + 1]
+            return {
+                "verts3d": (v + r) @ self.coord_change_mat,
+                "joints3d": (j + r) @ self.coord_change_mat,
+                "mano_shape": shape,
+                "mano_pose": R,
+                "mano_pose_aa": aa,
+                "confidences": torch.softmax(conf.view(B, T), 1),
+            }
         out = {"t_verts3d": v, "t_joints3d": j, "t_mano_pose": R, "mano_shape": shape_bt}
         for pre, six in (("", p6), ("fw_", p6 + dfw), ("bw_", p6 + dbw)):
             Rk, aak = self.decode(six)
             vk, jk = self.mano_transform(mano_side, aak, shape_bt)
-            out.update({f"{pre}verts3d": vk, f"{pre}joints3d": jk, f"{pre}mano_pose": Rk,
-                        f"expanded_{pre}mano_pose_aa": aak.view(B, T, 48)})
+            out.update(
+                {
+                    f"{pre}verts3d": vk,
+                    f"{pre}joints3d": jk,
+                    f"{pre}mano_pose": Rk,
+                    f"expanded_{pre}mano_pose_aa": aak.view(B, T, 48),
+                }
+            )
         return out
 
 
@@ -253,10 +270,12 @@ class DeformerNet(nn.Module):
         self.hand_transformer = Transformer(C, cfg.num_heads, cfg.spatial_layers, ff, eps or {})
         self.temporal_position_embedding = PositionEmbeddingSine1D(C, float32_pos)
         self.temporal_hand_transformer_encoder = TransformerEncoder(
-            [TransformerEncoderLayer(C, cfg.temporal_heads, ff) for _ in range(cfg.temporal_layers)])
+            [TransformerEncoderLayer(C, cfg.temporal_heads, ff) for _ in range(cfg.temporal_layers)]
+        )
         self.temporal_hand_query_embed = nn.Embedding(1, C)
         self.temporal_hand_transformer_decoder = TransformerDecoder(
-            [TransformerDecoderLayer(C, cfg.num_heads, ff) for _ in range(cfg.temporal_layers)], C, False)
+            [TransformerDecoderLayer(C, cfg.num_heads, ff) for _ in range(cfg.temporal_layers)], C, False
+        )
         self.hand_hm_embed = MLP(C, C, J, 3)
         self.hand_hm_layer = HandHeatmapLayer(cfg.roi_res, J)
         layers = {s: ManoLayer(A.official_mano_arrays(m), s) for s, m in models.items()}
@@ -268,14 +287,20 @@ class DeformerNet(nn.Module):
         hs, memory = self.hand_transformer(x, None, self.hand_query_embed.weight, self.position_embedding(x))
         hm = self.hand_hm_embed(memory).permute(1, 2, 0).reshape(B * T, -1, self.r, self.r)
         joints2d = self.hand_hm_layer(hm)
-        f = hs.squeeze(2)[-1].view(B, T, -1).permute(0, 2, 1)                    # B x C x T
+        f = hs.squeeze(2)[-1].view(B, T, -1).permute(0, 2, 1)  # B x C x T
         tpos = self.temporal_position_embedding(f).permute(2, 0, 1)
         tmem = self.temporal_hand_transformer_encoder(f.permute(2, 0, 1), tpos)  # T x B x C
         q = self.temporal_hand_query_embed.weight.unsqueeze(1).repeat(1, B, 1)
         shape_feat = self.temporal_hand_transformer_decoder(torch.zeros_like(q), tmem, tpos, q)[0, 0]
         pose_feat = torch.cat([tmem.permute(1, 0, 2).flatten(0, 1), joints2d.flatten(1)], 1)
-        pred = self.mano_branch(pose_feat, shape_feat, mano_side=mano_side.flatten(), batch=B, T=T,
-                                roots3d=None if roots3d is None else roots3d.flatten(0, 1))
+        pred = self.mano_branch(
+            pose_feat,
+            shape_feat,
+            mano_side=mano_side.flatten(),
+            batch=B,
+            T=T,
+            roots3d=None if roots3d is None else roots3d.flatten(0, 1),
+        )
         return joints2d, [pred], None
 
 
@@ -318,6 +343,7 @@ def test_set_profile_picks_the_dtype_build_sees_it_and_backbone_may_be_absent():
         net.register_buffer("tenth", torch.tensor([0.1]))  # made from a Python float, like torch.Tensor(array)
         nets.append(net)
         return net
+
     be = A.model_backend(with_backbone, dtype=torch.float32)
     be.set_profile("float64")
     assert be.dtype == torch.float64
@@ -335,9 +361,10 @@ def test_set_profile_picks_the_dtype_build_sees_it_and_backbone_may_be_absent():
 
 
 def test_broken_layer_is_the_first_failing_intermediate():
-    bad = lambda cfg, models: build(cfg, models, eps={1: 1e-3})  # noqa: E731  encoder layer 1's norm1
-    rep = golden.check(A.model_backend(bad, dtype=torch.float32), profile="float32",
-                       only="model/tiny_eval_intermediates")
+    bad = lambda cfg, models: build(cfg, models, eps={1: 1e-3})
+    rep = golden.check(
+        A.model_backend(bad, dtype=torch.float32), profile="float32", only="model/tiny_eval_intermediates"
+    )
     (r,) = rep.results
     assert r.status == "fail"  # E-11 cannot explain a float32 failure (errata.applies("E-11", "float32") is False)
     failing = [o.name for o in r.outputs if not o.passed and ".intermediates." in o.name]
@@ -348,6 +375,7 @@ def test_broken_layer_is_the_first_failing_intermediate():
     import xml.etree.ElementTree as ET
 
     from deformer_ref.golden import html
+
     root = ET.fromstring(html.render(rep).split("\n", 1)[1])
     first = [c.get("data-name") for c in root.iter() if c.tag.endswith("circle") and "first-over" in c.get("class", "")]
     assert first == ["spatial_encoder.1"]
@@ -355,9 +383,9 @@ def test_broken_layer_is_the_first_failing_intermediate():
 
 def test_load_state_dict_refuses_rounding():
     lin = nn.Linear(3, 2)
-    state = {"weight": np.full((2, 3), 1 + 2.0 ** -40), "bias": np.zeros(2)}
+    state = {"weight": np.full((2, 3), 1 + 2.0**-40), "bias": np.zeros(2)}
     A.load_state_dict(lin, state, torch.float64)
-    assert lin.weight.dtype == torch.float64 and float(lin.weight.detach()[0, 0]) == 1 + 2.0 ** -40  # converted first
+    assert lin.weight.dtype == torch.float64 and float(lin.weight.detach()[0, 0]) == 1 + 2.0**-40  # converted first
     A.load_state_dict(lin, state, torch.float32)  # asked for float32: rounding is the request
     assert lin.weight.dtype == torch.float32
 
@@ -368,6 +396,7 @@ def test_load_state_dict_refuses_rounding():
 
         def _apply(self, fn, recurse=True):
             return self
+
     with pytest.raises(ValueError, match="not torch.float64"):
         A.load_state_dict(Stubborn(), {"weight": state["weight"]}, torch.float64)
     with pytest.raises(ValueError, match="missing"):
@@ -397,9 +426,18 @@ def test_capture_collects_named_outputs():
 def test_official_mano_arrays_round_trip(side):
     m = M.synthetic(side, seed=2)
     d = A.official_mano_arrays(m)
-    back = M.MANOModel(v_template=d["v_template"].r, shapedirs=d["shapedirs"].r, posedirs=d["posedirs"].r,
-                       J_regressor=d["J_regressor"].toarray(), weights=d["weights"].r, parents=d["kintree_table"][0],
-                       faces=d["f"], hands_components=d["hands_components"], hands_mean=d["hands_mean"], side=side)
+    back = M.MANOModel(
+        v_template=d["v_template"].r,
+        shapedirs=d["shapedirs"].r,
+        posedirs=d["posedirs"].r,
+        J_regressor=d["J_regressor"].toarray(),
+        weights=d["weights"].r,
+        parents=d["kintree_table"][0],
+        faces=d["f"],
+        hands_components=d["hands_components"],
+        hands_mean=d["hands_mean"],
+        side=side,
+    )
     for k, v in m.arrays().items():
         np.testing.assert_array_equal(getattr(back, k), v, err_msg=k)
     assert d["kintree_table"].shape == (2, 16) and d["kintree_table"][0, 0] == 4294967295
@@ -422,8 +460,11 @@ def test_mano_layer_on_official_arrays_matches_the_oracle():
 def test_package_imports_without_torch_and_the_adapter_says_what_to_install():
     import subprocess
     import sys
-    code = ("import sys; sys.modules['torch'] = None\n"
-            "import deformer_ref, deformer_ref.adapters, deformer_ref.golden.html\n"
-            "try:\n    import deformer_ref.adapters.torch\nexcept ImportError as e:\n    print('ERR', e)\n")
+
+    code = (
+        "import sys; sys.modules['torch'] = None\n"
+        "import deformer_ref, deformer_ref.adapters, deformer_ref.golden.html\n"
+        "try:\n    import deformer_ref.adapters.torch\nexcept ImportError as e:\n    print('ERR', e)\n"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.startswith("ERR") and "deformer-ref[torch]" in out and "torch==2.13.0" in out

@@ -1,5 +1,6 @@
 """MANO cross-checks: smplx.MANO on the synthetic model, and a torch re-implementation of the
 manopth / Deformer-DexYCB layer semantics."""
+
 import dataclasses
 import pickle
 
@@ -9,18 +10,25 @@ import pytest
 torch = pytest.importorskip("torch")
 smplx = pytest.importorskip("smplx")
 
-from deformer_ref import mano  # noqa: E402
-from deformer_ref.mano import PRESETS  # noqa: E402
+from deformer_ref import mano
+from deformer_ref.mano import PRESETS
 
 torch.set_default_dtype(torch.float64)
 
 
 def _plain_pkl(model, path):
     """The synthetic model as a MANO pkl with plain numpy arrays (what smplx needs, no chumpy)."""
-    d = {"v_template": model.v_template, "shapedirs": model.shapedirs, "posedirs": model.posedirs,
-         "J_regressor": model.J_regressor, "weights": model.weights, "f": model.faces,
-         "kintree_table": np.stack([np.where(model.parents < 0, 4294967295, model.parents), np.arange(16)]),
-         "hands_components": model.hands_components, "hands_mean": model.hands_mean}
+    d = {
+        "v_template": model.v_template,
+        "shapedirs": model.shapedirs,
+        "posedirs": model.posedirs,
+        "J_regressor": model.J_regressor,
+        "weights": model.weights,
+        "f": model.faces,
+        "kintree_table": np.stack([np.where(model.parents < 0, 4294967295, model.parents), np.arange(16)]),
+        "hands_components": model.hands_components,
+        "hands_mean": model.hands_mean,
+    }
     with open(path, "wb") as fh:
         pickle.dump({k: np.array(v) for k, v in d.items()}, fh)
 
@@ -39,15 +47,22 @@ def test_smplx_preset_vs_smplx(tmp_path, side, flat, ncomps):
     model = mano.synthetic(side)
     path = tmp_path / f"MANO_{side.upper()}.pkl"
     _plain_pkl(model, path)
-    layer = smplx.MANO(model_path=str(path), is_rhand=side == "right", use_pca=True, num_pca_comps=ncomps,
-                       flat_hand_mean=flat, dtype=torch.float64)
+    layer = smplx.MANO(
+        model_path=str(path),
+        is_rhand=side == "right",
+        use_pca=True,
+        num_pca_comps=ncomps,
+        flat_hand_mean=flat,
+        dtype=torch.float64,
+    )
     rng = np.random.default_rng(3)
     B = 5
     go, hp = rng.normal(size=(B, 3)), rng.normal(scale=0.5, size=(B, ncomps if ncomps < 45 else 45))
     b, tr = rng.normal(size=(B, 10)), rng.normal(scale=0.1, size=(B, 3))
     with torch.no_grad():
-        o = layer(global_orient=torch.tensor(go), hand_pose=torch.tensor(hp), betas=torch.tensor(b),
-                  transl=torch.tensor(tr))
+        o = layer(
+            global_orient=torch.tensor(go), hand_pose=torch.tensor(hp), betas=torch.tensor(b), transl=torch.tensor(tr)
+        )
     space = "pca" if ncomps < 45 else "axis_angle"  # smplx silently turns PCA off at 45 comps
     cfg = dataclasses.replace(PRESETS["smplx"], pose_space=space, ncomps=min(ncomps, 45), flat_hand_mean=flat)
     pose = np.concatenate([go, hp], -1)
@@ -65,21 +80,34 @@ def _torch_quat_rodrigues(aa):
     q = torch.cat([torch.cos(t / 2), torch.sin(t / 2) * aa / t], 1)
     q = q / q.norm(dim=1, keepdim=True)
     w, x, y, z = q.unbind(1)
-    return torch.stack([w * w + x * x - y * y - z * z, 2 * (x * y - w * z), 2 * (w * y + x * z),
-                        2 * (w * z + x * y), w * w - x * x + y * y - z * z, 2 * (y * z - w * x),
-                        2 * (x * z - w * y), 2 * (w * x + y * z), w * w - x * x - y * y + z * z], 1).view(-1, 3, 3)
+    return torch.stack(
+        [
+            w * w + x * x - y * y - z * z,
+            2 * (x * y - w * z),
+            2 * (w * y + x * z),
+            2 * (w * z + x * y),
+            w * w - x * x + y * y - z * z,
+            2 * (y * z - w * x),
+            2 * (x * z - w * y),
+            2 * (w * x + y * z),
+            w * w - x * x - y * y + z * z,
+        ],
+        1,
+    ).view(-1, 3, 3)
 
 
 def _torch_manopth_layer(model, coeffs, betas, trans, ncomps, flat, tips, units_mm, center_idx, return_frames=False):
     """manopth-semantics layer written with torch ops (batch-level trans test, tips, reorder, x1000)."""
-    T = lambda a: torch.tensor(np.asarray(a), dtype=coeffs.dtype)  # noqa: E731
+    T = lambda a: torch.tensor(np.asarray(a), dtype=coeffs.dtype)
     B = coeffs.shape[0]
     mean = torch.zeros(45, dtype=coeffs.dtype) if flat else T(model.hands_mean)
-    hand = coeffs[:, 3:3 + ncomps] @ T(model.hands_components[:ncomps]) + mean
+    hand = coeffs[:, 3 : 3 + ncomps] @ T(model.hands_components[:ncomps]) + mean
     R = _torch_quat_rodrigues(torch.cat([coeffs[:, :3], hand], 1).view(-1, 3)).view(B, 16, 3, 3)
     vs = T(model.v_template) + torch.einsum("vck,bk->bvc", T(model.shapedirs), betas)
     J = torch.einsum("jv,bvc->bjc", T(model.J_regressor), vs)
-    vp = vs + torch.einsum("vcp,bp->bvc", T(model.posedirs), (R[:, 1:] - torch.eye(3, dtype=coeffs.dtype)).reshape(B, -1))
+    vp = vs + torch.einsum(
+        "vcp,bp->bvc", T(model.posedirs), (R[:, 1:] - torch.eye(3, dtype=coeffs.dtype)).reshape(B, -1)
+    )
     G = [None] * 16
     for k in range(16):
         M = torch.zeros(B, 4, 4, dtype=coeffs.dtype)
@@ -95,7 +123,7 @@ def _torch_manopth_layer(model, coeffs, betas, trans, ncomps, flat, tips, units_
     jt = torch.cat([G[:, :, :3, 3], v[:, list(tips)]], 1)[:, list(mano.MANOPTH21_FROM_MANO)]
     if trans is None or bool(torch.norm(trans) == 0):
         if center_idx is not None:
-            c = jt[:, center_idx:center_idx + 1]
+            c = jt[:, center_idx : center_idx + 1]
             jt, v = jt - c, v - c
     else:
         jt, v = jt + trans.unsqueeze(1), v + trans.unsqueeze(1)
@@ -119,9 +147,17 @@ def test_manopth_semantics_vs_torch(preset, side, with_trans):
     ours = mano.forward(model, pose, b, tr, config=cfg)
     tips = mano.TIPS[cfg.tips][side]
     with torch.no_grad():
-        tv, tj = _torch_manopth_layer(model, torch.tensor(pose), torch.tensor(b),
-                                      None if tr is None else torch.tensor(tr), cfg.ncomps if cfg.pose_space == "pca" else 45,
-                                      cfg.flat_hand_mean, tips, cfg.units == "mm", cfg.center_idx)
+        tv, tj = _torch_manopth_layer(
+            model,
+            torch.tensor(pose),
+            torch.tensor(b),
+            None if tr is None else torch.tensor(tr),
+            cfg.ncomps if cfg.pose_space == "pca" else 45,
+            cfg.flat_hand_mean,
+            tips,
+            cfg.units == "mm",
+            cfg.center_idx,
+        )
     scale = 1000.0 if cfg.units == "mm" else 1.0
     assert np.abs(ours.vertices - tv.numpy()).max() <= 1e-12 * scale
     assert np.abs(ours.joints - tj.numpy()).max() <= 1e-12 * scale
@@ -135,7 +171,8 @@ def test_ho3d_preset_vs_torch_with_identity_pca(side):
     pose, b = np.random.default_rng(9).normal(scale=0.6, size=(3, 48)), np.random.default_rng(8).normal(size=(3, 10))
     ours = mano.forward(m, pose, b, config=cfg)
     with torch.no_grad():
-        tv, tj = _torch_manopth_layer(ident, torch.tensor(pose), torch.tensor(b), None, 45, True,
-                                      mano.TIPS["ho3d"][side], False, 0)
+        tv, tj = _torch_manopth_layer(
+            ident, torch.tensor(pose), torch.tensor(b), None, 45, True, mano.TIPS["ho3d"][side], False, 0
+        )
     assert np.abs(ours.vertices - tv.numpy()).max() <= 1e-12
     assert np.abs(ours.joints - tj.numpy()).max() <= 1e-12

@@ -1,19 +1,22 @@
 """The backbone's ops against torch.nn.functional in float64, and a narrow FPN-ResNet50 plus the
 whole DeformerNet from images against torch assemblies in the official layout
 (tests/crosscheck/torch_fpn.py, torch_deformer.py)."""
+
 import numpy as np
 import pytest
 
 torch = pytest.importorskip("torch")
 F = torch.nn.functional
 
-from deformer_ref import backbone as B, mano, model, params as P  # noqa: E402
-from deformer_ref.nn import scope  # noqa: E402
-from tests.crosscheck.torch_deformer import TorchDeformer, load_numpy  # noqa: E402
-from tests.crosscheck.torch_fpn import FPN, roi_align_grid_sample  # noqa: E402
+from deformer_ref import backbone as B
+from deformer_ref import mano, model
+from deformer_ref import params as P
+from deformer_ref.nn import scope
+from tests.crosscheck.torch_deformer import TorchDeformer, load_numpy
+from tests.crosscheck.torch_fpn import FPN, roi_align_grid_sample
 
 RNG = np.random.default_rng(5)
-T = lambda a: torch.tensor(np.asarray(a), dtype=torch.float64)  # noqa: E731
+T = lambda a: torch.tensor(np.asarray(a), dtype=torch.float64)
 
 
 def _rel(a, b):
@@ -74,18 +77,29 @@ def test_forward_images_vs_torch_deformer():  # MODEL-17: backbone -> ROIAlign -
     fpn = _torch_fpn(cfg.backbone_base, cfg.channels, scope(params, "base_net"))
     B_, T_ = 2, 3
     imgs = RNG.normal(size=(B_, T_, 3, 40, 36))
-    boxes = np.array([[[4, 6, 30, 33], [-10, -8, 20, 18], [20, 25, 60, 55]],
-                      [[0, 0, 36, 40], [12, 12, 12, 12], [30, 2, 10, 38]]], dtype=float)
+    boxes = np.array(
+        [[[4, 6, 30, 33], [-10, -8, 20, 18], [20, 25, 60, 55]], [[0, 0, 36, 40], [12, 12, 12, 12], [30, 2, 10, 38]]],
+        dtype=float,
+    )
     side, roots = np.array([[0] * 3, [1] * 3]), RNG.normal(size=(B_, T_, 3), scale=0.3)
     with torch.no_grad():
         p2 = fpn(T(imgs.reshape(-1, 3, 40, 36)))
-        rois_t = roi_align_grid_sample(p2, torch.cat([torch.arange(B_ * T_, dtype=torch.float64)[:, None],
-                                                      T(boxes.reshape(-1, 4))], 1), (cfg.roi_res, cfg.roi_res), 0.25)
+        rois_t = roi_align_grid_sample(
+            p2,
+            torch.cat([torch.arange(B_ * T_, dtype=torch.float64)[:, None], T(boxes.reshape(-1, 4))], 1),
+            (cfg.roi_res, cfg.roi_res),
+            0.25,
+        )
         ref = head(rois_t.reshape(B_, T_, cfg.channels, cfg.roi_res, cfg.roi_res), torch.tensor(side), T(roots))
     # through from_state_dict with official prefixes and BN counters, as a checkpoint would come
     sd = {"honet.module." + k: v for k, v in params.items()}
-    sd.update({f"honet.module.base_net.{k}": v.numpy() for k, v in fpn.state_dict().items()
-               if k.endswith("num_batches_tracked")})
+    sd.update(
+        {
+            f"honet.module.base_net.{k}": v.numpy()
+            for k, v in fpn.state_dict().items()
+            if k.endswith("num_batches_tracked")
+        }
+    )
     loaded = P.from_state_dict(sd, cfg)
     ours = model.forward_images(imgs, boxes, loaded, cfg, models, side=side, roots3d=roots)
     assert set(ours) == set(ref)

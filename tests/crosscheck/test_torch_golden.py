@@ -1,9 +1,10 @@
 """torch float32 (the official modules' arithmetic) passes the float32 profile on every case it implements."""
+
 import pytest
 
 pytest.importorskip("torch")
 
-from deformer_ref import golden  # noqa: E402
+from deformer_ref import golden
 
 
 def test_torch_float32_passes_float32_profile():

@@ -1,11 +1,13 @@
 """The full model against a torch float64 assembly of the official DeformerNet head."""
+
 import numpy as np
 import pytest
 
 torch = pytest.importorskip("torch")
 
-from deformer_ref import mano, model, params as P  # noqa: E402
-from tests.crosscheck.torch_deformer import TorchDeformer, load_numpy, state_dict_numpy  # noqa: E402
+from deformer_ref import mano, model
+from deformer_ref import params as P
+from tests.crosscheck.torch_deformer import TorchDeformer, load_numpy, state_dict_numpy
 
 MODELS = {"right": mano.synthetic("right"), "left": mano.synthetic("left")}
 
@@ -34,7 +36,11 @@ def test_tiny_model_vs_torch(mode, side_kind):
     assert set(ours) == set(ref)
     for k, v in ref.items():
         err = np.abs(ours[k] - v.numpy()).max()
-        tol = 1e-10 if k in ("verts3d", "joints3d", "t_verts3d", "t_joints3d") or k.endswith(("verts3d", "joints3d")) else 1e-9
+        tol = (
+            1e-10
+            if k in ("verts3d", "joints3d", "t_verts3d", "t_joints3d") or k.endswith(("verts3d", "joints3d"))
+            else 1e-9
+        )
         assert err <= tol, (k, err)
 
 

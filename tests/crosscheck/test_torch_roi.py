@@ -2,13 +2,14 @@
 align_corners=True) on the same sample points, the out-of-range rule applied as a mask
 (tests/crosscheck/torch_fpn.py). torchvision itself is not importable next to the CPU torch
 here (its wheel's compiled ops need the CUDA build), so its own roi_align is not called."""
+
 import numpy as np
 import pytest
 
 torch = pytest.importorskip("torch")
 
-from deformer_ref.roi import roi_align  # noqa: E402
-from tests.crosscheck.torch_fpn import roi_align_grid_sample  # noqa: E402
+from deformer_ref.roi import roi_align
+from tests.crosscheck.torch_fpn import roi_align_grid_sample
 
 RNG = np.random.default_rng(41)
 
@@ -20,7 +21,7 @@ def _boxes(n, H, W, scale):
     a = RNG.uniform(lo, hi, size=(n, 2))
     b = a + RNG.uniform(-0.2, 1.0, size=(n, 1)) * RNG.uniform(0, 1.2 * max(H, W) / scale, size=(n, 2))
     out = np.c_[RNG.integers(0, 2, n), a, b]
-    out[:3, 3:] = out[:3, 1:3]                      # zero size
+    out[:3, 3:] = out[:3, 1:3]  # zero size
     out[3, 1:] = [W / scale + 5, 0, W / scale + 9, 4]  # fully outside on the right
     return out
 
@@ -32,8 +33,9 @@ def test_roi_align_vs_grid_sample(aligned, sampling_ratio, output_size, scale): 
     feats = RNG.normal(size=(2, 5, 11, 13))
     boxes = _boxes(24, 11, 13, scale)
     got = roi_align(feats, boxes, output_size, scale, sampling_ratio, aligned)
-    ref = roi_align_grid_sample(torch.tensor(feats), torch.tensor(boxes), output_size, scale, sampling_ratio,
-                                aligned).numpy()
+    ref = roi_align_grid_sample(
+        torch.tensor(feats), torch.tensor(boxes), output_size, scale, sampling_ratio, aligned
+    ).numpy()
     np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-12)
 
 

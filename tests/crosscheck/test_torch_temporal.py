@@ -1,13 +1,15 @@
 """GRU / motion discriminator against torch.nn.GRU and a torch assembly of VIBE's pooling; losses
 against their torch formulas (float64)."""
+
 import numpy as np
 import pytest
 
 torch = pytest.importorskip("torch")
 
-from deformer_ref import discriminator as D, losses  # noqa: E402
-from tests.crosscheck.torch_ref import load_torch, n, t  # noqa: E402
-from tests.test_discriminator import disc_params, gru_params  # noqa: E402
+from deformer_ref import discriminator as D
+from deformer_ref import losses
+from tests.crosscheck.torch_ref import load_torch, n, t
+from tests.test_discriminator import disc_params, gru_params
 
 load_torch()
 
@@ -37,10 +39,22 @@ def test_motion_discriminator_vs_torch(rng, pool, bi):
     g = torch.nn.GRU(46, H, num_layers=L, bidirectional=bi).double()
     g.load_state_dict({k[4:]: t(v) for k, v in p.items() if k.startswith("gru.")})
     F = H * (2 if bi else 1)
-    att = torch.nn.Sequential(torch.nn.Linear(F, F), torch.nn.Tanh(), torch.nn.Dropout(0.2),
-                              torch.nn.Linear(F, F), torch.nn.Tanh(), torch.nn.Dropout(0.2),
-                              torch.nn.Linear(F, 1), torch.nn.Tanh(), torch.nn.Dropout(0.2)).double().eval()
-    att.load_state_dict({k[len("attention.attention."):]: t(v) for k, v in p.items() if k.startswith("attention.")})
+    att = (
+        torch.nn.Sequential(
+            torch.nn.Linear(F, F),
+            torch.nn.Tanh(),
+            torch.nn.Dropout(0.2),
+            torch.nn.Linear(F, F),
+            torch.nn.Tanh(),
+            torch.nn.Dropout(0.2),
+            torch.nn.Linear(F, 1),
+            torch.nn.Tanh(),
+            torch.nn.Dropout(0.2),
+        )
+        .double()
+        .eval()
+    )
+    att.load_state_dict({k[len("attention.attention.") :]: t(v) for k, v in p.items() if k.startswith("attention.")})
     fc = torch.nn.Linear(2 * F if pool == "concat" else F, 1).double()
     fc.load_state_dict({"weight": t(p["fc.weight"]), "bias": t(p["fc.bias"])})
     m = rng.normal(size=(4, 7, 46))
@@ -64,7 +78,7 @@ def test_motion_discriminator_vs_torch(rng, pool, bi):
 def test_losses_vs_torch_formulas(rng):
     p, g = rng.normal(size=(2, 3, 778, 3)), rng.normal(size=(2, 3, 778, 3))
     e2 = torch.sum((t(p) - t(g)) ** 2, dim=-1)
-    official = torch.mean(torch.sum(e2 ** 2, dim=-1) / torch.sum(e2, dim=-1)).item()
+    official = torch.mean(torch.sum(e2**2, dim=-1) / torch.sum(e2, dim=-1)).item()
     assert abs(losses.max_mse(p, g) - official) <= 1e-12 * official
     assert abs(losses.mse(p, g) - torch.nn.functional.mse_loss(t(p), t(g)).item()) <= 1e-15
     gt = rng.uniform(-0.2, 1, size=(6, 21, 2))

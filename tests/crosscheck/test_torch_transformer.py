@@ -1,12 +1,13 @@
 """Cross-checks of attention, DETR layers, posenc and the heatmap layer against torch float64."""
+
 import numpy as np
 import pytest
 
 torch = pytest.importorskip("torch")
 
-from deformer_ref import attention, heatmap, posenc, transformer  # noqa: E402
-from tests.crosscheck.torch_ref import DecLayer, EncLayer, load, load_torch, make_mha, n, t  # noqa: E402
-from deformer_ref.golden.builders import layer_params, mha_params  # noqa: E402
+from deformer_ref import attention, heatmap, posenc, transformer
+from deformer_ref.golden.builders import layer_params, mha_params
+from tests.crosscheck.torch_ref import DecLayer, EncLayer, load, load_torch, make_mha, n, t
 
 load_torch()
 TOL = 1e-12
@@ -42,8 +43,9 @@ def test_mha_vs_torch(rng, mask):
         tam = tam.reshape(B * h, Lq, Lk)
     tkpm = None if kpm is None else (torch.as_tensor(kpm) if kpm.dtype == bool else t(kpm))
     with torch.no_grad():
-        to, tw = m(t(q).transpose(0, 1), t(k).transpose(0, 1), t(v).transpose(0, 1),
-                   key_padding_mask=tkpm, attn_mask=tam)
+        to, tw = m(
+            t(q).transpose(0, 1), t(k).transpose(0, 1), t(v).transpose(0, 1), key_padding_mask=tkpm, attn_mask=tam
+        )
     _close(out, n(to.transpose(0, 1)))
     _close(w, n(tw))
 
@@ -54,8 +56,9 @@ def test_mha_fully_masked_row_nan_like_torch(rng):
     kpm = np.ones((1, 3), bool)
     out, _ = attention.multi_head_attention(x, x, x, p, 2, key_padding_mask=kpm)
     with torch.no_grad():
-        to = load(make_mha(8, 2), p)(t(x).transpose(0, 1), t(x).transpose(0, 1), t(x).transpose(0, 1),
-                                     key_padding_mask=torch.as_tensor(kpm))[0]
+        to = load(make_mha(8, 2), p)(
+            t(x).transpose(0, 1), t(x).transpose(0, 1), t(x).transpose(0, 1), key_padding_mask=torch.as_tensor(kpm)
+        )[0]
     assert np.all(np.isnan(out)) and torch.isnan(to).all()
 
 
@@ -69,13 +72,14 @@ def test_detr_layers_vs_torch(rng, pre):
     tgt, qpos = rng.normal(size=(B, 2, e)), rng.normal(size=(B, 2, e))
     kpm = np.zeros((B, 9), bool)
     kpm[0, -2:] = True
-    T = lambda x: t(x).transpose(0, 1)  # noqa: E731
+    T = lambda x: t(x).transpose(0, 1)
     with torch.no_grad():
         te = enc(T(src), T(pos), torch.as_tensor(kpm)).transpose(0, 1)
         td = dec(T(tgt), te.transpose(0, 1), T(pos), T(qpos), torch.as_tensor(kpm)).transpose(0, 1)
     me = transformer.encoder_layer(src, pe, h, pos=pos, key_padding_mask=kpm, normalize_before=pre)
-    md = transformer.decoder_layer(tgt, me, pd, h, pos=pos, query_pos=qpos, memory_key_padding_mask=kpm,
-                                   normalize_before=pre)
+    md = transformer.decoder_layer(
+        tgt, me, pd, h, pos=pos, query_pos=qpos, memory_key_padding_mask=kpm, normalize_before=pre
+    )
     _close(me, n(te))
     _close(md, n(td))
 

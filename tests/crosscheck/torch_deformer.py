@@ -1,15 +1,16 @@
 """A torch float64 assembly of the official DeformerNet head (no backbone), from torch.nn modules
 with the official state_dict names, for the model cross-checks. Written from the architecture
 description (spec/model.md), sequence-first like the official code."""
+
 import numpy as np
 import torch
 from torch import nn
 from torch.nn import functional as F
 
+from deformer_ref import mano as M
 from tests.crosscheck.test_smplx_mano import _torch_manopth_layer
 from tests.crosscheck.test_torch_transformer import _torch_sine
 from tests.crosscheck.torch_ref import DecLayer, EncLayer
-from deformer_ref import mano as M
 
 
 class Stack(nn.Module):
@@ -89,8 +90,17 @@ class TorchDeformer(nn.Module):
         out_v, out_j = [], []
         for i in range(aa.shape[0]):
             name = "right" if int(side[i]) == 0 else "left"
-            v, j = _torch_manopth_layer(self.models[name], aa[i:i + 1], shape[i:i + 1], None, 45, False,
-                                        M.TIPS["manopth"][name], False, None)
+            v, j = _torch_manopth_layer(
+                self.models[name],
+                aa[i : i + 1],
+                shape[i : i + 1],
+                None,
+                45,
+                False,
+                M.TIPS["manopth"][name],
+                False,
+                None,
+            )
             out_v.append(v)
             out_j.append(j)
         return torch.cat(out_v), torch.cat(out_j)
@@ -102,7 +112,7 @@ class TorchDeformer(nn.Module):
     def forward(self, feats, side, roots3d=None, train=False):
         B, T, C, H, W = feats.shape
         x = feats.flatten(0, 1)
-        src = x.flatten(2).permute(2, 0, 1)                                   # HW x BT x C
+        src = x.flatten(2).permute(2, 0, 1)  # HW x BT x C
         pos = _torch_sine(H, W, C // 2).to(self.dtype).reshape(H * W, 1, C)
         mem = src
         for layer in self.hand_transformer.encoder._layers:
@@ -114,7 +124,7 @@ class TorchDeformer(nn.Module):
         for layer in dec._layers:
             tgt = layer(tgt, mem, pos, q)
             inter.append(dec.norm(tgt))
-        hs = inter[-1][0]                                                      # BT x C
+        hs = inter[-1][0]  # BT x C
         hm = mem
         for i, lin in enumerate(self.hand_hm_embed.layers):
             hm = F.relu(lin(hm)) if i < 2 else lin(hm)
@@ -122,7 +132,7 @@ class TorchDeformer(nn.Module):
         heat = torch.softmax(hm, dim=2).view(-1, 21, H, W)
         vv, uu = torch.meshgrid(torch.arange(H, dtype=self.dtype), torch.arange(W, dtype=self.dtype), indexing="ij")
         j2d = torch.stack(((heat * (uu + 0.5) / W).sum((2, 3)), (heat * (vv + 0.5) / H).sum((2, 3))), dim=2)
-        f = hs.view(B, T, C).permute(1, 0, 2)                                 # T x B x C
+        f = hs.view(B, T, C).permute(1, 0, 2)  # T x B x C
         tpos = _torch_sine(T, 1, C)[:, 0, :C].to(self.dtype).reshape(T, 1, C)
         for layer in self.temporal_hand_transformer_encoder._layers:
             f = layer(f, tpos)
@@ -131,7 +141,7 @@ class TorchDeformer(nn.Module):
         td = self.temporal_hand_transformer_decoder
         for layer in td._layers:
             tt = layer(tt, f, tpos, tq)
-        shape_feat = td.norm(tt)[0]                                           # B x C
+        shape_feat = td.norm(tt)[0]  # B x C
         pose_in = torch.cat([f.permute(1, 0, 2).flatten(0, 1), j2d.flatten(1)], 1)
         mb = self.mano_branch
         feat = mb.mano_base_layer(pose_in)
@@ -142,8 +152,8 @@ class TorchDeformer(nn.Module):
         c = T // 2
         e = p6.view(B, T, 96)
         fw = e[:, :c] + dfw.view(B, T, 96)[:, :c].flip(dims=[1]).cumsum(1).flip(dims=[1])
-        bw = e[:, c + 1:] + dbw.view(B, T, 96)[:, c + 1:].cumsum(1)
-        allp = torch.cat([fw, e[:, c:c + 1], bw], 1)
+        bw = e[:, c + 1 :] + dbw.view(B, T, 96)[:, c + 1 :].cumsum(1)
+        allp = torch.cat([fw, e[:, c : c + 1], bw], 1)
         w = torch.softmax(conf.view(B, T, 1), dim=1)
         fused = (allp * w).sum(1)
         t_rot, t_aa = self.decode(fused)
@@ -152,16 +162,28 @@ class TorchDeformer(nn.Module):
         out = {"joints2d": j2d.view(B, T, 21, 2)}
         if not train:
             cc = torch.diag(torch.tensor([1.0, -1.0, -1.0], dtype=self.dtype))
-            r = roots3d.view(B, T, 3)[:, c:c + 1]
-            out.update(verts3d=(tv + r).matmul(cc), joints3d=(tj + r).matmul(cc), mano_shape=shape, mano_pose=t_rot,
-                       mano_pose_aa=t_aa, confidences=torch.softmax(conf.view(B, T), 1))
+            r = roots3d.view(B, T, 3)[:, c : c + 1]
+            out.update(
+                verts3d=(tv + r).matmul(cc),
+                joints3d=(tj + r).matmul(cc),
+                mano_shape=shape,
+                mano_pose=t_rot,
+                mano_pose_aa=t_aa,
+                confidences=torch.softmax(conf.view(B, T), 1),
+            )
             return out
         sides = side.flatten()
         for pre, six in (("", p6), ("fw_", p6 + dfw), ("bw_", p6 + dbw)):
             R, aa = self.decode(six)
             v, j = self.mano(sides, aa, shape_bt)
-            out.update({f"{pre}verts3d": v.view(B, T, 778, 3), f"{pre}joints3d": j.view(B, T, 21, 3),
-                        f"{pre}mano_pose": R.view(B, T, 16, 3, 3), f"expanded_{pre}mano_pose_aa": aa.view(B, T, 48)})
+            out.update(
+                {
+                    f"{pre}verts3d": v.view(B, T, 778, 3),
+                    f"{pre}joints3d": j.view(B, T, 21, 3),
+                    f"{pre}mano_pose": R.view(B, T, 16, 3, 3),
+                    f"expanded_{pre}mano_pose_aa": aa.view(B, T, 48),
+                }
+            )
         out.update(mano_shape=shape_bt.view(B, T, 10), t_verts3d=tv, t_joints3d=tj, t_mano_pose=t_rot)
         return out
 

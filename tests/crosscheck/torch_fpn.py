@@ -1,6 +1,7 @@
 """A torch assembly of the official FPN-ResNet50 front end (module names = the official state_dict
 names), written from spec/backbone.md for the cross-checks and the image benchmark; plus a
 grid_sample route to ROIAlign (spec/roi.md) and the whole DeformerNet from images."""
+
 import math
 
 import torch
@@ -21,8 +22,9 @@ class Block(nn.Module):
         self.bn3 = nn.BatchNorm2d(4 * planes)
         self.act = nn.LeakyReLU(slope)
         if stride != 1 or cin != 4 * planes:
-            self.downsample = nn.Sequential(nn.Conv2d(cin, 4 * planes, 1, stride, bias=False),
-                                            nn.BatchNorm2d(4 * planes))
+            self.downsample = nn.Sequential(
+                nn.Conv2d(cin, 4 * planes, 1, stride, bias=False), nn.BatchNorm2d(4 * planes)
+            )
         else:
             self.downsample = None
 
@@ -39,8 +41,9 @@ class FPN(nn.Module):
     def __init__(self, base=64, out=256, blocks=(3, 4, 6, 3), slope=0.01):
         super().__init__()
         self.toplayer = nn.Conv2d(32 * base, out, 1)
-        self.layer0 = nn.Sequential(nn.Conv2d(3, base, 7, 2, 3, bias=False), nn.BatchNorm2d(base),
-                                    nn.LeakyReLU(slope), nn.MaxPool2d(3, 2, 1))
+        self.layer0 = nn.Sequential(
+            nn.Conv2d(3, base, 7, 2, 3, bias=False), nn.BatchNorm2d(base), nn.LeakyReLU(slope), nn.MaxPool2d(3, 2, 1)
+        )
         cin = base
         for i, n in enumerate(blocks, start=1):
             planes = base * 2 ** (i - 1)
@@ -88,18 +91,25 @@ def roi_align_grid_sample(features, boxes, output_size, spatial_scale=1.0, sampl
         if gh <= 0 or gw <= 0:
             outs.append(features.new_zeros(C, oh, ow))
             continue
-        ys = sy + torch.arange(oh, dtype=features.dtype)[:, None] * (h / oh) \
-            + (torch.arange(gh, dtype=features.dtype)[None, :] + 0.5) * (h / oh) / gh          # (oh, gh)
-        xs = sx + torch.arange(ow, dtype=features.dtype)[:, None] * (w / ow) \
-            + (torch.arange(gw, dtype=features.dtype)[None, :] + 0.5) * (w / ow) / gw          # (ow, gw)
+        ys = (
+            sy
+            + torch.arange(oh, dtype=features.dtype)[:, None] * (h / oh)
+            + (torch.arange(gh, dtype=features.dtype)[None, :] + 0.5) * (h / oh) / gh
+        )  # (oh, gh)
+        xs = (
+            sx
+            + torch.arange(ow, dtype=features.dtype)[:, None] * (w / ow)
+            + (torch.arange(gw, dtype=features.dtype)[None, :] + 0.5) * (w / ow) / gw
+        )  # (ow, gw)
         Y = ys.reshape(-1)[:, None].expand(-1, ow * gw)
         X = xs.reshape(-1)[None, :].expand(oh * gh, -1)
         keep = (Y >= -1) & (Y <= H) & (X >= -1) & (X <= W)
         Yc, Xc = Y.clamp(0, H - 1), X.clamp(0, W - 1)
         # align_corners=True: normalised -1 -> pixel 0, +1 -> pixel size - 1
         grid = torch.stack([2 * Xc / max(W - 1, 1) - 1, 2 * Yc / max(H - 1, 1) - 1], dim=-1)[None]
-        vals = F.grid_sample(features[int(b)][None], grid, mode="bilinear", padding_mode="zeros",
-                             align_corners=True)[0]                                          # (C, oh*gh, ow*gw)
+        vals = F.grid_sample(features[int(b)][None], grid, mode="bilinear", padding_mode="zeros", align_corners=True)[
+            0
+        ]  # (C, oh*gh, ow*gw)
         vals = vals * keep
         outs.append(vals.reshape(C, oh, gh, ow, gw).sum((2, 4)) / (gh * gw))
     return torch.stack(outs) if outs else features.new_zeros(0, C, oh, ow)

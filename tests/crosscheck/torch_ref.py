@@ -1,4 +1,5 @@
 """Torch assemblies used by the cross-checks (written here from torch primitives, float64)."""
+
 import numpy as np
 
 torch = None
@@ -7,6 +8,7 @@ torch = None
 def load_torch():
     global torch
     import torch as _t
+
     torch = _t
     torch.set_default_dtype(torch.float64)
     return torch
@@ -22,7 +24,7 @@ def n(x):
 
 def load(module, params, prefix=""):
     """Load a flat numpy params dict (official names) into a torch module, strictly."""
-    sd = {k[len(prefix):]: t(v) for k, v in params.items() if k.startswith(prefix)}
+    sd = {k[len(prefix) :]: t(v) for k, v in params.items() if k.startswith(prefix)}
     module.load_state_dict(sd, strict=True)
     return module.double().eval()
 
@@ -36,13 +38,20 @@ class EncLayer:
 
     def __init__(self, e, h, ff, pre=False):
         nn = torch.nn
-        self.m = nn.ModuleDict(dict(self_attn=make_mha(e, h), linear1=nn.Linear(e, ff),
-                                    linear2=nn.Linear(ff, e), norm1=nn.LayerNorm(e), norm2=nn.LayerNorm(e)))
+        self.m = nn.ModuleDict(
+            dict(
+                self_attn=make_mha(e, h),
+                linear1=nn.Linear(e, ff),
+                linear2=nn.Linear(ff, e),
+                norm1=nn.LayerNorm(e),
+                norm2=nn.LayerNorm(e),
+            )
+        )
         self.pre = pre
 
     def __call__(self, src, pos=None, kpm=None):
         m, P = self.m, (lambda x: x if pos is None else x + pos)
-        ffn = lambda x: m.linear2(torch.relu(m.linear1(x)))  # noqa: E731
+        ffn = lambda x: m.linear2(torch.relu(m.linear1(x)))
         if self.pre:
             y = m.norm1(src)
             src = src + m.self_attn(P(y), P(y), y, key_padding_mask=kpm)[0]
@@ -54,15 +63,23 @@ class EncLayer:
 class DecLayer:
     def __init__(self, e, h, ff, pre=False):
         nn = torch.nn
-        self.m = nn.ModuleDict(dict(self_attn=make_mha(e, h), multihead_attn=make_mha(e, h),
-                                    linear1=nn.Linear(e, ff), linear2=nn.Linear(ff, e),
-                                    norm1=nn.LayerNorm(e), norm2=nn.LayerNorm(e), norm3=nn.LayerNorm(e)))
+        self.m = nn.ModuleDict(
+            dict(
+                self_attn=make_mha(e, h),
+                multihead_attn=make_mha(e, h),
+                linear1=nn.Linear(e, ff),
+                linear2=nn.Linear(ff, e),
+                norm1=nn.LayerNorm(e),
+                norm2=nn.LayerNorm(e),
+                norm3=nn.LayerNorm(e),
+            )
+        )
         self.pre = pre
 
     def __call__(self, tgt, mem, pos=None, qpos=None, kpm=None):
         m = self.m
-        P = lambda x, p: x if p is None else x + p  # noqa: E731
-        ffn = lambda x: m.linear2(torch.relu(m.linear1(x)))  # noqa: E731
+        P = lambda x, p: x if p is None else x + p
+        ffn = lambda x: m.linear2(torch.relu(m.linear1(x)))
         if self.pre:
             y = m.norm1(tgt)
             tgt = tgt + m.self_attn(P(y, qpos), P(y, qpos), y)[0]

@@ -1,4 +1,5 @@
 """Golden cases of the attention component (spec/attention.md)."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -34,7 +35,9 @@ def _(rng):
 def _(rng):
     kpm = rng.random((3, 9)) < 0.3
     kpm[:, 0] = False
-    return [normal(rng, 3, 2, 16), normal(rng, 3, 9, 16), normal(rng, 3, 9, 16), mha_params(rng, 16), 2], {"key_padding_mask": kpm}
+    return [normal(rng, 3, 2, 16), normal(rng, 3, 9, 16), normal(rng, 3, 9, 16), mha_params(rng, 16), 2], {
+        "key_padding_mask": kpm
+    }
 
 
 @case("attention/mha_bool_and_float_masks", "attention.multi_head_attention")
@@ -52,8 +55,11 @@ def _(rng):
     return [x, x, x, mha_params(rng, 8), 2], {"attn_mask": normal(rng, 2, 2, 4, 4)}
 
 
-@case("attention/mha_fully_masked_row_nan", "attention.multi_head_attention",
-      note="ATTN-5: the first query row sees no key: NaN, as torch")
+@case(
+    "attention/mha_fully_masked_row_nan",
+    "attention.multi_head_attention",
+    note="ATTN-5: the first query row sees no key: NaN, as torch",
+)
 def _(rng):
     am = np.zeros((3, 3), bool)
     am[0] = True
@@ -61,7 +67,10 @@ def _(rng):
     return [x, x, x, mha_params(rng, 8), 2], {"attn_mask": am}
 
 
-@case("attention/sdpa_1024_keys", "attention.scaled_dot_product_attention",
-      note="SUM-2: softmax and the value contraction over 32 x 32 = 1024 keys, as in the spatial encoder")
+@case(
+    "attention/sdpa_1024_keys",
+    "attention.scaled_dot_product_attention",
+    note="SUM-2: softmax and the value contraction over 32 x 32 = 1024 keys, as in the spatial encoder",
+)
 def _(rng):
     return [normal(rng, 4, 16), normal(rng, 1024, 16), normal(rng, 1024, 8)], {}

@@ -1,4 +1,5 @@
 """Golden cases of the discriminator component (spec/discriminator.md)."""
+
 from __future__ import annotations
 
 from ..builders import discriminator_params, gru_params, normal
@@ -12,18 +13,22 @@ def _(rng):
 
 @case("discriminator/gru_bidirectional_h0", "discriminator.gru")
 def _(rng):
-    return [normal(rng, 2, 6, 4), gru_params(rng, 4, 5, 2, True), 2], {"bidirectional": True, "h0": normal(rng, 4, 2, 5)}
+    return [normal(rng, 2, 6, 4), gru_params(rng, 4, 5, 2, True), 2], {
+        "bidirectional": True,
+        "h0": normal(rng, 4, 2, 5),
+    }
 
 
 @case("discriminator/attention_pool", "discriminator.attention_pool")
 def _(rng):
-    p = {k[len("attention."):]: v for k, v in discriminator_params(rng).items() if k.startswith("attention.")}
+    p = {k[len("attention.") :]: v for k, v in discriminator_params(rng).items() if k.startswith("attention.")}
     return [normal(rng, 3, 7, 16), p, 3], {}
 
 
 def _pooled(pool):
     def build(rng):
         return [normal(rng, 3, 7, 46), discriminator_params(rng, pool=pool)], {"feature_pool": pool}
+
     return build
 
 

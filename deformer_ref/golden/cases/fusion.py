@@ -1,4 +1,5 @@
 """Golden cases of the fusion component (spec/fusion.md)."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -21,8 +22,11 @@ def _(rng):
     return _motions(rng, 2, 1, 6), {}
 
 
-@case("fusion/fusion_weights_huge", "fusion.fusion_weights",
-      note="confidences up to 1e3: a softmax without max subtraction overflows")
+@case(
+    "fusion/fusion_weights_huge",
+    "fusion.fusion_weights",
+    note="confidences up to 1e3: a softmax without max subtraction overflows",
+)
 def _(rng):
     return [np.array([[1e3, -1e3, 0.0, 999.0, 3.0], [0.1, 0.2, 0.3, 0.4, 0.5]])], {}
 

@@ -1,4 +1,5 @@
 """Golden cases of the metrics component (spec/metrics.md)."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -42,8 +43,11 @@ def _(rng):
     return [normal(rng, 4, 21, 3, scale=0.05), normal(rng, 4, 21, 3, scale=0.05)], {"root": 0}
 
 
-@case("metrics/pck_auc_with_perfect_joints", "metrics.pck_auc",
-      note="some joints are exact (d = 0 <= th = 0 counts), others far from every threshold step")
+@case(
+    "metrics/pck_auc_with_perfect_joints",
+    "metrics.pck_auc",
+    note="some joints are exact (d = 0 <= th = 0 counts), others far from every threshold step",
+)
 def _(rng):
     gt = normal(rng, 20, 21, 3, scale=0.05)
     th = np.linspace(0.0, 0.05, 11)
@@ -52,8 +56,11 @@ def _(rng):
     return [pred, gt], {"thresholds": th}
 
 
-@case("metrics/pck_auc_visibility", "metrics.pck_auc",
-      note="MET-3: per-keypoint averaging over visible samples differs from a global average")
+@case(
+    "metrics/pck_auc_visibility",
+    "metrics.pck_auc",
+    note="MET-3: per-keypoint averaging over visible samples differs from a global average",
+)
 def _(rng):
     gt = normal(rng, 30, 21, 3, scale=0.05)
     pred = gt + normal(rng, 30, 21, 3, scale=0.01) * np.linspace(0.2, 3, 21)[None, :, None]
@@ -68,8 +75,11 @@ def _(rng):
     return [gt + normal(rng, 200, 3, scale=0.004), gt, 0.005], {}
 
 
-@case("metrics/f_score_at_threshold", "metrics.f_score",
-      note="MET-4: dyadic coordinates put distances exactly at the threshold; strict d < th excludes them")
+@case(
+    "metrics/f_score_at_threshold",
+    "metrics.f_score",
+    note="MET-4: dyadic coordinates put distances exactly at the threshold; strict d < th excludes them",
+)
 def _(rng):
     gt = rng.integers(-40, 40, size=(60, 3)) / 8.0
     pred = gt.copy()

@@ -1,4 +1,5 @@
 """Golden cases of the model component (spec/model.md)."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -10,6 +11,7 @@ from ..registry import case
 def _tiny(rng, B=2, T=5, **over):
     from ...model import DeformerConfig
     from ...params import init_params
+
     cfg = DeformerConfig.tiny(**over)
     feats = normal(rng, B, T, cfg.channels, cfg.roi_res, cfg.roi_res)
     return cfg, feats, init_params(cfg, seed=int(rng.integers(1 << 31)))
@@ -19,14 +21,19 @@ def _tiny(rng, B=2, T=5, **over):
 def _(rng):
     cfg, f, p = _tiny(rng)
     return [f, p, cfg, {"right": synthetic_model("right"), "left": synthetic_model("left")}], {
-        "roots3d": normal(rng, 2, 5, 3, scale=0.3), "return_intermediates": True}
+        "roots3d": normal(rng, 2, 5, 3, scale=0.3),
+        "return_intermediates": True,
+    }
 
 
 @case("model/tiny_train_intermediates", "model.forward", erratum="E-11")
 def _(rng):
     cfg, f, p = _tiny(rng)
     return [f, p, cfg, {"right": synthetic_model("right"), "left": synthetic_model("left")}], {
-        "side": np.array([[0] * 5, [1] * 5]), "mode": "train", "return_intermediates": True}
+        "side": np.array([[0] * 5, [1] * 5]),
+        "mode": "train",
+        "return_intermediates": True,
+    }
 
 
 @case("model/tiny_eval_T1_left", "model.forward", erratum="E-11")
@@ -46,43 +53,69 @@ def _(rng):
     return [normal(rng, 2, 3, 96)], {}
 
 
-@case("model/paper_scale_eval", "model.forward", large=True,
-      note="paper scale (C=256, 32x32, 3+3 layers, T=7); generated on demand with --include-large", erratum="E-11")
+@case(
+    "model/paper_scale_eval",
+    "model.forward",
+    large=True,
+    note="paper scale (C=256, 32x32, 3+3 layers, T=7); generated on demand with --include-large",
+    erratum="E-11",
+)
 def _(rng):
     from ...model import DeformerConfig
     from ...params import init_params
+
     cfg = DeformerConfig()
     return [normal(rng, 1, 7, 256, 32, 32), init_params(cfg, seed=0), cfg, synthetic_model("right")], {
-        "roots3d": normal(rng, 1, 7, 3, scale=0.3), "return_intermediates": True}
+        "roots3d": normal(rng, 1, 7, 3, scale=0.3),
+        "return_intermediates": True,
+    }
 
 
 def _tiny_images(rng, B, T, H, W):
     from ...model import DeformerConfig
     from ...params import init_params
+
     cfg = DeformerConfig.tiny()
     imgs = normal(rng, B, T, 3, H, W)
     x1y1 = rng.uniform(-0.3, 0.7, size=(B, T, 2)) * [W, H]
     wh = rng.uniform(0.3, 0.9, size=(B, T, 2)) * [W, H]
-    boxes = np.round(np.concatenate([x1y1, x1y1 + wh], axis=-1) * 8) / 8   # some partly outside the image
+    boxes = np.round(np.concatenate([x1y1, x1y1 + wh], axis=-1) * 8) / 8  # some partly outside the image
     return cfg, imgs, boxes, init_params(cfg, seed=int(rng.integers(1 << 31)), backbone=True)
 
 
-@case("model/forward_images_tiny_eval", "model.forward_images",
-      note="MODEL-17: narrow FPN-ResNet50 (base 2) -> ROIAlign 1/4 -> tiny head; boxes partly outside "
-           "(train mode from images is forward's train path: tests/test_backbone.py)", erratum="E-11")
+@case(
+    "model/forward_images_tiny_eval",
+    "model.forward_images",
+    note="MODEL-17: narrow FPN-ResNet50 (base 2) -> ROIAlign 1/4 -> tiny head; boxes partly outside "
+    "(train mode from images is forward's train path: tests/test_backbone.py)",
+    erratum="E-11",
+)
 def _(rng):
     cfg, imgs, boxes, p = _tiny_images(rng, 1, 3, 24, 20)
     return [imgs, boxes, p, cfg, {"right": synthetic_model("right"), "left": synthetic_model("left")}], {
-        "side": np.ones((1, 3), np.int64), "roots3d": normal(rng, 1, 3, 3, scale=0.3), "return_intermediates": True}
+        "side": np.ones((1, 3), np.int64),
+        "roots3d": normal(rng, 1, 3, 3, scale=0.3),
+        "return_intermediates": True,
+    }
 
 
-@case("model/forward_images_paper_scale", "model.forward_images", large=True,
-      note="paper scale from 512x512 images (ResNet-50 widths, T=7); generated on demand with --include-large")
+@case(
+    "model/forward_images_paper_scale",
+    "model.forward_images",
+    large=True,
+    note="paper scale from 512x512 images (ResNet-50 widths, T=7); generated on demand with --include-large",
+)
 def _(rng):
     from ...model import DeformerConfig
     from ...params import init_params
+
     cfg = DeformerConfig()
     boxes = np.array([[[96.0 + 8 * t, 80.0, 352.0 + 8 * t, 330.0] for t in range(7)]])
-    boxes[0, 6] = [-40.0, 300.0, 200.0, 560.0]   # partly outside
-    return [normal(rng, 1, 7, 3, 512, 512), boxes, init_params(cfg, seed=0, backbone=True), cfg,
-            synthetic_model("right")], {"roots3d": normal(rng, 1, 7, 3, scale=0.3)}
+    boxes[0, 6] = [-40.0, 300.0, 200.0, 560.0]  # partly outside
+    return [
+        normal(rng, 1, 7, 3, 512, 512),
+        boxes,
+        init_params(cfg, seed=0, backbone=True),
+        cfg,
+        synthetic_model("right"),
+    ], {"roots3d": normal(rng, 1, 7, 3, scale=0.3)}

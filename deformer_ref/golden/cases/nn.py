@@ -1,4 +1,5 @@
 """Golden cases of the nn component (spec/nn.md)."""
+
 from __future__ import annotations
 
 from ..builders import normal
@@ -47,13 +48,21 @@ def _(rng):
 
 @case("nn/mlp_detr_3_layers", "nn.mlp")
 def _(rng):
-    p = {"layers.0.weight": normal(rng, 8, 8, scale=0.4), "layers.0.bias": normal(rng, 8, scale=0.1),
-         "layers.1.weight": normal(rng, 8, 8, scale=0.4), "layers.1.bias": normal(rng, 8, scale=0.1),
-         "layers.2.weight": normal(rng, 21, 8, scale=0.4), "layers.2.bias": normal(rng, 21, scale=0.1)}
+    p = {
+        "layers.0.weight": normal(rng, 8, 8, scale=0.4),
+        "layers.0.bias": normal(rng, 8, scale=0.1),
+        "layers.1.weight": normal(rng, 8, 8, scale=0.4),
+        "layers.1.bias": normal(rng, 8, scale=0.1),
+        "layers.2.weight": normal(rng, 21, 8, scale=0.4),
+        "layers.2.bias": normal(rng, 21, scale=0.1),
+    }
     return [normal(rng, 2, 10, 8), p, 3], {}
 
 
-@case("nn/linear_1024_inputs", "nn.linear",
-      note="SUM-2: a dot product of paper length (C + 42 = 298 .. 1024 inputs of the MANO head)")
+@case(
+    "nn/linear_1024_inputs",
+    "nn.linear",
+    note="SUM-2: a dot product of paper length (C + 42 = 298 .. 1024 inputs of the MANO head)",
+)
 def _(rng):
-    return [normal(rng, 4, 1024), normal(rng, 8, 1024, scale=1024 ** -0.5), normal(rng, 8, scale=0.1)], {}
+    return [normal(rng, 4, 1024), normal(rng, 8, 1024, scale=1024**-0.5), normal(rng, 8, scale=0.1)], {}

@@ -1,4 +1,5 @@
 """Golden cases of the posenc component (spec/posenc.md)."""
+
 from __future__ import annotations
 
 from ..registry import case
@@ -24,8 +25,12 @@ def _(rng):
     return [1, 16], {}
 
 
-@case("posenc/sine_2d_temperature_100", "posenc.sine_2d", erratum="E-11",
-      note="POS-1: dim_t = temperature ** (2 (i // 2) / num_pos_feats) with a non-default temperature")
+@case(
+    "posenc/sine_2d_temperature_100",
+    "posenc.sine_2d",
+    erratum="E-11",
+    note="POS-1: dim_t = temperature ** (2 (i // 2) / num_pos_feats) with a non-default temperature",
+)
 def _(rng):
     return [5, 6, 8], {"temperature": 100.0}
 

@@ -1,4 +1,5 @@
 """Golden cases of the roi component (spec/roi.md): torchvision's roi_align semantics."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -7,15 +8,24 @@ from ..builders import normal, roi_boxes
 from ..registry import case
 
 
-@case("roi/adaptive_grid_model_settings", "roi.roi_align",
-      note="ROI-3: the model's call (spatial_scale 1/4, sampling_ratio -1, aligned False) on a P2-like map")
+@case(
+    "roi/adaptive_grid_model_settings",
+    "roi.roi_align",
+    note="ROI-3: the model's call (spatial_scale 1/4, sampling_ratio -1, aligned False) on a P2-like map",
+)
 def _(rng):
     return [normal(rng, 2, 4, 16, 16), roi_boxes(rng, 6, 2, 16, 16, 0.25), [4, 4]], {
-        "spatial_scale": 0.25, "sampling_ratio": -1, "aligned": False}
+        "spatial_scale": 0.25,
+        "sampling_ratio": -1,
+        "aligned": False,
+    }
 
 
-@case("roi/large_boxes_grid_3_and_more", "roi.roi_align",
-      note="ROI-3: boxes 2.2-4x the output size per bin axis, so the adaptive grid is 3 or 4 (not 2)")
+@case(
+    "roi/large_boxes_grid_3_and_more",
+    "roi.roi_align",
+    note="ROI-3: boxes 2.2-4x the output size per bin axis, so the adaptive grid is 3 or 4 (not 2)",
+)
 def _(rng):
     boxes = np.array([[0, 0.5, 1.25, 10.5, 13.25], [1, -2.0, 0.0, 11.0, 9.0], [0, 3.0, 2.0, 16.0, 14.5]])
     return [normal(rng, 2, 3, 12, 14), boxes, [4, 3]], {}
@@ -23,31 +33,51 @@ def _(rng):
 
 @case("roi/aligned_half_pixel", "roi.roi_align", note="ROI-2: aligned=True shifts by -0.5 and keeps sizes < 1")
 def _(rng):
-    boxes = np.array([[0, 1.0, 1.0, 6.0, 5.5], [0, 2.25, 3.0, 2.75, 3.5], [1, -1.5, -1.0, 4.0, 3.0],
-                      [1, 0.0, 0.0, 9.0, 7.0]])
+    boxes = np.array(
+        [[0, 1.0, 1.0, 6.0, 5.5], [0, 2.25, 3.0, 2.75, 3.5], [1, -1.5, -1.0, 4.0, 3.0], [1, 0.0, 0.0, 9.0, 7.0]]
+    )
     return [normal(rng, 2, 3, 7, 9), boxes, 3], {"aligned": True}
 
 
-@case("roi/partly_outside_zero_rule", "roi.roi_align",
-      note="ROI-4: samples with y < -1, y > H, x < -1 or x > W contribute 0 but count in the mean")
+@case(
+    "roi/partly_outside_zero_rule",
+    "roi.roi_align",
+    note="ROI-4: samples with y < -1, y > H, x < -1 or x > W contribute 0 but count in the mean",
+)
 def _(rng):
-    boxes = np.array([[0, -6.0, -5.0, 4.0, 3.0], [0, 5.0, 4.0, 17.0, 12.5], [0, -3.5, 2.0, 12.0, 6.0],
-                      [0, 8.5, 6.5, 10.0, 9.0]])
+    boxes = np.array(
+        [[0, -6.0, -5.0, 4.0, 3.0], [0, 5.0, 4.0, 17.0, 12.5], [0, -3.5, 2.0, 12.0, 6.0], [0, 8.5, 6.5, 10.0, 9.0]]
+    )
     return [normal(rng, 1, 2, 7, 9), boxes, [2, 3]], {"sampling_ratio": 2}
 
 
-@case("roi/degenerate_boxes", "roi.roi_align",
-      note="ROI-2/6: zero and negative sizes, fully outside; aligned False forces sizes >= 1")
+@case(
+    "roi/degenerate_boxes",
+    "roi.roi_align",
+    note="ROI-2/6: zero and negative sizes, fully outside; aligned False forces sizes >= 1",
+)
 def _(rng):
-    boxes = np.array([[0, 3.0, 3.0, 3.0, 3.0], [1, 6.0, 5.0, 2.0, 1.0], [0, 20.0, 18.0, 24.0, 22.0],
-                      [1, -9.0, -9.0, -4.0, -3.0], [0, 2.5, 1.0, 2.5, 6.0]])
+    boxes = np.array(
+        [
+            [0, 3.0, 3.0, 3.0, 3.0],
+            [1, 6.0, 5.0, 2.0, 1.0],
+            [0, 20.0, 18.0, 24.0, 22.0],
+            [1, -9.0, -9.0, -4.0, -3.0],
+            [0, 2.5, 1.0, 2.5, 6.0],
+        ]
+    )
     return [normal(rng, 2, 3, 7, 9), boxes, 2], {}
 
 
-@case("roi/degenerate_boxes_aligned", "roi.roi_align",
-      note="ROI-6: aligned=True with zero / negative sizes: an empty adaptive grid gives 0")
+@case(
+    "roi/degenerate_boxes_aligned",
+    "roi.roi_align",
+    note="ROI-6: aligned=True with zero / negative sizes: an empty adaptive grid gives 0",
+)
 def _(rng):
-    boxes = np.array([[0, 3.0, 3.0, 3.0, 3.0], [1, 6.0, 5.0, 2.0, 1.0], [0, 2.5, 1.0, 2.5, 6.0], [1, 1.0, 1.0, 5.0, 4.0]])
+    boxes = np.array(
+        [[0, 3.0, 3.0, 3.0, 3.0], [1, 6.0, 5.0, 2.0, 1.0], [0, 2.5, 1.0, 2.5, 6.0], [1, 1.0, 1.0, 5.0, 4.0]]
+    )
     return [normal(rng, 2, 3, 7, 9), boxes, 2], {"aligned": True}
 
 
@@ -59,7 +89,10 @@ def _(rng):
 @case("roi/sampling_ratio_3_aligned_scaled", "roi.roi_align", note="ROI-3: a fixed 3x3 grid, scale 0.5, aligned")
 def _(rng):
     return [normal(rng, 1, 3, 8, 8), roi_boxes(rng, 5, 1, 8, 8, 0.5), [3, 2]], {
-        "spatial_scale": 0.5, "sampling_ratio": 3, "aligned": True}
+        "spatial_scale": 0.5,
+        "sampling_ratio": 3,
+        "aligned": True,
+    }
 
 
 @case("roi/no_boxes", "roi.roi_align", note="ROI-1: K = 0 gives (0, C, oh, ow)")

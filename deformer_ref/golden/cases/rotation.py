@@ -1,4 +1,5 @@
 """Golden cases of the rotation component (spec/rotation.md)."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -12,8 +13,11 @@ def _(rng):
     return [normal(rng, 4, 5, 3)], {}
 
 
-@case("rotation/axis_angle_to_matrix_near_zero", "rotation.axis_angle_to_matrix",
-      note="angles 0 .. 1e-3 (Taylor branch), and the smplx NaN point -1e-8 (1, 1, 1)")
+@case(
+    "rotation/axis_angle_to_matrix_near_zero",
+    "rotation.axis_angle_to_matrix",
+    note="angles 0 .. 1e-3 (Taylor branch), and the smplx NaN point -1e-8 (1, 1, 1)",
+)
 def _(rng):
     ang = np.array([0.0, 1e-12, 1e-9, 1e-8, 1e-6, 1e-4, 9e-4, 1.1e-3])
     aa = unit_axes(rng, len(ang)) * ang[:, None]
@@ -43,12 +47,14 @@ def _(rng):
 @case("rotation/matrix_to_axis_angle_near_zero", "rotation.matrix_to_axis_angle")
 def _(rng):
     from ...rotation import axis_angle_to_matrix
+
     return [axis_angle_to_matrix(unit_axes(rng, 5) * np.array([0, 1e-9, 1e-6, 1e-4, 1e-2])[:, None])], {}
 
 
 @case("rotation/matrix_to_axis_angle_near_pi", "rotation.matrix_to_axis_angle")
 def _(rng):
     from ...rotation import axis_angle_to_matrix
+
     aa = unit_axes(rng, 5) * (np.pi - np.array([1e-6, 1e-5, 1e-4, 1e-3, 1e-2]))[:, None]
     return [axis_angle_to_matrix(aa)], {}
 
@@ -63,9 +69,12 @@ def _(rng):
     return [normal(rng, 3, 16, 6)], {}
 
 
-@case("rotation/rot6d_to_matrix_degenerate", "rotation.rot6d_to_matrix",
-      note="ROT-7: a1 = 0 and a2 exactly parallel to a1 give finite matrices with zero columns "
-           "(nearly parallel input is ill-posed: its b2 is rounding noise, so it is not a golden case)")
+@case(
+    "rotation/rot6d_to_matrix_degenerate",
+    "rotation.rot6d_to_matrix",
+    note="ROT-7: a1 = 0 and a2 exactly parallel to a1 give finite matrices with zero columns "
+    "(nearly parallel input is ill-posed: its b2 is rounding noise, so it is not a golden case)",
+)
 def _(rng):
     return [np.array([[0, 0, 0, 1.0, 2, 3], [2.0, 0, 0, -3, 0, 0], [0.3, -1, 2, 0.5, 0.1, -0.2]])], {}
 

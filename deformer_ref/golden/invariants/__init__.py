@@ -7,11 +7,34 @@
 Also `deformer-ref invariants BACKEND` and `pytest --deformer-backend=BACKEND --deformer-invariants`.
 Needs hypothesis (the `test` extra).
 """
+
 from __future__ import annotations
 
 from . import evaluation, geometry, hand, layers, temporal  # noqa: F401  (importing registers INV-1..42)
-from ._core import (HYPOTHESIS_PROFILES, INVARIANTS, PROFILES, Invariant, InvariantReport, InvariantResult, Proxy,
-                    Unsupported, run, run_one, select)
+from ._core import (
+    HYPOTHESIS_PROFILES,
+    INVARIANTS,
+    PROFILES,
+    Invariant,
+    InvariantReport,
+    InvariantResult,
+    Proxy,
+    Unsupported,
+    run,
+    run_one,
+    select,
+)
 
-__all__ = ["HYPOTHESIS_PROFILES", "INVARIANTS", "PROFILES", "Invariant", "InvariantReport", "InvariantResult", "Proxy",
-           "Unsupported", "run", "run_one", "select"]
+__all__ = [
+    "HYPOTHESIS_PROFILES",
+    "INVARIANTS",
+    "PROFILES",
+    "Invariant",
+    "InvariantReport",
+    "InvariantResult",
+    "Proxy",
+    "Unsupported",
+    "run",
+    "run_one",
+    "select",
+]

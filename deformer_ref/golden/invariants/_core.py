@@ -3,6 +3,7 @@
 An invariant (spec/invariants.md, INV-n) is a hypothesis test `body(be, ctx, **drawn)`: `be` is a
 proxy of the backend (attribute or dict layout), `ctx` the tolerance context of the profile.
 """
+
 from __future__ import annotations
 
 import fnmatch
@@ -14,22 +15,36 @@ from dataclasses import asdict, dataclass, field
 from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
-__all__ = ["Invariant", "INVARIANTS", "invariant", "run", "InvariantReport", "InvariantResult", "PROFILES",
-           "HYPOTHESIS_PROFILES", "Unsupported"]
+__all__ = [
+    "Invariant",
+    "INVARIANTS",
+    "invariant",
+    "run",
+    "InvariantReport",
+    "InvariantResult",
+    "PROFILES",
+    "HYPOTHESIS_PROFILES",
+    "Unsupported",
+]
 
 # ------------------------------------------------------------------------------------ settings
-_QUIET = [HealthCheck.too_slow, HealthCheck.data_too_large, HealthCheck.filter_too_much,
-          HealthCheck.large_base_example]
-_BASE = dict(deadline=None, database=None, suppress_health_check=_QUIET, report_multiple_bugs=False,
-             phases=[Phase.explicit, Phase.reuse, Phase.generate, Phase.target, Phase.shrink])  # no "explain"
+_QUIET = [HealthCheck.too_slow, HealthCheck.data_too_large, HealthCheck.filter_too_much, HealthCheck.large_base_example]
+_BASE = dict(
+    deadline=None,
+    database=None,
+    suppress_health_check=_QUIET,
+    report_multiple_bugs=False,
+    phases=[Phase.explicit, Phase.reuse, Phase.generate, Phase.target, Phase.shrink],
+)  # no "explain"
 HYPOTHESIS_PROFILES = {
     # CI: the same examples on every run (derandomized), small, no deadline (shared 2-core runners);
     # a failure is shrunk to a small example that the report prints
     "ci": dict(_BASE, max_examples=12, derandomize=True, print_blob=False),
     # ci without the shrink phase: for catalogue runs (golden mutants --invariants) where only
     # "caught or not" matters
-    "fast": dict(_BASE, max_examples=12, derandomize=True, print_blob=False,
-                 phases=[Phase.explicit, Phase.reuse, Phase.generate]),
+    "fast": dict(
+        _BASE, max_examples=12, derandomize=True, print_blob=False, phases=[Phase.explicit, Phase.reuse, Phase.generate]
+    ),
     # local: a long random search; a failure prints its shrunk example and a reproduce blob
     "long": dict(_BASE, max_examples=400, derandomize=False, print_blob=True),
 }
@@ -104,13 +119,13 @@ class Proxy:
 # ------------------------------------------------------------------------------------ registry
 @dataclass(frozen=True)
 class Invariant:
-    id: str                 # "INV-7"
-    name: str               # "attention_key_padding"
-    component: str          # "attention"
-    calls: tuple            # backend functions it needs, e.g. ("attention.multi_head_attention",)
-    strategies: dict        # name -> hypothesis strategy
-    body: object            # body(be, ctx, **drawn)
-    examples: float = 1.0   # max_examples factor (expensive invariants run fewer)
+    id: str  # "INV-7"
+    name: str  # "attention_key_padding"
+    component: str  # "attention"
+    calls: tuple  # backend functions it needs, e.g. ("attention.multi_head_attention",)
+    strategies: dict  # name -> hypothesis strategy
+    body: object  # body(be, ctx, **drawn)
+    examples: float = 1.0  # max_examples factor (expensive invariants run fewer)
     doc: str = ""
 
     @property
@@ -131,17 +146,20 @@ class Invariant:
         return False
 
 
-INVARIANTS: dict = {}   # id -> Invariant, in INV order
+INVARIANTS: dict = {}  # id -> Invariant, in INV order
 
 
 def invariant(inv_id, name, component, calls, *, examples=1.0, **strategies):
     """Register body(be, ctx, **drawn) as invariant `inv_id`; strategies are keyword hypothesis strategies."""
+
     def deco(body):
         if inv_id in INVARIANTS:
             raise ValueError(f"duplicate invariant id {inv_id}")
-        INVARIANTS[inv_id] = Invariant(inv_id, name, component, tuple(calls), strategies, body, examples,
-                                       (body.__doc__ or "").strip())
+        INVARIANTS[inv_id] = Invariant(
+            inv_id, name, component, tuple(calls), strategies, body, examples, (body.__doc__ or "").strip()
+        )
         return body
+
     return deco
 
 
@@ -156,9 +174,9 @@ class InvariantResult:
     id: str
     name: str
     component: str
-    status: str            # "pass" | "fail" | "skip" | "error"
+    status: str  # "pass" | "fail" | "skip" | "error"
     message: str = ""
-    example: str = ""      # hypothesis' shrunk falsifying example
+    example: str = ""  # hypothesis' shrunk falsifying example
     seconds: float = 0.0
     calls: tuple = ()
 
@@ -193,23 +211,48 @@ class InvariantReport:
         return f"{len(self.passed)} passed, {len(self.failed)} failed, {len(self.skipped)} skipped"
 
     def to_json(self):
-        return json.dumps({"backend": self.backend, "profile": self.profile,
-                           "hypothesis_profile": self.hypothesis_profile, "summary": self.summary(),
-                           "passed": self.passed, "failed": self.failed, "skipped": self.skipped,
-                           "results": [asdict(r) for r in self.results]}, indent=1, sort_keys=True)
+        return json.dumps(
+            {
+                "backend": self.backend,
+                "profile": self.profile,
+                "hypothesis_profile": self.hypothesis_profile,
+                "summary": self.summary(),
+                "passed": self.passed,
+                "failed": self.failed,
+                "skipped": self.skipped,
+                "results": [asdict(r) for r in self.results],
+            },
+            indent=1,
+            sort_keys=True,
+        )
 
     def to_markdown(self):
-        lines = [f"# deformer-ref invariants: {self.backend}", "",
-                 (f"Profile {self.profile}, hypothesis profile {self.hypothesis_profile}: **{self.summary()}**. "
-                  "The invariants are defined in spec/invariants.md."), "",
-                 "| id | name | component | status | seconds | detail |", "|---|---|---|---|---|---|"]
+        lines = [
+            f"# deformer-ref invariants: {self.backend}",
+            "",
+            (
+                f"Profile {self.profile}, hypothesis profile {self.hypothesis_profile}: **{self.summary()}**. "
+                "The invariants are defined in spec/invariants.md."
+            ),
+            "",
+            "| id | name | component | status | seconds | detail |",
+            "|---|---|---|---|---|---|",
+        ]
         for r in self.results:
             detail = (r.message.splitlines() or [""])[0].replace("|", "\\|")[:160]
             lines.append(f"| {r.id} | {r.name} | {r.component} | {r.status} | {r.seconds:.2f} | {detail} |")
         for r in self.results:
             if r.status in ("fail", "error"):
-                lines += ["", f"## {r.id} {r.name}: {r.status}", "", "```", r.message.strip(), r.example.strip(),
-                          "```", f"repro: `deformer-ref invariants BACKEND --profile {self.profile} --only {r.id}`"]
+                lines += [
+                    "",
+                    f"## {r.id} {r.name}: {r.status}",
+                    "",
+                    "```",
+                    r.message.strip(),
+                    r.example.strip(),
+                    "```",
+                    f"repro: `deformer-ref invariants BACKEND --profile {self.profile} --only {r.id}`",
+                ]
         skipped = [r for r in self.results if r.status == "skip"]
         if skipped:
             lines += ["", "## Skipped", ""] + [f"- {r.id} {r.name}: {r.message}" for r in skipped]
@@ -219,8 +262,9 @@ class InvariantReport:
 # ----------------------------------------------------------------------------------------- run
 def hypothesis_settings(hypothesis_profile="ci", examples=1.0):
     if hypothesis_profile not in HYPOTHESIS_PROFILES:
-        raise ValueError(f"hypothesis_profile: expected one of {sorted(HYPOTHESIS_PROFILES)}, "
-                         f"got {hypothesis_profile!r}")
+        raise ValueError(
+            f"hypothesis_profile: expected one of {sorted(HYPOTHESIS_PROFILES)}, got {hypothesis_profile!r}"
+        )
     kw = dict(HYPOTHESIS_PROFILES[hypothesis_profile])
     kw["max_examples"] = max(3, round(kw["max_examples"] * examples))
     return settings(**kw)
@@ -239,6 +283,7 @@ def run(backend, only=None, profile="float32", hypothesis_profile="ci", progress
     """Run the invariants (those matching `only`) on `backend` (an object, module or dict, or a
     'pkg.module:attr' string) -> InvariantReport (.passed / .failed / .skipped, .to_markdown(), .to_json())."""
     from ..backends import load_backend
+
     name = backend if isinstance(backend, str) else getattr(backend, "__name__", type(backend).__name__)
     be = Proxy(load_backend(backend), label=name)
     ctx = Ctx(profile)

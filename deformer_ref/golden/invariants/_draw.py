@@ -1,4 +1,5 @@
 """Hypothesis strategies shared by the invariants: bounded float32-representable arrays, shapes, params."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -7,7 +8,7 @@ from hypothesis.extra import numpy as hnp
 
 __all__ = ["floats", "arrays", "seeds", "a64", "close", "dyadic"]
 
-seeds = st.integers(0, 2 ** 32 - 1)  # seeds of numpy RNGs that fill big parameter dicts only
+seeds = st.integers(0, 2**32 - 1)  # seeds of numpy RNGs that fill big parameter dicts only
 
 
 def floats(lo, hi):
@@ -45,5 +46,7 @@ def close(got, want, atol, rtol=0.0, what=""):
     bad = ~(err <= allowed)
     if np.any(bad):
         i = np.unravel_index(np.argmax(np.where(np.isnan(err), np.inf, err - allowed)), err.shape)
-        raise AssertionError(f"{what}: {int(bad.sum())} of {err.size} elements off; worst at {list(map(int, i))}: "
-                             f"got {got[i]!r}, expected {want[i]!r} (|err| {err[i]:.3g} > {allowed[i]:.3g})")
+        raise AssertionError(
+            f"{what}: {int(bad.sum())} of {err.size} elements off; worst at {list(map(int, i))}: "
+            f"got {got[i]!r}, expected {want[i]!r} (|err| {err[i]:.3g} > {allowed[i]:.3g})"
+        )

@@ -1,4 +1,5 @@
 """INV-36..42: metrics and the model (spec/invariants.md)."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -30,33 +31,58 @@ def _similarity(data):
     return data.draw(floats(0.3, 3.0), label="scale"), R, data.draw(arrays((3,), -2, 2), label="translation")
 
 
-@invariant("INV-36", "procrustes_undoes_similarity_transforms", "metrics",
-           ["metrics.procrustes_align", "metrics.pa_mpjpe"], data=st.data())
+@invariant(
+    "INV-36",
+    "procrustes_undoes_similarity_transforms",
+    "metrics",
+    ["metrics.procrustes_align", "metrics.pa_mpjpe"],
+    data=st.data(),
+)
 def _(be, ctx, data):
     """MET-1/2: for pred = s gt R^T + t (R orthogonal, reflections included) procrustes_align(pred, gt) = gt;
     pa_mpjpe(s p R^T + t, gt) = pa_mpjpe(p, gt) for any p (HO3D/DexYCB default); the alignment is a least-
     squares fit, so its squared error never exceeds the unaligned one (with and without reflections)."""
     gt = _points(data)
     s, R, t = _similarity(data)
-    close(be.metrics.procrustes_align(s * gt @ R.T + t, gt), gt, ctx.tol(2e-5) + 1e-7,
-          what="aligned similarity image")  # + 1e-7: the official +1e-8 on the norms
+    close(
+        be.metrics.procrustes_align(s * gt @ R.T + t, gt), gt, ctx.tol(2e-5) + 1e-7, what="aligned similarity image"
+    )  # + 1e-7: the official +1e-8 on the norms
     p = gt + data.draw(arrays(gt.shape, -0.2, 0.2), label="noise")
-    close(be.metrics.pa_mpjpe(s * p @ R.T + t, gt), be.metrics.pa_mpjpe(p, gt), ctx.tol(2e-5) + 1e-7,
-          what="pa_mpjpe after a similarity transform of pred")
+    close(
+        be.metrics.pa_mpjpe(s * p @ R.T + t, gt),
+        be.metrics.pa_mpjpe(p, gt),
+        ctx.tol(2e-5) + 1e-7,
+        what="pa_mpjpe after a similarity transform of pred",
+    )
     sse = float(np.sum((p - gt) ** 2))
     for refl in (True, False):  # least squares over similarities: never worse than the identity
         got = float(np.sum((a64(be.metrics.procrustes_align(p, gt, allow_reflection=refl)) - gt) ** 2))
-        assert got <= sse * (1 + ctx.tol(1e-5)) + ctx.tol(1e-7), \
+        assert got <= sse * (1 + ctx.tol(1e-5)) + ctx.tol(1e-7), (
             f"aligned squared error {got} above the unaligned {sse} (allow_reflection={refl})"
+        )
     if np.linalg.det(R) > 0:
-        close(be.metrics.procrustes_align(s * gt @ R.T + t, gt, allow_reflection=False), gt, ctx.tol(2e-5),
-              what="proper similarity with allow_reflection=False")
-        close(be.metrics.procrustes_align(gt @ R.T + t, gt, scale=False), gt, ctx.tol(2e-5),
-              what="rigid motion with scale=False")
+        close(
+            be.metrics.procrustes_align(s * gt @ R.T + t, gt, allow_reflection=False),
+            gt,
+            ctx.tol(2e-5),
+            what="proper similarity with allow_reflection=False",
+        )
+        close(
+            be.metrics.procrustes_align(gt @ R.T + t, gt, scale=False),
+            gt,
+            ctx.tol(2e-5),
+            what="rigid motion with scale=False",
+        )
 
 
-@invariant("INV-37", "mpjpe_mean_distance_and_invariances", "metrics",
-           ["metrics.mpjpe", "metrics.root_aligned_mpjpe"], data=st.data(), k=floats(0.1, 10))
+@invariant(
+    "INV-37",
+    "mpjpe_mean_distance_and_invariances",
+    "metrics",
+    ["metrics.mpjpe", "metrics.root_aligned_mpjpe"],
+    data=st.data(),
+    k=floats(0.1, 10),
+)
 def _(be, ctx, data, k):
     """MET-2: mpjpe = mean_i |p_i - g_i| per sample, invariant to a common translation, |k|-homogeneous;
     root_aligned_mpjpe ignores separate translations of pred and gt and is the mpjpe of root-relative points."""
@@ -70,10 +96,20 @@ def _(be, ctx, data, k):
     close(be.metrics.mpjpe(k * p, k * g), k * m, ctx.tol(1e-6), rtol=ctx.tol(2e-5), what="scaling")
     root = data.draw(st.integers(0, n - 1), label="root")
     ra = a64(be.metrics.root_aligned_mpjpe(p, g, root=root))
-    close(be.metrics.root_aligned_mpjpe(p + t1, g + t2, root=root), ra, ctx.tol(2e-6), rtol=ctx.tol(1e-5),
-          what="root-aligned after separate translations")
-    close(ra, np.linalg.norm((p - p[..., root:root + 1, :]) - (g - g[..., root:root + 1, :]), axis=-1).mean(-1),
-          ctx.tol(2e-6), rtol=ctx.tol(1e-5), what="root_aligned_mpjpe")
+    close(
+        be.metrics.root_aligned_mpjpe(p + t1, g + t2, root=root),
+        ra,
+        ctx.tol(2e-6),
+        rtol=ctx.tol(1e-5),
+        what="root-aligned after separate translations",
+    )
+    close(
+        ra,
+        np.linalg.norm((p - p[..., root : root + 1, :]) - (g - g[..., root : root + 1, :]), axis=-1).mean(-1),
+        ctx.tol(2e-6),
+        rtol=ctx.tol(1e-5),
+        what="root_aligned_mpjpe",
+    )
 
 
 @invariant("INV-38", "pck_curve_and_auc", "metrics", ["metrics.pck_auc"], data=st.data())
@@ -86,9 +122,9 @@ def _(be, ctx, data):
     gt = data.draw(dyadic((S, J, 3), k=64, denom=16), label="gt")
     off = data.draw(hnp.arrays(np.int64, (S, J), elements=st.integers(0, 12)), label="offset / 64")
     pred = gt.copy()
-    pred[..., 0] += off / 64.0          # distance exactly off / 64
+    pred[..., 0] += off / 64.0  # distance exactly off / 64
     nth = data.draw(st.integers(2, 12), label="n thresholds")
-    th = np.arange(nth) / 64.0          # thresholds on the same grid, distances equal to some of them
+    th = np.arange(nth) / 64.0  # thresholds on the same grid, distances equal to some of them
     auc, curve = be.metrics.pck_auc(pred, gt, thresholds=th)
     curve = a64(curve)
     d = off / 64.0
@@ -101,8 +137,9 @@ def _(be, ctx, data):
     per_joint = [np.mean(d[vis[:, j], j][:, None] <= th, axis=0) for j in range(J) if vis[:, j].any()]
     auc_v, curve_v = be.metrics.pck_auc(pred, gt, thresholds=th, visible=vis)
     close(curve_v, np.mean(per_joint, 0), ctx.tol(1e-7), what="curve with visible (per-keypoint mean)")
-    close(float(auc_v), np.trapezoid(np.mean(per_joint, 0), th) / (th[-1] - th[0]), ctx.tol(1e-6),
-          what="AUC with visible")
+    close(
+        float(auc_v), np.trapezoid(np.mean(per_joint, 0), th) / (th[-1] - th[0]), ctx.tol(1e-6), what="AUC with visible"
+    )
     assert -ctx.tol(1e-7) <= float(auc) <= 1 + ctx.tol(1e-7), f"AUC {auc} outside [0, 1]"
     d_m = off / 64.0 * 0.0625  # the default thresholds linspace(0, 0.05, 100): distances of 0 .. 0.0117 m
     pm = gt.copy()
@@ -123,8 +160,9 @@ def _(be, ctx, data):
     of a unit grid shifted by exactly th (<= 1/4) for a subset, plus far extra predictions, precision =
     unshifted / predicted points and recall = unshifted / gt points."""
     n = data.draw(st.integers(1, 10), label="N")
-    cells = data.draw(st.lists(st.tuples(*[st.integers(-4, 4)] * 3), min_size=n, max_size=n, unique=True),
-                      label="grid points")
+    cells = data.draw(
+        st.lists(st.tuples(*[st.integers(-4, 4)] * 3), min_size=n, max_size=n, unique=True), label="grid points"
+    )
     gt = np.array(cells, dtype=np.float64)
     th = data.draw(st.sampled_from([0.0625, 0.125, 0.25]), label="threshold")
     shift = np.array(data.draw(st.lists(st.booleans(), min_size=n, max_size=n), label="shifted"))
@@ -140,8 +178,7 @@ def _(be, ctx, data):
     close(list(map(float, be.metrics.f_score(gt, gt, th))), [1.0, 1.0, 1.0], ctx.tol(1e-7), what="f(X, X)")
 
 
-@invariant("INV-40", "accel_error_constant_velocity_and_visibility", "metrics", ["metrics.accel_error"],
-           data=st.data())
+@invariant("INV-40", "accel_error_constant_velocity_and_visibility", "metrics", ["metrics.accel_error"], data=st.data())
 def _(be, ctx, data):
     """MET-5: acceleration error is 0 for pred = gt + a + b t (constant velocity offset), (d, 2d, d) / J
     around a one-frame impulse d on one of J joints (mean over joints of |a_pred - a_gt|); with visible, an
@@ -174,13 +211,15 @@ def _(be, ctx, data):
 def _model_setup(data):
     from ...model import DeformerConfig
     from ...params import init_params
+
     cfg = DeformerConfig.tiny()
     B, T = 2, data.draw(st.integers(1, 3), label="T")
     feats = data.draw(arrays((B, T, cfg.channels, cfg.roi_res, cfg.roi_res), -2, 2), label="features")
     params = init_params(cfg, seed=data.draw(seeds, label="params seed"))
     mano = {"right": synthetic_model("right"), "left": synthetic_model("left")}
-    side = np.repeat(np.array(data.draw(st.lists(st.integers(0, 1), min_size=B, max_size=B), label="side"))[:, None],
-                     T, axis=1)
+    side = np.repeat(
+        np.array(data.draw(st.lists(st.integers(0, 1), min_size=B, max_size=B), label="side"))[:, None], T, axis=1
+    )
     roots = data.draw(arrays((B, T, 3), -0.5, 0.5), label="roots3d")
     return cfg, feats, params, mano, side, roots
 
@@ -188,19 +227,20 @@ def _model_setup(data):
 _MODEL_KEYS = ("joints2d", "verts3d", "joints3d", "mano_shape", "mano_pose", "confidences")
 
 
-@invariant("INV-41", "model_batch_is_one_sequence_at_a_time", "model", ["model.forward"], examples=0.4,
-           data=st.data())
+@invariant("INV-41", "model_batch_is_one_sequence_at_a_time", "model", ["model.forward"], examples=0.4, data=st.data())
 def _(be, ctx, data):
     """MODEL-2..12: sequences of a batch do not interact: forward on (B, T) equals forward on each sequence
     (its side and roots3d included) for every eval output."""
     cfg, f, p, mano, side, roots = _model_setup(data)
-    out = {k: a64(v) for k, v in be.model.forward(f, p, cfg, mano, side=side, roots3d=roots).items() if k in _MODEL_KEYS}
+    out = {
+        k: a64(v) for k, v in be.model.forward(f, p, cfg, mano, side=side, roots3d=roots).items() if k in _MODEL_KEYS
+    }
     for b in range(f.shape[0]):
-        one = be.model.forward(f[b:b + 1], p, cfg, mano, side=side[b:b + 1], roots3d=roots[b:b + 1])
+        one = be.model.forward(f[b : b + 1], p, cfg, mano, side=side[b : b + 1], roots3d=roots[b : b + 1])
         for k, v in out.items():
             # 2e-4: batched and single float32 matmuls sum in different orders and the 6D Gram-Schmidt
             # amplifies that for near-parallel columns; a side or batch-mixing bug moves things by > 1e-2
-            close(one[k], v[b:b + 1], ctx.tol(2e-4), what=f"sequence {b}: {k}")
+            close(one[k], v[b : b + 1], ctx.tol(2e-4), what=f"sequence {b}: {k}")
 
 
 @invariant("INV-42", "model_roots3d_translate_the_mesh", "model", ["model.forward"], examples=0.4, data=st.data())

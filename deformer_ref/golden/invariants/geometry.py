@@ -1,4 +1,5 @@
 """INV-15..20: heatmap and rotation (spec/invariants.md)."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -29,16 +30,26 @@ def _(be, ctx, data):
     logits[(*idx, r, c)] = 1.0
     coords = a64(be.heatmap.spatial_soft_argmax(logits, np.full(J, 80.0))[0])
     close(coords, np.stack([(c + 0.5) / W, (r + 0.5) / H], -1), ctx.tol(1e-6), what="coords of a one-hot peak")
-    close(be.heatmap.spatial_soft_argmax(logits, np.zeros(J))[0], np.full(lead + (J, 2), 0.5), ctx.tol(1e-6),
-          what="coords with beta = 0")
+    close(
+        be.heatmap.spatial_soft_argmax(logits, np.zeros(J))[0],
+        np.full(lead + (J, 2), 0.5),
+        ctx.tol(1e-6),
+        what="coords with beta = 0",
+    )
     x = data.draw(arrays(lead + (J, H, W), -30, 30), label="logits")
     u = a64(be.heatmap.spatial_soft_argmax(x, data.draw(arrays((J,), 0, 4), label="betas"))[0])
     lo, hi = np.array([0.5 / W, 0.5 / H]), np.array([1 - 0.5 / W, 1 - 0.5 / H])
     assert np.all(u >= lo - ctx.tol(1e-6)) and np.all(u <= hi + ctx.tol(1e-6)), f"coords outside the ROI: {u}"
 
 
-@invariant("INV-16", "soft_argmax_expectation_and_beta", "heatmap", ["heatmap.spatial_soft_argmax"],
-           data=st.data(), a=floats(0.25, 4.0))
+@invariant(
+    "INV-16",
+    "soft_argmax_expectation_and_beta",
+    "heatmap",
+    ["heatmap.spatial_soft_argmax"],
+    data=st.data(),
+    a=floats(0.25, 4.0),
+)
 def _(be, ctx, data, a):
     """HM-1..3: heatmaps are distributions over H x W; coords are the expected pixel centres under them;
     beta multiplies the logits before the softmax: f(a x, beta) = f(x, a beta); betas (J,) == (J, 1)."""
@@ -60,15 +71,21 @@ def _(be, ctx, data, a):
 # ------------------------------------------------------------------------------------ rotation
 def _skew(v):
     z = np.zeros(v.shape[:-1])
-    return np.stack([np.stack([z, -v[..., 2], v[..., 1]], -1), np.stack([v[..., 2], z, -v[..., 0]], -1),
-                     np.stack([-v[..., 1], v[..., 0], z], -1)], -2)
+    return np.stack(
+        [
+            np.stack([z, -v[..., 2], v[..., 1]], -1),
+            np.stack([v[..., 2], z, -v[..., 0]], -1),
+            np.stack([-v[..., 1], v[..., 0], z], -1),
+        ],
+        -2,
+    )
 
 
 def _sinc_terms(t):  # A = sin t / t, B = (1 - cos t) / t^2, Taylor below 1e-3 (float64 reference)
     small = t < 1e-3
     ts = np.where(small, 1.0, t)
-    A = np.where(small, 1 - t ** 2 / 6 + t ** 4 / 120, np.sin(ts) / ts)
-    B = np.where(small, 0.5 - t ** 2 / 24 + t ** 4 / 720, (1 - np.cos(ts)) / ts ** 2)
+    A = np.where(small, 1 - t**2 / 6 + t**4 / 120, np.sin(ts) / ts)
+    B = np.where(small, 0.5 - t**2 / 24 + t**4 / 720, (1 - np.cos(ts)) / ts**2)
     return A, B
 
 
@@ -85,6 +102,8 @@ def _axes_angles(data):  # (n, 3) unit axes and (n,) angles; one array draw shri
     assume(np.all(np.linalg.norm(k, axis=-1) >= 0.1))
     t = np.array([data.draw(_angles, label=f"angle {i}") for i in range(n)])
     return k / np.linalg.norm(k, axis=-1, keepdims=True), t
+
+
 _HARD_ANGLES = [0.0, 1e-12, 1e-8, 1e-6, 1e-4, 1e-3, np.pi / 2, np.pi - 1e-4, np.pi - 1e-6, np.pi]
 _angles = st.one_of(floats(0.0, float(np.pi)), st.sampled_from(_HARD_ANGLES))
 # the numerically hard corners of common ports: 0, smplx's NaN point (aa + 1e-8 = 0), half turns
@@ -109,8 +128,13 @@ def _orthonormal(R, ctx, what):
     close(np.linalg.det(R), np.ones(R.shape[:-2]), ctx.tol(1e-5), what=f"{what}: det R")
 
 
-@invariant("INV-17", "axis_angle_to_matrix_rotation_about_the_axis", "rotation", ["rotation.axis_angle_to_matrix"],
-           data=st.data())
+@invariant(
+    "INV-17",
+    "axis_angle_to_matrix_rotation_about_the_axis",
+    "rotation",
+    ["rotation.axis_angle_to_matrix"],
+    data=st.data(),
+)
 def _(be, ctx, data):
     """ROT-1: R(aa) is finite and orthonormal with det +1, fixes the axis (R aa = aa), has
     (R - R^T)/2 = sin(t) [k]x and trace 1 + 2 cos t, including near 0, at smplx's NaN point and at pi."""
@@ -125,8 +149,7 @@ def _(be, ctx, data):
     close(np.trace(R, axis1=-2, axis2=-1), 1 + 2 * np.cos(t), ctx.tol(1e-5), what="trace")
 
 
-@invariant("INV-18", "matrix_axis_angle_round_trips", "rotation", ["rotation.matrix_to_axis_angle"],
-           data=st.data())
+@invariant("INV-18", "matrix_axis_angle_round_trips", "rotation", ["rotation.matrix_to_axis_angle"], data=st.data())
 def _(be, ctx, data):
     """ROT-8: matrix_to_axis_angle inverts ROT-1 on rotations: R(aa(R)) = R for every angle in [0, pi]
     (0 and pi included), |aa| <= pi, and aa(R(aa)) = aa for angles below 3 rad (unique there)."""
@@ -141,8 +164,13 @@ def _(be, ctx, data):
     close(got[u], aa[u], ctx.tol(1e-6), rtol=ctx.tol(1e-5), what="matrix_to_axis_angle(R(aa)) for angles < 3")
 
 
-@invariant("INV-19", "rot6d_gram_schmidt_columns", "rotation", ["rotation.rot6d_to_matrix", "rotation.matrix_to_rot6d"],
-           x=hnp.arrays(np.float64, (4, 6), elements=floats(-2, 2)))
+@invariant(
+    "INV-19",
+    "rot6d_gram_schmidt_columns",
+    "rotation",
+    ["rotation.rot6d_to_matrix", "rotation.matrix_to_rot6d"],
+    x=hnp.arrays(np.float64, (4, 6), elements=floats(-2, 2)),
+)
 def _(be, ctx, x):
     """ROT-7/10: R = rot6d_to_matrix(a1, a2) is a rotation with first column a1/|a1| and second column in
     span(a1, a2) on a2's side; matrix_to_rot6d(R) = its first two columns and maps back to R."""
@@ -159,9 +187,14 @@ def _(be, ctx, x):
     close(be.rotation.rot6d_to_matrix(six), R, ctx.tol(1e-5), what="rot6d_to_matrix(matrix_to_rot6d(R))")
 
 
-@invariant("INV-20", "quaternion_consistency", "rotation",
-           ["rotation.matrix_to_quaternion", "rotation.quaternion_to_matrix", "rotation.axis_angle_to_quaternion"],
-           data=st.data(), scale=floats(0.1, 10))
+@invariant(
+    "INV-20",
+    "quaternion_consistency",
+    "rotation",
+    ["rotation.matrix_to_quaternion", "rotation.quaternion_to_matrix", "rotation.axis_angle_to_quaternion"],
+    data=st.data(),
+    scale=floats(0.1, 10),
+)
 def _(be, ctx, data, scale):
     """ROT-4..6: q(R) is a unit (w, x, y, z) = +-(cos t/2, sin t/2 k) with w >= 0; quaternion_to_matrix
     inverts it and ignores the norm; axis_angle_to_quaternion(aa) = +-q(R(aa))."""

@@ -1,4 +1,5 @@
 """INV-1..14: nn, attention, transformer, posenc (spec/invariants.md)."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -14,8 +15,9 @@ _shapes = hnp.array_shapes(min_dims=1, max_dims=3, min_side=1, max_side=6)
 
 
 # ------------------------------------------------------------------------------------------ nn
-@invariant("INV-1", "softmax_distribution_shift", "nn", ["nn.softmax"],
-           data=st.data(), shape=_shapes, m=st.integers(-256, 256))
+@invariant(
+    "INV-1", "softmax_distribution_shift", "nn", ["nn.softmax"], data=st.data(), shape=_shapes, m=st.integers(-256, 256)
+)
 def _(be, ctx, data, shape, m):
     """NN-4: softmax is a distribution along `axis`, unchanged by a (large) offset, log w = x + const."""
     axis = data.draw(st.integers(-len(shape), len(shape) - 1), label="axis")
@@ -36,8 +38,9 @@ def _ln_rows(data, nmin=2):
     return n, x
 
 
-@invariant("INV-2", "layer_norm_shift_scale", "nn", ["nn.layer_norm"],
-           data=st.data(), a=floats(0.25, 8.0), c=floats(-100, 100))
+@invariant(
+    "INV-2", "layer_norm_shift_scale", "nn", ["nn.layer_norm"], data=st.data(), a=floats(0.25, 8.0), c=floats(-100, 100)
+)
 def _(be, ctx, data, a, c):
     """NN-2: LN(a x + c; eps a^2) = LN(x; eps) exactly for a > 0; LN(x; w, b) = w LN(x; 1, 0) + b."""
     n, x = _ln_rows(data)
@@ -48,8 +51,15 @@ def _(be, ctx, data, a, c):
     close(y, w * a64(be.nn.layer_norm(x, np.ones(n), np.zeros(n))) + b, ctx.tol(1e-5), what="w LN + b")
 
 
-@invariant("INV-3", "layer_norm_moments", "nn", ["nn.layer_norm"], data=st.data(),
-           scale=st.sampled_from([1 / 64, 1 / 8, 1.0, 8.0]), eps=st.sampled_from([1e-5, 1e-3, 0.1]))
+@invariant(
+    "INV-3",
+    "layer_norm_moments",
+    "nn",
+    ["nn.layer_norm"],
+    data=st.data(),
+    scale=st.sampled_from([1 / 64, 1 / 8, 1.0, 8.0]),
+    eps=st.sampled_from([1e-5, 1e-3, 0.1]),
+)
 def _(be, ctx, data, scale, eps):
     """NN-2: with unit weight and zero bias each row has mean 0 and mean square v / (v + eps), v the
     biased variance and eps inside the square root (rows of variance 2.4e-4 .. 6e3, eps drawn; the
@@ -60,11 +70,17 @@ def _(be, ctx, data, scale, eps):
     y = a64(be.nn.layer_norm(x, np.ones(n), np.zeros(n), **kw))
     close(y.mean(-1), np.zeros(len(x)), ctx.tol(1e-5), what="row mean")
     v = x.var(-1)
-    close((y ** 2).mean(-1), v / (v + eps), ctx.tol(1e-5), rtol=ctx.tol(1e-4), what=f"row mean square (eps {eps})")
+    close((y**2).mean(-1), v / (v + eps), ctx.tol(1e-5), rtol=ctx.tol(1e-4), what=f"row mean square (eps {eps})")
 
 
-@invariant("INV-4", "relu_leaky_relu_parts", "nn", ["nn.relu", "nn.leaky_relu"],
-           x=arrays(_shapes, -100, 100), s=floats(0.0, 1.0))
+@invariant(
+    "INV-4",
+    "relu_leaky_relu_parts",
+    "nn",
+    ["nn.relu", "nn.leaky_relu"],
+    x=arrays(_shapes, -100, 100),
+    s=floats(0.0, 1.0),
+)
 def _(be, ctx, x, s):
     """NN-3: relu(x) - relu(-x) = x; leaky_relu(x, s) = relu(x) - s relu(-x); default s = 0.01."""
     r, rn = a64(be.nn.relu(x)), a64(be.nn.relu(-x))
@@ -84,8 +100,13 @@ def _qkv(data, lq_max=5, lk_max=6):
     return q, k, v
 
 
-@invariant("INV-5", "sdpa_rows_softmax_of_scaled_scores", "attention", ["attention.scaled_dot_product_attention"],
-           data=st.data())
+@invariant(
+    "INV-5",
+    "sdpa_rows_softmax_of_scaled_scores",
+    "attention",
+    ["attention.scaled_dot_product_attention"],
+    data=st.data(),
+)
 def _(be, ctx, data):
     """ATTN-1: weights = softmax_j(q_i . k_j / sqrt(d)) (rows sum to 1, log-ratios = score differences); out = w v."""
     q, k, v = _qkv(data)
@@ -99,8 +120,9 @@ def _(be, ctx, data):
     close(out, w @ v, ctx.tol(1e-5), what="out = w @ v")
 
 
-@invariant("INV-6", "sdpa_permutation_and_mask", "attention", ["attention.scaled_dot_product_attention"],
-           data=st.data())
+@invariant(
+    "INV-6", "sdpa_permutation_and_mask", "attention", ["attention.scaled_dot_product_attention"], data=st.data()
+)
 def _(be, ctx, data):
     """ATTN-1/4: permuting keys+values permutes weight columns and keeps out; permuting queries permutes rows;
     masked keys (bool True) get weight 0 and their values do not matter."""
@@ -121,10 +143,12 @@ def _(be, ctx, data):
 
 
 def _mha_params(data, e, scale=0.4):
-    return {"in_proj_weight": data.draw(arrays((3 * e, e), -scale, scale), label="in_proj_weight"),
-            "in_proj_bias": data.draw(arrays((3 * e,), -0.2, 0.2), label="in_proj_bias"),
-            "out_proj.weight": data.draw(arrays((e, e), -scale, scale), label="out_proj.weight"),
-            "out_proj.bias": data.draw(arrays((e,), -0.2, 0.2), label="out_proj.bias")}
+    return {
+        "in_proj_weight": data.draw(arrays((3 * e, e), -scale, scale), label="in_proj_weight"),
+        "in_proj_bias": data.draw(arrays((3 * e,), -0.2, 0.2), label="in_proj_bias"),
+        "out_proj.weight": data.draw(arrays((e, e), -scale, scale), label="out_proj.weight"),
+        "out_proj.bias": data.draw(arrays((e,), -0.2, 0.2), label="out_proj.bias"),
+    }
 
 
 def _heads_e(data):
@@ -136,8 +160,11 @@ def _heads_e(data):
 def _(be, ctx, data):
     """ATTN-2/4: a padded key (key_padding_mask True) gets weight 0 and attention equals attention over the kept keys."""
     h, e = _heads_e(data)
-    B, lq, lk = data.draw(st.integers(1, 2), label="B"), data.draw(st.integers(1, 4), label="Lq"), \
-        data.draw(st.integers(2, 6), label="Lk")
+    B, lq, lk = (
+        data.draw(st.integers(1, 2), label="B"),
+        data.draw(st.integers(1, 4), label="Lq"),
+        data.draw(st.integers(2, 6), label="Lk"),
+    )
     q, kv = data.draw(arrays((B, lq, e), -2, 2), label="query"), data.draw(arrays((B, lk, e), -2, 2), label="key")
     val = data.draw(arrays((B, lk, e), -2, 2), label="value")
     pad = data.draw(hnp.arrays(bool, (B, lk)), label="key_padding_mask")
@@ -147,15 +174,17 @@ def _(be, ctx, data):
     assert np.all(np.abs(w[np.broadcast_to(pad[:, None, :], w.shape)]) <= ctx.tol(1e-7)), "a padded key got weight"
     for b in range(B):
         keep = ~pad[b]
-        o1, w1 = map(a64, be.attention.multi_head_attention(q[b:b + 1], kv[b:b + 1, keep], val[b:b + 1, keep], p, h))
-        close(out[b:b + 1], o1, ctx.tol(2e-5), what=f"sequence {b}: out vs attention over the kept keys")
-        close(w[b:b + 1][..., keep], w1, ctx.tol(1e-6), what=f"sequence {b}: weights of the kept keys")
+        o1, w1 = map(
+            a64, be.attention.multi_head_attention(q[b : b + 1], kv[b : b + 1, keep], val[b : b + 1, keep], p, h)
+        )
+        close(out[b : b + 1], o1, ctx.tol(2e-5), what=f"sequence {b}: out vs attention over the kept keys")
+        close(w[b : b + 1][..., keep], w1, ctx.tol(1e-6), what=f"sequence {b}: weights of the kept keys")
 
 
 def _ref_mha(q, k, v, p, h, mask):  # float64 reference of ATTN-2 for INV-8: (Lq, E) -> out, mean weights
     e = q.shape[-1]
     W, b = p["in_proj_weight"], p["in_proj_bias"]
-    Q, K, V = (x @ W[i * e:(i + 1) * e].T + b[i * e:(i + 1) * e] for i, x in enumerate((q, k, v)))
+    Q, K, V = (x @ W[i * e : (i + 1) * e].T + b[i * e : (i + 1) * e] for i, x in enumerate((q, k, v)))
     d = e // h
     outs, ws = [], []
     for i in range(h):
@@ -168,8 +197,9 @@ def _ref_mha(q, k, v, p, h, mask):  # float64 reference of ATTN-2 for INV-8: (Lq
     return np.concatenate(outs, -1) @ p["out_proj.weight"].T + p["out_proj.bias"], np.mean(ws, 0)
 
 
-@invariant("INV-8", "mha_factorises_into_per_head_sdpa", "attention", ["attention.multi_head_attention"],
-           data=st.data())
+@invariant(
+    "INV-8", "mha_factorises_into_per_head_sdpa", "attention", ["attention.multi_head_attention"], data=st.data()
+)
 def _(be, ctx, data):
     """ATTN-2/3: MHA = out_proj(concat over heads of softmax(Q_h K_h^T / sqrt(E/h) + attn_mask) V_h) with
     [Q; K; V] = in_proj rows [W_q; W_k; W_v] and their biases; the weights returned are the mean over heads."""
@@ -194,8 +224,14 @@ def _layer_setup(data, decoder):
     return h, e, p
 
 
-@invariant("INV-9", "layers_on_constant_sequences_ignore_pos", "transformer",
-           ["transformer.encoder_layer", "transformer.decoder_layer"], examples=0.7, data=st.data())
+@invariant(
+    "INV-9",
+    "layers_on_constant_sequences_ignore_pos",
+    "transformer",
+    ["transformer.encoder_layer", "transformer.decoder_layer"],
+    examples=0.7,
+    data=st.data(),
+)
 def _(be, ctx, data):
     """TF-1: positions enter queries and keys only; on a constant sequence (identical value rows) every
     attention returns that value, so the layer output does not depend on pos / query_pos."""
@@ -206,34 +242,50 @@ def _(be, ctx, data):
     src = np.repeat(row, L, axis=1)
     pos = data.draw(arrays((1, L, e), -3, 3), label="pos")
     base = a64(be.transformer.encoder_layer(src, p, h, normalize_before=pre))
-    close(be.transformer.encoder_layer(src, p, h, pos=pos, normalize_before=pre), base, ctx.tol(5e-5),
-          what="encoder_layer(constant src, pos) vs pos=None")
-    pd = layer_params(np.random.default_rng(data.draw(seeds, label="decoder seed")), e, p["linear1.weight"].shape[0],
-                      True)
+    close(
+        be.transformer.encoder_layer(src, p, h, pos=pos, normalize_before=pre),
+        base,
+        ctx.tol(5e-5),
+        what="encoder_layer(constant src, pos) vs pos=None",
+    )
+    pd = layer_params(
+        np.random.default_rng(data.draw(seeds, label="decoder seed")), e, p["linear1.weight"].shape[0], True
+    )
     Lq = data.draw(st.integers(1, 4), label="Lq")
     tgt = np.repeat(data.draw(arrays((1, 1, e), -2, 2), label="tgt row"), Lq, axis=1)
     qpos = data.draw(arrays((1, Lq, e), -3, 3), label="query_pos")
     db = a64(be.transformer.decoder_layer(tgt, src, pd, h, normalize_before=pre))
-    close(be.transformer.decoder_layer(tgt, src, pd, h, pos=pos, query_pos=qpos, normalize_before=pre), db,
-          ctx.tol(5e-5), what="decoder_layer(constant tgt and memory, pos, query_pos) vs no positions")
+    close(
+        be.transformer.decoder_layer(tgt, src, pd, h, pos=pos, query_pos=qpos, normalize_before=pre),
+        db,
+        ctx.tol(5e-5),
+        what="decoder_layer(constant tgt and memory, pos, query_pos) vs no positions",
+    )
 
 
 def _unit_norm_image(y, w, b, what, ctx):
     z = (a64(y) - b) / w
     close(z.mean(-1), np.zeros(z.shape[:-1]), ctx.tol(1e-4), what=f"{what}: row mean of (out - b) / w")
-    ms = (z ** 2).mean(-1)  # = v / (v + eps) in (0, 1]: v, the variance before the norm, is not known
+    ms = (z**2).mean(-1)  # = v / (v + eps) in (0, 1]: v, the variance before the norm, is not known
     assert np.all(ms <= 1 + ctx.tol(1e-4)), f"{what}: row mean square of (out - b) / w above 1: {ms}"
 
 
-@invariant("INV-10", "post_norm_output_normalised_pre_norm_shift_equivariant", "transformer",
-           ["transformer.encoder_layer", "transformer.decoder_layer"], examples=0.7, data=st.data(),
-           c=floats(-5, 5))
+@invariant(
+    "INV-10",
+    "post_norm_output_normalised_pre_norm_shift_equivariant",
+    "transformer",
+    ["transformer.encoder_layer", "transformer.decoder_layer"],
+    examples=0.7,
+    data=st.data(),
+    c=floats(-5, 5),
+)
 def _(be, ctx, data, c):
     """TF-3/TF-4: post-norm (normalize_before=False) layers end in their last LayerNorm, so (out - b)/w has
     row mean 0 and mean square <= 1; pre-norm layers are x + f(LN(x)), so f(x + c) = f(x) + c."""
     h, e, p = _layer_setup(data, decoder=False)
-    pd = layer_params(np.random.default_rng(data.draw(seeds, label="decoder seed")), e, p["linear1.weight"].shape[0],
-                      True)
+    pd = layer_params(
+        np.random.default_rng(data.draw(seeds, label="decoder seed")), e, p["linear1.weight"].shape[0], True
+    )
     assume(e >= 2)
     L, Lq = data.draw(st.integers(1, 5), label="L"), data.draw(st.integers(1, 4), label="Lq")
     src = data.draw(arrays((1, L, e), -2, 2), label="src")
@@ -241,8 +293,9 @@ def _(be, ctx, data, c):
     pos = data.draw(arrays((1, L, e), -1, 1), label="pos")
     enc, dec = be.transformer.encoder_layer, be.transformer.decoder_layer
     _unit_norm_image(enc(src, p, h, pos=pos), p["norm2.weight"], p["norm2.bias"], "post-norm encoder_layer", ctx)
-    _unit_norm_image(dec(tgt, src, pd, h, pos=pos), pd["norm3.weight"], pd["norm3.bias"], "post-norm decoder_layer",
-                     ctx)
+    _unit_norm_image(
+        dec(tgt, src, pd, h, pos=pos), pd["norm3.weight"], pd["norm3.bias"], "post-norm decoder_layer", ctx
+    )
     # LN of a near-constant row is ill-conditioned (float32 rounding of x + c over sqrt(eps)): spread rows only
     assume(np.all(src.var(-1) >= 0.1) and np.all(tgt.var(-1) >= 0.1))
     tol = ctx.tol(1e-4) * (1 + abs(c))
@@ -252,8 +305,14 @@ def _(be, ctx, data, c):
     close(dec(tgt + c, src, pd, h, pos=pos, normalize_before=True), y + c, tol, what="pre-norm decoder f(tgt + c)")
 
 
-@invariant("INV-11", "decoder_intermediates_are_prefix_decoders", "transformer", ["transformer.decoder"],
-           examples=0.7, data=st.data())
+@invariant(
+    "INV-11",
+    "decoder_intermediates_are_prefix_decoders",
+    "transformer",
+    ["transformer.decoder"],
+    examples=0.7,
+    data=st.data(),
+)
 def _(be, ctx, data):
     """TF-6: return_intermediate stacks norm(output of layer i), which is the decoder cut after layer i."""
     h, e = _heads_e(data)
@@ -271,15 +330,21 @@ def _(be, ctx, data):
         close(stack[i], ref[-1], ctx.tol(5e-5), what=f"intermediate {i} vs the decoder cut after layer {i}")
 
 
-@invariant("INV-12", "encoder_permutation_and_padding", "transformer", ["transformer.encoder"], examples=0.7,
-           data=st.data())
+@invariant(
+    "INV-12", "encoder_permutation_and_padding", "transformer", ["transformer.encoder"], examples=0.7, data=st.data()
+)
 def _(be, ctx, data):
     """TF-5/ATTN-4: the encoder is permutation-equivariant over tokens (src, pos, mask permuted together),
     and padded tokens do not influence the others."""
     h, e = _heads_e(data)
     n = data.draw(st.integers(1, 2), label="num_layers")
-    p = stack_params(np.random.default_rng(data.draw(seeds, label="params seed")), e, 6, n,
-                     norm=data.draw(st.booleans(), label="final norm"))
+    p = stack_params(
+        np.random.default_rng(data.draw(seeds, label="params seed")),
+        e,
+        6,
+        n,
+        norm=data.draw(st.booleans(), label="final norm"),
+    )
     L = data.draw(st.integers(2, 6), label="L")
     src, pos = data.draw(arrays((1, L, e), -2, 2), label="src"), data.draw(arrays((1, L, e), -1, 1), label="pos")
     pad = data.draw(hnp.arrays(bool, (1, L)), label="key_padding_mask")
@@ -287,26 +352,50 @@ def _(be, ctx, data):
     perm = np.array(data.draw(st.permutations(range(L)), label="permutation"))
     enc = be.transformer.encoder
     out = a64(enc(src, p, n, h, pos=pos, key_padding_mask=pad))
-    close(enc(src[:, perm], p, n, h, pos=pos[:, perm], key_padding_mask=pad[:, perm]), out[:, perm], ctx.tol(5e-5),
-          what="encoder of permuted tokens")
+    close(
+        enc(src[:, perm], p, n, h, pos=pos[:, perm], key_padding_mask=pad[:, perm]),
+        out[:, perm],
+        ctx.tol(5e-5),
+        what="encoder of permuted tokens",
+    )
     other = np.where(pad[..., None], src + 3.0, src)
     keep = ~pad[0]
-    close(a64(enc(other, p, n, h, pos=pos, key_padding_mask=pad))[:, keep], out[:, keep], ctx.tol(5e-5),
-          what="unpadded outputs after changing padded tokens")
+    close(
+        a64(enc(other, p, n, h, pos=pos, key_padding_mask=pad))[:, keep],
+        out[:, keep],
+        ctx.tol(5e-5),
+        what="unpadded outputs after changing padded tokens",
+    )
 
 
 # -------------------------------------------------------------------------------------- posenc
 def _pairs_unit(pe, ctx, what):
-    close(pe[..., 0::2] ** 2 + pe[..., 1::2] ** 2, np.ones(pe[..., 0::2].shape), ctx.tol(1e-5),
-          what=f"{what}: sin^2 + cos^2 of channel pairs (2i, 2i+1)")
+    close(
+        pe[..., 0::2] ** 2 + pe[..., 1::2] ** 2,
+        np.ones(pe[..., 0::2].shape),
+        ctx.tol(1e-5),
+        what=f"{what}: sin^2 + cos^2 of channel pairs (2i, 2i+1)",
+    )
 
 
-_pos_kw = st.fixed_dictionaries({"num_pos_feats": st.integers(1, 8).map(lambda f: 2 * f),
-                                 "normalize": st.booleans(), "temperature": st.sampled_from([10.0, 1e4])})
+_pos_kw = st.fixed_dictionaries(
+    {
+        "num_pos_feats": st.integers(1, 8).map(lambda f: 2 * f),
+        "normalize": st.booleans(),
+        "temperature": st.sampled_from([10.0, 1e4]),
+    }
+)
 
 
-@invariant("INV-13", "sine_2d_row_column_blocks", "posenc", ["posenc.sine_2d"],
-           hgt=st.integers(1, 8), wid=st.integers(1, 8), kw=_pos_kw)
+@invariant(
+    "INV-13",
+    "sine_2d_row_column_blocks",
+    "posenc",
+    ["posenc.sine_2d"],
+    hgt=st.integers(1, 8),
+    wid=st.integers(1, 8),
+    kw=_pos_kw,
+)
 def _(be, ctx, hgt, wid, kw):
     """POS-3: channels [0, F) depend on the row only, [F, 2F) on the column only; sine_2d(W, H) is the
     transpose with the blocks swapped; channel pairs are (sin, cos) of one angle."""
@@ -321,8 +410,9 @@ def _(be, ctx, hgt, wid, kw):
     _pairs_unit(pe, ctx, "sine_2d")
 
 
-@invariant("INV-14", "sine_1d_pairs_and_first_frequency", "posenc", ["posenc.sine_1d"],
-           length=st.integers(1, 12), kw=_pos_kw)
+@invariant(
+    "INV-14", "sine_1d_pairs_and_first_frequency", "posenc", ["posenc.sine_1d"], length=st.integers(1, 12), kw=_pos_kw
+)
 def _(be, ctx, length, kw):
     """POS-1/2/4: channel pairs (2i, 2i+1) are (sin, cos) of p / T^(2i/F); the first pair is (sin p, cos p)
     with p = k (or k / (L + 1e-6) * 2 pi normalised), k = 1..L, the second of p / T^(2/F); values in [-1, 1]."""
@@ -341,19 +431,32 @@ def _(be, ctx, length, kw):
 
 
 def _sub(params, prefix):
-    return {k[len(prefix):]: v for k, v in params.items() if k.startswith(prefix)}
+    return {k[len(prefix) :]: v for k, v in params.items() if k.startswith(prefix)}
 
 
-@invariant("INV-45", "layers_are_their_tf3_tf4_compositions", "transformer",
-           ["transformer.encoder_layer", "transformer.decoder_layer", "attention.multi_head_attention",
-            "nn.layer_norm", "nn.linear", "nn.relu"], examples=0.7, data=st.data())
+@invariant(
+    "INV-45",
+    "layers_are_their_tf3_tf4_compositions",
+    "transformer",
+    [
+        "transformer.encoder_layer",
+        "transformer.decoder_layer",
+        "attention.multi_head_attention",
+        "nn.layer_norm",
+        "nn.linear",
+        "nn.relu",
+    ],
+    examples=0.7,
+    data=st.data(),
+)
 def _(be, ctx, data):
     """TF-1..4: encoder_layer and decoder_layer equal the DETR compositions of the backend's own
     multi_head_attention, layer_norm, linear and relu (post-norm and pre-norm, positions on q and k only)."""
     pre = data.draw(st.booleans(), label="normalize_before")
     h, e, p = _layer_setup(data, decoder=False)
-    pd = layer_params(np.random.default_rng(data.draw(seeds, label="decoder seed")), e, p["linear1.weight"].shape[0],
-                      True)
+    pd = layer_params(
+        np.random.default_rng(data.draw(seeds, label="decoder seed")), e, p["linear1.weight"].shape[0], True
+    )
     L, Lq = data.draw(st.integers(1, 4), label="L"), data.draw(st.integers(1, 3), label="Lq")
     src, pos = data.draw(arrays((1, L, e), -2, 2), label="src"), data.draw(arrays((1, L, e), -1, 1), label="pos")
     tgt, qpos = data.draw(arrays((1, Lq, e), -2, 2), label="tgt"), data.draw(arrays((1, Lq, e), -1, 1), label="qpos")
@@ -384,7 +487,15 @@ def _(be, ctx, data):
         x = ln(tgt + att(tgt + qpos, tgt + qpos, tgt, pd, "self_attn"), pd, "norm1")
         x = ln(x + att(x + qpos, src + pos, src, pd, "multihead_attn"), pd, "norm2")
         dec = ln(x + ffn(x, pd), pd, "norm3")
-    close(be.transformer.encoder_layer(src, p, h, pos=pos, normalize_before=pre), enc, ctx.tol(5e-5),
-          what="encoder_layer vs its TF-3 composition")
-    close(be.transformer.decoder_layer(tgt, src, pd, h, pos=pos, query_pos=qpos, normalize_before=pre), dec,
-          ctx.tol(5e-5), what="decoder_layer vs its TF-4 composition")
+    close(
+        be.transformer.encoder_layer(src, p, h, pos=pos, normalize_before=pre),
+        enc,
+        ctx.tol(5e-5),
+        what="encoder_layer vs its TF-3 composition",
+    )
+    close(
+        be.transformer.decoder_layer(tgt, src, pd, h, pos=pos, query_pos=qpos, normalize_before=pre),
+        dec,
+        ctx.tol(5e-5),
+        what="decoder_layer vs its TF-4 composition",
+    )

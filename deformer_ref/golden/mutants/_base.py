@@ -1,4 +1,5 @@
 """Build one-bug backends: the float32 self-backend with one function replaced."""
+
 import copy
 import types
 

@@ -1,4 +1,5 @@
 """Matrix -> axis-angle by the naive arccos((trace - 1) / 2) formula (fails near 0 and pi)."""
+
 import numpy as np
 
 from ._base import mutate

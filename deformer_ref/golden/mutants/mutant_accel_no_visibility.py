@@ -1,4 +1,5 @@
 """Acceleration error that ignores the visibility mask (keeps every frame)."""
+
 from deformer_ref import metrics
 
 from ._base import mutate

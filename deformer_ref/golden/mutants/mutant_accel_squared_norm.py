@@ -1,4 +1,5 @@
 """Acceleration error as the mean squared norm of the acceleration difference (not the norm)."""
+
 import numpy as np
 
 from ._base import mutate

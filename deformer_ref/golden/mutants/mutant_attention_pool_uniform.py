@@ -1,4 +1,5 @@
 """Motion attention pooling replaced by a plain mean over time (uniform weights)."""
+
 import numpy as np
 
 from ._base import mutate

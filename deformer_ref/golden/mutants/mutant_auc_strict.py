@@ -1,4 +1,5 @@
 """PCK counting d < th instead of EvalUtil's d <= th."""
+
 import numpy as np
 
 from ._base import mutate

@@ -1,5 +1,6 @@
 """The backbone with ReLU (torchvision's ResNet, the one the ImageNet weights were trained with)
 instead of the official code's LeakyReLU(0.01) (errata E-14)."""
+
 from deformer_ref import backbone
 
 from ._base import mutate

@@ -1,4 +1,5 @@
 """return_intermediate stacking the raw layer outputs (only the last one normalised)."""
+
 import numpy as np
 
 from deformer_ref import transformer

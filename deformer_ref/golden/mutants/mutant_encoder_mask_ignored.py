@@ -1,4 +1,5 @@
 """Transformer encoder that drops key_padding_mask (padded tokens are attended to)."""
+
 from deformer_ref import transformer
 
 from ._base import mutate

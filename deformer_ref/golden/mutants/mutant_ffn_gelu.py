@@ -1,4 +1,5 @@
 """Encoder layers whose feed-forward uses GELU (the ViT default) instead of DETR's ReLU."""
+
 import numpy as np
 from scipy.special import erf
 
@@ -15,8 +16,14 @@ def _ffn(x, p):
 
 def encoder_layer(src, params, num_heads, *, pos=None, key_padding_mask=None, normalize_before=False):
     ln = lambda x, n: layer_norm(x, params[f"{n}.weight"], params[f"{n}.bias"])  # noqa: E731
-    sa = lambda x: multi_head_attention(x if pos is None else x + pos, x if pos is None else x + pos, x,  # noqa: E731
-                                        scope(params, "self_attn"), num_heads, key_padding_mask=key_padding_mask)[0]
+    sa = lambda x: multi_head_attention(  # noqa: E731
+        x if pos is None else x + pos,
+        x if pos is None else x + pos,
+        x,
+        scope(params, "self_attn"),
+        num_heads,
+        key_padding_mask=key_padding_mask,
+    )[0]
     if normalize_before:
         x = src + sa(ln(src, "norm1"))
         return x + _ffn(ln(x, "norm2"), params)

@@ -1,4 +1,5 @@
 """F-score counting d <= th instead of the strict d < th."""
+
 import numpy as np
 from scipy.spatial import cKDTree
 

@@ -1,4 +1,5 @@
 """F-score returning (f, recall, precision): HO3D's eval script names the two fractions the other way round."""
+
 from deformer_ref import metrics
 
 from ._base import mutate

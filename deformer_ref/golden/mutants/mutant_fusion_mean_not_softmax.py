@@ -1,4 +1,5 @@
 """Fusion with the plain mean of the candidates instead of the softmax-confidence weights."""
+
 import numpy as np
 
 from deformer_ref import fusion

@@ -1,4 +1,5 @@
 """Bidirectional GRU returning its outputs as [backward, forward] instead of torch's [forward, backward]."""
+
 import numpy as np
 
 from deformer_ref import discriminator

@@ -1,4 +1,5 @@
 """GRU gate rows read as [z | r | n] instead of torch's [r | z | n]."""
+
 import numpy as np
 
 from deformer_ref import discriminator as D
@@ -11,7 +12,7 @@ def gru(x, params, num_layers, **kw):
     for k, v in params.items():
         v = np.asarray(v)
         h = v.shape[0] // 3
-        swapped[k] = np.concatenate([v[h:2 * h], v[:h], v[2 * h:]]) if k.startswith(("weight", "bias")) else v
+        swapped[k] = np.concatenate([v[h : 2 * h], v[:h], v[2 * h :]]) if k.startswith(("weight", "bias")) else v
     return D.gru(x, swapped, num_layers, **kw)
 
 

@@ -1,4 +1,5 @@
 """Unidirectional GRU that runs from the last frame to the first (outputs returned in time order)."""
+
 import numpy as np
 
 from deformer_ref import discriminator

@@ -1,4 +1,5 @@
 """PCA pose with hands_mean added to the coefficients before the basis, not to the axis-angle after it."""
+
 import dataclasses
 
 import numpy as np
@@ -15,7 +16,9 @@ def forward(model, pose, betas=None, trans=None, config=mano.MANOConfig()):
     pose = np.asarray(pose)
     hand = (pose[..., 3:] + model.hands_mean[:k]) @ model.hands_components[:k]
     aa = np.concatenate([pose[..., :3], hand], -1)
-    return mano.forward(model, aa, betas, trans, dataclasses.replace(config, pose_space="axis_angle", flat_hand_mean=True))
+    return mano.forward(
+        model, aa, betas, trans, dataclasses.replace(config, pose_space="axis_angle", flat_hand_mean=True)
+    )
 
 
 BACKEND = mutate(**{"mano.forward": forward})

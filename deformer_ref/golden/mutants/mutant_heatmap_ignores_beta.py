@@ -1,4 +1,5 @@
 """Soft-argmax that drops the learned per-joint beta (softmax of the raw logits)."""
+
 import numpy as np
 
 from deformer_ref import heatmap

@@ -1,4 +1,5 @@
 """Soft-argmax with pixel corners (i / size) instead of pixel centres ((i + 0.5) / size)."""
+
 import numpy as np
 
 from deformer_ref import heatmap

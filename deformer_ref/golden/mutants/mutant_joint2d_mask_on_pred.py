@@ -1,4 +1,5 @@
 """Joint2DLoss masking on pred > 0 instead of the official gt > 0."""
+
 import numpy as np
 
 from ._base import mutate

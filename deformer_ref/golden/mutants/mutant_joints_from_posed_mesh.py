@@ -1,4 +1,5 @@
 """MANO joints regressed from the posed (skinned) mesh instead of the shaped, unposed one."""
+
 import numpy as np
 
 from deformer_ref import mano

@@ -1,4 +1,5 @@
 """LayerNorm as (x - mean) / (std + eps) instead of torch's (x - mean) / sqrt(var + eps)."""
+
 import numpy as np
 
 from ._base import mutate

@@ -1,4 +1,5 @@
 """LayerNorm without the mean subtraction (RMSNorm): x / sqrt(mean(x^2) + eps) * w + b."""
+
 import numpy as np
 
 from ._base import mutate

@@ -1,4 +1,5 @@
 """LayerNorm with the unbiased (N - 1) variance instead of torch's biased one."""
+
 import numpy as np
 
 from ._base import mutate

@@ -1,4 +1,5 @@
 """LeakyReLU with slope 0.2 (a common GAN default) instead of torch's 0.01."""
+
 from deformer_ref import nn
 
 from ._base import mutate

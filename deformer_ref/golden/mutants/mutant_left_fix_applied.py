@@ -1,4 +1,5 @@
 """The left-hand shapedirs fix applied although the config says off."""
+
 import dataclasses
 
 from deformer_ref import mano

@@ -1,4 +1,5 @@
 """manopth centring applied even when a non-zero trans is given (centre, then add trans)."""
+
 import dataclasses
 
 import numpy as np

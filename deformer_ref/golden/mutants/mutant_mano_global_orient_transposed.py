@@ -1,4 +1,5 @@
 """MANO with the global rotation applied transposed (R^T, i.e. the root axis-angle negated)."""
+
 import numpy as np
 
 from deformer_ref import mano

@@ -1,4 +1,5 @@
 """Pose blend shapes fed vec(R - I) flattened column-major (numpy order="F") instead of row-major."""
+
 import dataclasses
 
 import numpy as np

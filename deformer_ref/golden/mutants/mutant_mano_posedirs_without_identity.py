@@ -1,5 +1,6 @@
 """Pose blend shapes from vec(R) instead of vec(R - I): posedirs . vec(I) is added even at rest
 (folded into the template, so the joints regressed from it move too)."""
+
 import dataclasses
 
 import numpy as np

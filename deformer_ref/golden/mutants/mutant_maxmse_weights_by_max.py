@@ -1,4 +1,5 @@
 """maxMSE weights normalised by the largest error (e / max e) instead of the sum (e / sum e)."""
+
 import numpy as np
 
 from ._base import mutate

@@ -1,4 +1,5 @@
 """maxMSE without the square: sum_i e_i / N (plain MSE of squared distances)."""
+
 import numpy as np
 
 from ._base import mutate

@@ -1,4 +1,5 @@
 """Multi-head attention that drops out_proj.bias."""
+
 import numpy as np
 
 from deformer_ref import attention

@@ -1,4 +1,5 @@
 """Multi-head attention without the 1/sqrt(head_dim) scaling of the scores."""
+
 import numpy as np
 
 from deformer_ref import attention as A

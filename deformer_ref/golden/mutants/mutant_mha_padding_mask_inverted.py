@@ -1,4 +1,5 @@
 """key_padding_mask read as True = keep (the JAX / Keras convention) instead of torch's True = ignore."""
+
 import numpy as np
 
 from deformer_ref import attention

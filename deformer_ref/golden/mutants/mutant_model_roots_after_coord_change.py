@@ -1,4 +1,5 @@
 """Eval path adding roots3d after the coordinate change diag(1, -1, -1) instead of before it."""
+
 import numpy as np
 
 from deformer_ref import model

@@ -1,4 +1,5 @@
 """Model forward that takes the hand side of the first sequence for the whole batch."""
+
 import numpy as np
 
 from deformer_ref import model

@@ -1,4 +1,5 @@
 """MPJPE as the root of the mean squared distance instead of the mean distance."""
+
 import numpy as np
 
 from ._base import mutate

@@ -1,4 +1,5 @@
 """nn.softmax as exp(x) / sum exp(x) without the max shift (overflows for logits above ~88 in float32)."""
+
 import numpy as np
 
 from ._base import mutate

@@ -1,4 +1,5 @@
 """Backward warping by the paper's literal Eq. 2: sum of d_bw over k = j .. i-1 (off by one)."""
+
 import numpy as np
 
 from ._base import mutate

@@ -1,4 +1,5 @@
 """PCK pooled over all visible (sample, keypoint) pairs instead of EvalUtil's per-keypoint mean."""
+
 import numpy as np
 
 from ._base import mutate

@@ -1,4 +1,5 @@
 """Transformer layers that apply pre-norm where post-norm is asked for (and the reverse)."""
+
 from deformer_ref import transformer as T
 
 from ._base import mutate

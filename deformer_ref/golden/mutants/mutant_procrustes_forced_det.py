@@ -1,4 +1,5 @@
 """Procrustes that always forces det R = +1, also where the HO3D/DexYCB default allows reflections."""
+
 from deformer_ref import metrics
 
 from ._base import mutate

@@ -1,4 +1,5 @@
 """matrix_to_quaternion returning (x, y, z, w) (scipy's order) instead of (w, x, y, z)."""
+
 import numpy as np
 
 from deformer_ref import rotation

@@ -1,5 +1,6 @@
 """Bilinear resize with align_corners=True (src = dst (in - 1) / (out - 1)) instead of the FPN's
 align_corners=False (src = (dst + 0.5) in / out - 0.5, clamped at 0)."""
+
 import numpy as np
 
 from ._base import mutate

@@ -1,4 +1,5 @@
 """Exact Rodrigues replaced by smplx's +1e-8 trick, computed in float32 (a float32 port of batch_rodrigues)."""
+
 import numpy as np
 
 from ._base import mutate

@@ -1,4 +1,5 @@
 """ROIAlign with the half-pixel flag inverted (aligned=True where torchvision's default False is asked, and back)."""
+
 from deformer_ref import roi
 
 from ._base import mutate

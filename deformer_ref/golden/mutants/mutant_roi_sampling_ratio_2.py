@@ -1,5 +1,6 @@
 """ROIAlign with the sampling grid fixed at 2 x 2 per bin (a common export default) instead of the
 adaptive ceil(roi_size / output_size) that sampling_ratio=-1 asks for."""
+
 from deformer_ref import roi
 
 from ._base import mutate

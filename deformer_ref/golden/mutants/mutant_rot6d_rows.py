@@ -1,4 +1,5 @@
 """6D -> matrix with b1, b2, b3 stacked as rows (pytorch3d's layout) instead of columns."""
+
 import numpy as np
 
 from deformer_ref import rotation

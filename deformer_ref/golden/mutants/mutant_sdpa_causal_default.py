@@ -1,4 +1,5 @@
 """Scaled dot-product attention that always applies a causal (lower-triangular) mask."""
+
 import numpy as np
 
 from deformer_ref import attention

@@ -1,4 +1,5 @@
 """1-D sine embedding as [all sines | all cosines] instead of DETR's interleaved sin/cos pairs."""
+
 import numpy as np
 
 from deformer_ref import posenc

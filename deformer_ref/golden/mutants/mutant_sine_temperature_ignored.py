@@ -1,4 +1,5 @@
 """1-D sine embedding that ignores the temperature argument (always 10000)."""
+
 from deformer_ref import posenc
 
 from ._base import mutate

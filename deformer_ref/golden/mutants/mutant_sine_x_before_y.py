@@ -1,4 +1,5 @@
 """2-D sine embedding with the x (column) block before the y (row) block."""
+
 import numpy as np
 
 from deformer_ref import posenc

@@ -1,4 +1,5 @@
 """Confidence softmax without max subtraction: exp overflows for confidences near 1e3."""
+
 import numpy as np
 
 from ._base import mutate

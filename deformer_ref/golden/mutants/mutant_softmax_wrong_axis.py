@@ -1,4 +1,5 @@
 """Scaled dot-product attention with the softmax over the queries instead of the keys."""
+
 import numpy as np
 
 from deformer_ref.nn import softmax

@@ -1,4 +1,5 @@
 """manopth-tip layers using smplx's fingertip vertex ids (744, 320, 443, 554, 671)."""
+
 import dataclasses
 
 from deformer_ref import mano
