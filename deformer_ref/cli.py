@@ -320,6 +320,9 @@ def main(argv=None) -> int:
 
     try:
         return args.func(args)
+    except KeyboardInterrupt:
+        print("deformer-ref: interrupted", file=sys.stderr)
+        return 130
     except BrokenPipeError:  # e.g. `deformer-ref golden cases | head`
         try:
             os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())

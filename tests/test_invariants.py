@@ -76,6 +76,12 @@ ALSO_CATCHES = {
     "INV-39": "fscore_precision_recall_swapped",
     "INV-40": "accel_squared_norm",
 }
+
+
+def _shown(text):  # hypothesis prints the shrunk example as "Falsifying example" (< 6.16x) or "Failing test case"
+    return "Falsifying example" in text or "Failing test case" in text
+
+
 MUTANTS = {name: be for name, be, _ in runner.load_mutants()}
 
 
@@ -122,9 +128,9 @@ def test_failure_is_shrunk_and_reported():
     rep = invariants.run({"losses": {"max_mse": mean_loss}}, only="INV-30", hypothesis_profile="ci")
     assert rep.failed == ["INV-30"]
     r = rep.results[0]
-    assert "Falsifying example" in r.example and "Draw" in r.example and "pred" in r.example
+    assert _shown(r.example) and "Draw" in r.example and "pred" in r.example
     md, js = rep.to_markdown(), json.loads(rep.to_json())
-    assert "INV-30" in md and "Falsifying example" in md and "--only INV-30" in md
+    assert "INV-30" in md and _shown(md) and "--only INV-30" in md
     assert js["failed"] == ["INV-30"] and js["summary"] == "0 passed, 1 failed, 0 skipped"
 
 
@@ -164,7 +170,7 @@ def test_cli(tmp_path, capsys):
     spec = "deformer_ref.golden.mutants.mutant_leaky_slope_02:BACKEND"
     assert cli.main(["invariants", spec, "--only", "INV-4", "-q", "--report", str(tmp_path / "r.md")]) == 1
     text = capsys.readouterr().out
-    assert "FAIL INV-4" in text and "Falsifying example" in text and "0 passed, 1 failed, 0 skipped" in text
+    assert "FAIL INV-4" in text and _shown(text) and "0 passed, 1 failed, 0 skipped" in text
     assert "## INV-4" in (tmp_path / "r.md").read_text()
     assert cli.main(["invariants", "deformer_ref", "--only", "zzz_nothing", "-q"]) == 2
     assert cli.main(["invariants", "no_such_module_xyz"]) == 2
@@ -211,5 +217,5 @@ def test_plugin_items_selection_and_failures(tmp_path):
         "invariant",
     )
     assert run.returncode == 1, run.stdout[-3000:]
-    assert "1 failed, 1 passed" in run.stdout and "Falsifying example" in run.stdout
+    assert "1 failed, 1 passed" in run.stdout and _shown(run.stdout)
     assert "deformer-ref invariants" in run.stdout and "--only INV-20" in run.stdout

@@ -165,10 +165,32 @@ def test_regenerate_deletes_only_what_the_old_manifest_owned(copy, monkeypatch):
     assert (copy / "stray.npz").exists() and (copy / "posenc.npz").exists()  # not owned: never deleted
     commands.regenerate(golden_dir=copy)
     assert golden.verify(golden_dir=copy).ok
-    # a component that leaves the registry: its file was owned by the old manifest, so it goes
-    monkeypatch.setattr(registry, "CASES", [c for c in registry.CASES if c.component != "posenc"])
+    # a registry component whose cases all leave: its file was owned by the old manifest, so it goes
+    kept = [c for c in registry.CASES if c.component != "posenc"]
+    monkeypatch.setattr(registry, "CASES", kept + [dataclasses.replace(kept[0], id="posenc/x", large=True)])
     commands.regenerate(golden_dir=copy)
     assert not (copy / "posenc.npz").exists() and (copy / "stray.npz").exists()
+
+
+def test_regenerate_never_deletes_files_named_by_a_tampered_manifest(copy):
+    m = _manifest(copy)
+    m["cases"]["foo/x"] = m["cases"]["nn/relu"]
+    m["cases"]["notes/y"] = m["cases"]["nn/relu"]
+    _write_manifest(copy, m)
+    for f in ("foo.npz", "notes.npz"):
+        (copy / f).write_bytes(b"precious")
+    commands.regenerate(golden_dir=copy, only="nn/*")
+    assert (copy / "foo.npz").read_bytes() == b"precious" and (copy / "notes.npz").read_bytes() == b"precious"
+
+
+def test_regenerate_refuses_a_directory_with_an_unreadable_manifest(tmp_path):
+    d = tmp_path / "d"
+    d.mkdir()
+    (d / "manifest.json").write_text("garbage")
+    (d / "nn.npz").write_bytes(b"foreign")
+    with pytest.raises(commands.RefusedWrite, match="not a readable store"):
+        commands.regenerate(golden_dir=d, only="nn/*")
+    assert (d / "nn.npz").read_bytes() == b"foreign" and (d / "manifest.json").read_text() == "garbage"
 
 
 def test_sigkill_during_regenerate_never_leaves_a_half_file(copy):
@@ -233,7 +255,17 @@ def test_zip_bomb_member_is_refused_before_allocation(copy):
 
 
 @pytest.mark.parametrize(
-    "text", ["", "{", "[]", '{"schema_version": 2}', '{"schema_version": 1, "cases": {}}', "\xff\xfe"]
+    "text",
+    [
+        "",
+        "{",
+        "[]",
+        '{"schema_version": 2}',
+        '{"schema_version": 1, "cases": {}}',
+        "\xff\xfe",
+        pytest.param("[" * 100000 + "]" * 100000, id="nested-100000"),
+        pytest.param('{"schema_version": 2, "cases": {}, "models": NaN}', id="nan-constant"),
+    ],
 )
 def test_bad_manifest_is_one_clear_error(copy, text):
     (copy / "manifest.json").write_bytes(text.encode("latin1"))
@@ -269,6 +301,47 @@ def test_fifo_in_the_store_does_not_hang(copy):
 # -------------------------------------------------------------------------------- hostile backends
 def _ns(**comps):
     return types.SimpleNamespace(**{k: types.SimpleNamespace(**v) for k, v in comps.items()})
+
+
+class _Hostile:
+    def __init__(self, exc):
+        self.exc = exc
+
+    def __getattr__(self, name):
+        raise self.exc
+
+
+def test_system_exit_anywhere_in_a_backend_is_a_case_error():
+    rep = golden.check(_Hostile(SystemExit(0)), profile="float32", only="nn/*")
+    assert rep.results and all(r.status == "error" and "SystemExit" in r.message for r in rep.results)
+    assert not rep.ok
+
+    class Arr:
+        def __array__(self, *a, **k):
+            raise SystemExit(3)
+
+    rep = golden.check(_ns(nn={"relu": lambda x: Arr()}), profile="float32", only="nn/relu")
+    assert rep.failed == ["nn/relu"] and "SystemExit" in rep.results[0].message
+
+
+def test_reasons_are_one_printable_line():
+    def nasty(x):
+        raise ValueError("bad\ud800 <script>\x00\x1b[31m | pipe\nnewline")
+
+    rep = golden.check(_ns(nn={"relu": nasty}), profile="float32", only="nn/relu")
+    msg = rep.results[0].message
+    assert "\n" not in msg and "\x00" not in msg and "\x1b" not in msg and "ValueError" in msg
+    rep.to_markdown().encode("utf-8")
+    json.loads(rep.to_json())
+
+
+def test_a_backend_cannot_change_the_models_of_later_cases():
+    def evil(model, *a, **k):
+        object.__setattr__(model, "side", "left")
+        return deformer_ref.mano.forward(model, *a, **k)
+
+    golden.check(_ns(mano={"forward": evil}), profile="float64", only="mano/preset_manopth")
+    assert golden.check(deformer_ref, profile="float64", only="mano/*").ok
 
 
 def test_backend_exceptions_become_case_errors():

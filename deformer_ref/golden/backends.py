@@ -8,6 +8,7 @@ tolerance profile ("float64" | "float32" | "bfloat16"), so one backend can pick 
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import importlib
 import os
@@ -17,6 +18,35 @@ import threading
 import numpy as np
 
 from ..mano import MANOModel
+
+
+def one_line(text, limit=500) -> str:
+    """A reason fit for one report line: printable characters only (newlines, NUL, escapes and lone
+    surrogates replaced), at most `limit` characters."""
+    text = str(text).encode("utf-8", "backslashreplace").decode("utf-8")
+    text = "".join(ch if ch.isprintable() else " " for ch in text)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def describe(exc) -> str:
+    """'Type: message' of an exception, on one printable line."""
+    try:
+        msg = str(exc)
+    except BaseException:  # a hostile __str__
+        msg = "(unprintable)"
+    return one_line(f"{type(exc).__name__}: {msg}" if msg else type(exc).__name__)
+
+
+def name_of(backend) -> str:
+    """A label for a backend object (its __name__, else its type's name), whatever its __getattr__ does."""
+    name = getattr(type(backend), "__name__", "backend")
+    if isinstance(backend, dict):
+        return "dict backend"
+    try:
+        got = object.__getattribute__(backend, "__name__")
+    except BaseException:  # no __name__ of its own, or a hostile descriptor
+        return name
+    return got if isinstance(got, str) else name
 
 
 class BackendLoadError(Exception):
@@ -41,12 +71,15 @@ def load_backend(spec):
     except BaseException as exc:  # ImportError, SyntaxError, SystemExit in the module body, ...
         if isinstance(exc, KeyboardInterrupt):
             raise
-        raise BackendLoadError(f"cannot load backend {spec!r}: {type(exc).__name__}: {exc}") from None
+        raise BackendLoadError(f"cannot load backend {spec!r}: {describe(exc)}") from None
     return obj
 
 
 def lookup(backend, path):
-    """The backend's callable for a dotted oracle path, or None if it has none."""
+    """The backend's callable for a dotted oracle path, or None if it has none.
+
+    An exception of the backend's own __getattr__ (SystemExit included) propagates as BackendError.
+    """
     obj = backend
     for part in path.split("."):
         try:
@@ -54,16 +87,25 @@ def lookup(backend, path):
                 obj = obj.get(part)
             else:
                 obj = getattr(obj, part, None)
-        except Exception:  # a hostile __getattr__
-            return None
+        except KeyboardInterrupt:
+            raise
+        except BaseException as exc:  # a hostile __getattr__
+            raise BackendError(f"looking up {path} raised {describe(exc)}") from None
         if obj is None:
             return None
     return obj if callable(obj) else None
 
 
+class BackendError(Exception):
+    """The backend misbehaved outside a function call (its attribute lookup raised)."""
+
+
 def set_profile(backend, profile):
     """Call the backend's optional `set_profile(profile)` hook; '' or the error text."""
-    hook = lookup(backend, "set_profile")
+    try:
+        hook = lookup(backend, "set_profile")
+    except BackendError as exc:
+        return str(exc)
     if hook is None:
         return ""
     outcome = call(hook, (profile,), {}, None)
@@ -83,8 +125,7 @@ def call(fn, args, kwargs, timeout):
         try:
             box["value"] = fn(*args, **kwargs)
         except BaseException as exc:
-            text = str(exc)
-            box["error"] = f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+            box["error"] = describe(exc)
             box["kind"] = type(exc).__name__
             box["exc"] = exc
 
@@ -101,7 +142,10 @@ def call(fn, args, kwargs, timeout):
 
 # ---------------------------------------------------------------------------------- input guards
 def fresh_copies(value):
-    """A deep copy of the decoded inputs with writeable arrays (MANO models stay immutable)."""
+    """A deep copy of the decoded inputs: writeable arrays, and a new (immutable) MANOModel, so
+    nothing a backend does to its inputs reaches the next case."""
+    if isinstance(value, MANOModel):
+        return dataclasses.replace(value)
     if isinstance(value, np.ndarray):
         return np.array(value, copy=True)
     if isinstance(value, dict):
@@ -127,6 +171,7 @@ def fingerprint(value) -> str:
             for x in v:
                 walk(x)
         elif isinstance(v, MANOModel):
+            h.update(str(v.side).encode())
             for x in v.arrays().values():
                 walk(x)
 

@@ -117,6 +117,10 @@ class Store:
                 k: self._array(fname, f"{digest}/{k}", spec["arrays"].get(k), f"model {digest[:16]}: {k}")
                 for k in codec.MODEL_FLOATS + codec.MODEL_INTS
             }
+            if codec.model_digest(arrays, str(spec.get("side"))) != digest:
+                raise StoreDamaged(
+                    store.MANIFEST, f"MANO model {digest[:16]}: its side or arrays do not match its digest"
+                )
             self._models[digest] = codec.model_from_arrays(arrays, spec.get("side"))
         return self._models[digest]
 
@@ -148,7 +152,7 @@ class Store:
                 not isinstance(name, str)
                 or not _MEMBER.match("out/" + name.replace(".", "/").replace("out/", "", 1))
                 or not isinstance(path, list)
-                or not all(isinstance(s, (str, int)) for s in path)
+                or not all(isinstance(s, int) or (isinstance(s, str) and not s.startswith("_")) for s in path)
             ):
                 raise StoreDamaged(store.MANIFEST, f"case {case.id}: output {i} is malformed")
             out.append((name, path, self._array(fname, f"{case.local}/out/{name}", o, f"case {case.id}: {name}")))
@@ -210,11 +214,13 @@ def run_case(fn, st, case, atol, rtol, repro, timeout=None, profile=None) -> Cas
     for name, path, exp in expected:
         try:
             got = codec.resolve(result, path)
-        except Exception as exc:  # KeyError, IndexError, AttributeError, or a hostile __getitem__
-            if _optional(case, path):
+        except KeyboardInterrupt:
+            raise _Interrupted(res) from None
+        except BaseException as exc:  # KeyError, IndexError, AttributeError, a hostile __getitem__, SystemExit
+            if _optional(case, path) and isinstance(exc, Exception):
                 res.not_provided.append(name)
                 continue
-            got, missing = None, f"{name}: missing in the result ({type(exc).__name__}: {exc})"
+            got, missing = None, f"{name}: missing in the result ({backends.describe(exc)})"
         else:
             missing = ""
         if got is NOT_PROVIDED:
@@ -238,6 +244,27 @@ def run_case(fn, st, case, atol, rtol, repro, timeout=None, profile=None) -> Cas
     elif res.not_provided:
         res.status = "partial"
     return res
+
+
+def _checked_case(be, st, c, profile, repro, timeout) -> CaseResult:
+    """One case of check(): the backend's function looked up and run; nothing the backend does
+    escapes as an exception (a KeyboardInterrupt stops the run with the report so far)."""
+    try:
+        fn = backends.lookup(be, c.function)
+        if fn is None:
+            return CaseResult(c.id, c.function, "skip", repro=repro, message=f"the backend has no {c.function}")
+        atol, rtol, _ = tolerance(c.id, c.component, profile)
+        return run_case(fn, st, c, atol, rtol, repro, timeout, profile)
+    except _Interrupted:
+        raise
+    except KeyboardInterrupt:
+        raise _Interrupted(CaseResult(c.id, c.function, "error", repro=repro, message="interrupted")) from None
+    except backends.BackendError as exc:
+        return CaseResult(c.id, c.function, "error", repro=repro, message=f"the backend failed: {exc}")
+    except BaseException as exc:  # e.g. SystemExit from a hostile __array__ while comparing
+        return CaseResult(
+            c.id, c.function, "error", repro=repro, message=f"the backend's result raised {backends.describe(exc)}"
+        )
 
 
 def _store_dirs(golden_dir, include_large):
@@ -315,7 +342,7 @@ def check(
     if timeout is not None and not (isinstance(timeout, (int, float)) and timeout > 0):
         raise ValueError(f"timeout: expected a positive number of seconds, got {timeout!r}")
     if name is None:
-        name = backend if isinstance(backend, str) else getattr(backend, "__name__", type(backend).__name__)
+        name = backend if isinstance(backend, str) else backends.name_of(backend)
     be = backends.load_backend(backend)
     rep = Report(name, profile, allow_errata=allow_errata)
     note = backends.set_profile(be, profile)
@@ -340,14 +367,7 @@ def check(
                         )
                     )
                     continue
-                fn = backends.lookup(be, c.function)
-                if fn is None:
-                    rep.results.append(
-                        CaseResult(c.id, c.function, "skip", repro=repro, message=f"the backend has no {c.function}")
-                    )
-                    continue
-                atol, rtol, _ = tolerance(c.id, c.component, profile)
-                rep.results.append(run_case(fn, st, c, atol, rtol, repro, timeout, profile))
+                rep.results.append(_checked_case(be, st, c, profile, repro, timeout))
     except _Interrupted as stop:
         rep.results.append(stop.args[0])
         rep.notes.append("interrupted (KeyboardInterrupt): the remaining cases were not run")
@@ -405,10 +425,10 @@ def _entry(c, spec, arrays, outs):
 def _owned_files(manifest):
     if not manifest:
         return set()
-    files = set()
+    files, components = set(), {c.component for c in registry.CASES}
     for cid in manifest.get("cases", {}):
         comp = cid.split("/", 1)[0] if isinstance(cid, str) else ""
-        if comp.isidentifier():
+        if comp in components:  # a name from the registry, never one made up by the manifest
             files.add(store.file_of(comp))
     if manifest.get("models"):
         files.add(store.file_of(store.MODELS))
@@ -433,8 +453,13 @@ def regenerate(only=None, include_large=False, golden_dir=None, progress=None):
         try:
             old = Store(d)
             old_manifest = old.manifest
-        except StoreDamaged:
-            old, old_manifest = None, {"cases": {}, "models": {}}  # a damaged store: rebuild every case of it
+        except StoreDamaged as exc:
+            if any(os.path.lexists(d / store.file_of(c.component)) for c in registry.CASES if c.large == large):
+                raise RefusedWrite(
+                    f"refusing to write into {d}: {exc} (not a readable store; remove its files or regenerate "
+                    "into an empty directory)"
+                ) from None
+            old, old_manifest = None, {"cases": {}, "models": {}}
         entries, models, files = {}, {}, {}
         rebuild = list(group)
         for c in registry.CASES:

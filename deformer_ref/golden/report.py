@@ -202,14 +202,20 @@ class Report:
 # ----------------------------------------------------------------------------------------- compare
 def _as_array(got):
     """got -> ndarray, or a one-line reason why it is not an acceptable numeric output."""
+    from .backends import describe
+
     try:
         a = np.asarray(got)
-    except Exception as exc:  # e.g. a torch tensor that requires grad
-        return None, f"cannot be converted to a numpy array ({type(exc).__name__}: {exc})"
+    except KeyboardInterrupt:
+        raise
+    except BaseException as exc:  # e.g. a torch tensor that requires grad; SystemExit from __array__
+        return None, f"cannot be converted to a numpy array ({describe(exc)})"
     if a.dtype == object:
         try:
             a = a.astype(np.float64)
-        except Exception:
+        except KeyboardInterrupt:
+            raise
+        except BaseException:
             return None, f"not numeric (an object array of {type(got).__name__})"
     if a.dtype.kind == "c":
         return None, f"complex output ({a.dtype}); expected real values"

@@ -134,10 +134,16 @@ def read_manifest(directory) -> dict | None:
     if not os.path.lexists(path):
         return None
     data = read_bounded(path)
+
+    def no_constant(name):  # NaN / Infinity are not JSON (the writer never emits them)
+        raise ValueError(f"non-JSON constant {name}")
+
     try:
-        m = json.loads(data.decode("utf-8"))
+        m = json.loads(data.decode("utf-8"), parse_constant=no_constant)
     except (UnicodeDecodeError, ValueError) as exc:
         raise StoreDamaged(path, f"not valid JSON ({exc})") from None
+    except RecursionError:
+        raise StoreDamaged(path, "JSON nested too deeply") from None
     if not isinstance(m, dict):
         raise StoreDamaged(path, f"expected a JSON object, got {type(m).__name__}")
     if m.get("schema_version") != SCHEMA_VERSION:

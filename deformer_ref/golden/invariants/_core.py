@@ -302,7 +302,9 @@ def run(backend, only=None, profile="float32", hypothesis_profile="ci", progress
         except AssertionError as exc:
             res.status, res.message = "fail", f"{type(exc).__name__}: {exc}".strip()
             res.example = "\n".join(getattr(exc, "__notes__", []))
-        except Exception as exc:  # a backend that crashes on valid input fails the invariant
+        except KeyboardInterrupt:
+            raise
+        except BaseException as exc:  # a backend that crashes on valid input (SystemExit too) fails the invariant
             res.status = "error"
             res.message = f"{type(exc).__name__}: {exc}\n" + "".join(traceback.format_exception_only(exc))[-400:]
             res.example = "\n".join(getattr(exc, "__notes__", []))
