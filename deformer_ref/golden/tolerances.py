@@ -17,25 +17,6 @@ _F64 = (
 )
 
 TOLERANCES = {
-    "float64": {
-        c: _F64
-        for c in (
-            "nn",
-            "attention",
-            "transformer",
-            "posenc",
-            "heatmap",
-            "rotation",
-            "mano",
-            "fusion",
-            "losses",
-            "discriminator",
-            "metrics",
-            "model",
-            "roi",
-            "backbone",
-        )
-    },
     "float32": {
         "nn": (
             1e-5,
@@ -71,6 +52,7 @@ TOLERANCES = {
         ),
     },
 }
+TOLERANCES["float64"] = {c: _F64 for c in TOLERANCES["float32"]}
 TOLERANCES["bfloat16"] = {
     c: (a * 3e3, min(r * 3e2, 0.5), "bfloat16 has 8 mantissa bits (eps 7.8e-3): float32 tolerance x ~1e3 " + why)
     for c, (a, r, why) in TOLERANCES["float32"].items()

@@ -1,18 +1,6 @@
-"""One golden case file per component. The registry imports exactly the modules in FILES."""
+"""One golden case file per component. The registry imports exactly the modules in FILES:
+one per component of deformer_ref (params has no numeric cases of its own)."""
 
-FILES = (
-    "nn",
-    "attention",
-    "transformer",
-    "posenc",
-    "heatmap",
-    "rotation",
-    "mano",
-    "fusion",
-    "losses",
-    "discriminator",
-    "metrics",
-    "model",
-    "roi",
-    "backbone",
-)
+from ... import COMPONENTS
+
+FILES = tuple(c for c in COMPONENTS if c != "params")
