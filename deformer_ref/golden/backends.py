@@ -39,9 +39,9 @@ def describe(exc) -> str:
 
 def name_of(backend) -> str:
     """A label for a backend object (its __name__, else its type's name), whatever its __getattr__ does."""
-    name = getattr(type(backend), "__name__", "backend")
     if isinstance(backend, dict):
         return "dict backend"
+    name = getattr(type(backend), "__name__", "backend")
     try:
         got = object.__getattribute__(backend, "__name__")
     except BaseException:  # no __name__ of its own, or a hostile descriptor

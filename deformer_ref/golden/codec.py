@@ -194,7 +194,5 @@ def resolve(value, path):
         elif hasattr(value, "keys"):
             value = value[step]
         else:
-            if step.startswith("_"):
-                raise AttributeError(step)
-            value = getattr(value, step)
+            value = getattr(value, step)  # stored paths never name private attributes (checked on reading)
     return value

@@ -22,6 +22,7 @@ from .tolerances import TOLERANCES, VERIFY, tolerance
 
 _HEX = re.compile(r"^[0-9a-f]{32,64}$")
 _MEMBER = re.compile(r"^(in|out)(/[A-Za-z0-9_.\-]+)+$")
+_OUTPUT = re.compile(r"^out(\.[A-Za-z0-9_\-]+)*$")  # out, out.0, out.intermediates.spatial_encoder.0
 OPTIONAL = {"mano.forward": {"transforms"}}  # outputs a backend may leave out (GOLD-12), besides intermediates
 
 
@@ -150,7 +151,7 @@ class Store:
             name, path = (o.get("name"), o.get("path")) if isinstance(o, dict) else (None, None)
             if (
                 not isinstance(name, str)
-                or not _MEMBER.match("out/" + name.replace(".", "/").replace("out/", "", 1))
+                or not _OUTPUT.match(name)
                 or not isinstance(path, list)
                 or not all(isinstance(s, int) or (isinstance(s, str) and not s.startswith("_")) for s in path)
             ):
@@ -289,7 +290,8 @@ def _open_stores(golden_dir, include_large, rep, opener):
         yield st, large
 
 
-def _cases_in(st, large, only):
+def _cases_in(large, only):
+    """The registry's cases of the normal (large=False) or the large store that match `only`."""
     return [c for c in registry.select(only, include_large=True) if c.large == large]
 
 
@@ -300,7 +302,7 @@ def verify(golden_dir=None, include_large=None, progress=None) -> Report:
     rep = Report("deformer_ref (verify)", "verify")
     atol, rtol = VERIFY
     for st, large in _open_stores(golden_dir, include_large, rep, Store):
-        cases = _cases_in(st, large, None)
+        cases = _cases_in(large, None)
         known = {c.id for c in registry.CASES}
         for cid in sorted(st.ids() - known):
             rep.results.append(CaseResult(cid, "", "error", message="orphan: in the store but not in the registry"))
@@ -351,7 +353,7 @@ def check(
     extra = f" --golden-dir {shlex.quote(str(golden_dir))}" if golden_dir is not None else ""
     try:
         for st, large in _open_stores(golden_dir, include_large, rep, open_store):
-            cases = _cases_in(st, large, only)
+            cases = _cases_in(large, only)
             for i, c in enumerate(cases):
                 if progress:
                     progress(f"[{i + 1}/{len(cases)}] {c.id}")

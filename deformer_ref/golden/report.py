@@ -12,6 +12,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .backends import describe
+
 
 class _NotProvided:
     """The sentinel a backend returns for an output or intermediate it does not produce (GOLD-12)."""
@@ -202,8 +204,6 @@ class Report:
 # ----------------------------------------------------------------------------------------- compare
 def _as_array(got):
     """got -> ndarray, or a one-line reason why it is not an acceptable numeric output."""
-    from .backends import describe
-
     try:
         a = np.asarray(got)
     except KeyboardInterrupt:
