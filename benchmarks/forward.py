@@ -10,6 +10,7 @@ grow with T and with batch. Run: python benchmarks/forward.py [--quick]
 import argparse
 import os
 import sys
+import time
 import tracemalloc
 
 import numpy as np
@@ -18,7 +19,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__)))) 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))  # _timing, _torch_graph
 from _timing import best, best_pair
 
-from deformer_ref import mano, model, params
+from deformer_ref import mano, model, parallel, params
 
 
 def flops(cfg, B, T):
@@ -69,7 +70,11 @@ def main():
 
     a = np.random.default_rng(0).normal(size=(2048, 2048))
     peak = 2 * 2048**3 / best(lambda: a @ a, 3) / 1e9
-    print(f"threads: {threads}; np.matmul float64 peak: {peak:.1f} GFLOP/s", flush=True)
+    print(
+        f"threads: torch {threads}, oracle slices {parallel.get_num_threads()} (BLAS: its own);"
+        f" np.matmul float64 peak: {peak:.1f} GFLOP/s",
+        flush=True,
+    )
 
     cfg = model.DeformerConfig(mano_preset="deformer_ho3d")  # see _torch_graph: MANO takes rotmats there
     p = params.init_params(cfg)
@@ -93,12 +98,16 @@ def main():
                 t_o, t_t = best_pair(oracle, run, args.reps, block=1)  # alternating runs, best of each
         else:
             t_o = best(oracle, 1)
+        wall, cpu = time.perf_counter(), time.process_time()
+        oracle()
+        wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
         g = flops(cfg, B, T) / t_o / 1e9
         rows.append((B, T, t_o, t_t, g, mem))
         ratio = f"{t_o / t_t:.2f}x torch" if t_t else "torch skipped (memory)"
         print(
             f"B={B:<2} T={T:<4} oracle/torch = {ratio:<22} oracle {g:5.1f} GFLOP/s = {100 * g / peak:4.0f}% of peak;"
-            f" oracle peak memory {mem:7.0f} MB; time vs B=1,T=7: {t_o / rows[0][2]:.1f}x",
+            f" oracle peak memory {mem:7.0f} MB; time vs B=1,T=7: {t_o / rows[0][2]:.1f}x;"
+            f" cores busy during an oracle run (CPU time / wall time): {cpu / wall:.2f}",
             flush=True,
         )
 

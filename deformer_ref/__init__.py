@@ -1,12 +1,13 @@
 """deformer-ref: the independent float64 NumPy answer key for Deformer (ICCV 2023).
 
 Modules: nn, attention, transformer, posenc, heatmap, rotation, mano, fusion, losses,
-discriminator, metrics, params, model, roi, backbone, golden. The written spec (spec/) wins over this code.
+discriminator, metrics, params, model, roi, backbone, golden; parallel (the thread count).
+The written spec (spec/) wins over this code.
 """
 
 __version__ = "0.2.0"
 
-from . import (  # noqa: F401  # noqa: E402,F401  # noqa: E402,F401
+from . import (  # noqa: F401 (the submodules, importable as deformer_ref.<name>)
     attention,
     backbone,
     discriminator,
@@ -17,6 +18,7 @@ from . import (  # noqa: F401  # noqa: E402,F401  # noqa: E402,F401
     metrics,
     model,
     nn,
+    parallel,
     params,
     posenc,
     roi,

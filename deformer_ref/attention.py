@@ -10,7 +10,8 @@ import math
 import numpy as np
 
 from . import _checks as C
-from .nn import linear, softmax
+from .nn import linear, softmax_
+from .parallel import map_slices
 
 __all__ = ["scaled_dot_product_attention", "multi_head_attention"]
 
@@ -23,20 +24,24 @@ def _additive_mask(mask, name):
 def _attend(q, k, v, mask):
     """ATTN-1 for one (batch element, head). q (Lq, d) already scaled by sqrt(1/d), k (Lk, d),
     v (Lk, dv), mask (Lq, Lk) additive or None -> (out (Lq, dv), weights (Lq, Lk))."""
-    scores = q @ k.T
+    scores = q @ k.T  # S = q k^T
     if mask is not None:
-        scores += mask
-    weights = softmax(scores, axis=-1)
-    return weights @ v, weights
+        scores += mask  # S + M
+    weights = softmax_(scores, axis=-1)  # W = softmax(S) over keys (in place: S is ours)
+    return weights @ v, weights  # out = W v
+
+
+_PARALLEL = 2**16  # fewer scores than this in all: one thread (handing heads to threads costs more)
 
 
 def _attention(q, k, v, mask, keep_weights):
-    """ATTN-1 over the broadcast leading dims, one (batch element, head) at a time.
+    """ATTN-1b over the broadcast leading dims, one (batch element, head) at a time.
 
     q (..., Lq, d), k (..., Lk, d), v (..., Lk, dv), mask additive, broadcastable to
     (..., Lq, Lk), or None -> (out (..., Lq, dv), weights (..., Lq, Lk) or None).
-    Every element is computed alone with matrices of the same sizes, so its result does not
-    depend on the rest of the batch (ATTN-8).
+    Every (element, head) is computed alone by _attend, with matrices of its own sizes, on
+    whichever core is free (PAR-1): its result depends neither on the rest of the batch
+    (ATTN-8) nor on the thread count (PAR-2).
     """
     lead = np.broadcast_shapes(q.shape[:-2], k.shape[:-2], v.shape[:-2], () if mask is None else mask.shape[:-2])
     lq, lk = q.shape[-2], k.shape[-2]
@@ -47,10 +52,18 @@ def _attention(q, k, v, mask, keep_weights):
         mask = np.broadcast_to(mask, lead + (lq, lk))
     out = np.empty(lead + (lq, v.shape[-1]))
     weights = np.empty(lead + (lq, lk)) if keep_weights else None
-    for i in np.ndindex(*lead):
+
+    def head(i):  # writes only out[i] and weights[i]
         out[i], w = _attend(q[i], k[i], v[i], None if mask is None else mask[i])
         if keep_weights:
             weights[i] = w
+
+    items = list(np.ndindex(*lead))
+    if len(items) * lq * lk >= _PARALLEL:
+        map_slices(head, items)
+    else:
+        for i in items:
+            head(i)
     return out, weights
 
 

@@ -66,11 +66,19 @@ def softmax(x, axis=-1):
     """
     x = C.as_float(x, "x")
     C.nonempty(x, "x", C.axis_index(axis, x.ndim, "axis"))
+    return softmax_(x.copy(order="K"), axis)  # "K": the memory layout of x, as x - m had
+
+
+def softmax_(x, axis=-1):
+    """NN-4 in place: x (float64, owned by the caller) is overwritten by softmax(x) and returned.
+
+    The same three steps as softmax (which calls this on a copy), without a new array.
+    """
     with np.errstate(invalid="ignore"):  # -inf - (-inf) and inf - inf are NaN, as documented
-        e = x - np.max(x, axis=axis, keepdims=True)
-    np.exp(e, out=e)
-    e /= np.sum(e, axis=axis, keepdims=True)
-    return e
+        x -= np.max(x, axis=axis, keepdims=True)  # x - m
+    np.exp(x, out=x)  # e = exp(x - m)
+    x /= np.sum(x, axis=axis, keepdims=True)  # e / sum e
+    return x
 
 
 _ACTIVATIONS = {"relu": relu, "leaky_relu": leaky_relu, "none": lambda x: x}
