@@ -69,7 +69,7 @@ def test_each_lbs_step_matches_loop_route(rng):  # MANO-7/8 step by step (the na
     rots = stack("rots")
     vs = lbs.shape_blend(MODEL.v_template, MODEL.shapedirs, b)
     np.testing.assert_allclose(vs, stack("v_shaped"), rtol=0, atol=1e-15)
-    J = lbs.regress_joints(MODEL.J_regressor, vs)
+    J = lbs.regress_joints(MODEL.J_regressor, MODEL.v_template, MODEL.shapedirs, b)
     np.testing.assert_allclose(J, stack("joints"), rtol=0, atol=1e-15)
     feat = lbs.pose_feature(rots)
     assert feat.shape == (2, 135)

@@ -188,12 +188,20 @@ def shape_blend(v_template, shapedirs, betas):
     return v_shaped
 
 
-def regress_joints(j_regressor, v_shaped):
-    """MANO-7 (2). J = J_regressor v_shaped (the shaped, unposed mesh).
+def regress_joints(j_regressor, v_template, shapedirs, betas):
+    """MANO-7 (2). J = J_regressor (T + S beta): the joints of the shaped rest mesh.
 
-    j_regressor (K, V), v_shaped (n, V, 3) -> joints (n, K, 3).
+    By linearity, J = J_regressor T + (J_regressor S) beta: the regressor is applied once to the
+    template and to the 10 shape directions, then one (n, 10) @ (10, 3K) GEMM gives every
+    sample's joints (equal to J_regressor v_shaped up to rounding, without n (K, V) @ (V, 3)
+    products). j_regressor (K, V), v_template (V, 3), shapedirs (V, 3, 10), betas (n, 10)
+    -> joints (n, K, 3).
     """
-    return j_regressor @ v_shaped
+    j_template = j_regressor @ v_template  # J T: (K, 3)
+    j_dirs = np.tensordot(j_regressor, shapedirs, axes=(1, 0))  # J S: (K, 3, 10)
+    joints = (betas @ j_dirs.reshape(-1, NUM_BETAS).T).reshape(-1, NUM_JOINTS, 3)  # (J S) beta
+    joints += j_template
+    return joints
 
 
 def pose_feature(rots):
@@ -291,7 +299,7 @@ def forward(model: MANOModel, pose, betas=None, trans=None, config: MANOConfig =
     if config.fix_left_shapedirs and model.side == "left":  # MANO-9
         shapedirs = shapedirs * np.array([-1.0, 1.0, 1.0])[:, None]
     v_shaped = shape_blend(model.v_template, shapedirs, betas)
-    joints = regress_joints(model.J_regressor, v_shaped)
+    joints = regress_joints(model.J_regressor, model.v_template, shapedirs, betas)
     v_posed = pose_blend(v_shaped, model.posedirs, pose_feature(rots))
     transforms, A = rigid_transforms(rots, joints, model.parents)
     verts = skin(model.weights, A, v_posed)
