@@ -1,6 +1,7 @@
 """Shared timing helpers for the benchmark scripts."""
 
 import time
+import tracemalloc
 
 
 def best(fn, reps):
@@ -24,3 +25,12 @@ def best_pair(fa, fb, reps, block=3):
         ta.append(best(fa, block))
         tb.append(best(fb, block))
     return min(ta), min(tb)
+
+
+def peak_mb(fn):
+    """Peak memory traced by tracemalloc (numpy reports its buffers to it) during fn(), in MiB."""
+    tracemalloc.start()
+    fn()
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    return peak / 2**20

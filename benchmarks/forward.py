@@ -11,13 +11,12 @@ import argparse
 import os
 import sys
 import time
-import tracemalloc
 
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # deformer_ref from a checkout
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))  # _timing, _torch_graph
-from _timing import best, best_pair
+from _timing import best, best_pair, peak_mb
 
 from deformer_ref import mano, model, parallel, params
 
@@ -47,14 +46,6 @@ def check(tm, p, cfg, models):
         err = np.abs(ours[k] - v.numpy()).max()
         assert err <= 1e-6, f"torch graph disagrees with the oracle on {k}: {err:.2e}"
     print("torch graph agrees with the oracle (max abs difference <= 1e-6)", flush=True)
-
-
-def peak_mb(fn):
-    tracemalloc.start()
-    fn()
-    peak = tracemalloc.get_traced_memory()[1]
-    tracemalloc.stop()
-    return peak / 2**20
 
 
 def main():

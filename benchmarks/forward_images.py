@@ -12,24 +12,15 @@ with T. Run: python benchmarks/forward_images.py [--quick] [--size 512] [--reps 
 import argparse
 import os
 import sys
-import tracemalloc
 
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from _timing import best_pair
+from _timing import best_pair, peak_mb
 
 from deformer_ref import backbone, mano, model, params
 from deformer_ref.nn import scope
-
-
-def peak_mb(fn):
-    tracemalloc.start()
-    fn()
-    peak = tracemalloc.get_traced_memory()[1]
-    tracemalloc.stop()
-    return peak / 2**20
 
 
 def boxes_for(T, size):

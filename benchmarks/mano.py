@@ -6,7 +6,6 @@ Run: python benchmarks/mano.py
 
 import dataclasses
 import os
-import pickle
 import sys
 import tempfile
 
@@ -23,22 +22,11 @@ def main():
     import smplx
     import torch
 
+    from deformer_ref.adapters.torch import write_smplx_pkl
+
     torch.set_num_threads(int(os.environ.get("OMP_NUM_THREADS", os.cpu_count())))
     model = mano.synthetic()
-    d = {
-        "v_template": model.v_template,
-        "shapedirs": model.shapedirs,
-        "posedirs": model.posedirs,
-        "J_regressor": model.J_regressor,
-        "weights": model.weights,
-        "f": model.faces,
-        "kintree_table": np.stack([np.where(model.parents < 0, 4294967295, model.parents), np.arange(16)]),
-        "hands_components": model.hands_components,
-        "hands_mean": model.hands_mean,
-    }
-    path = os.path.join(tempfile.mkdtemp(), "MANO_RIGHT.pkl")
-    with open(path, "wb") as fh:
-        pickle.dump({k: np.array(v) for k, v in d.items()}, fh)
+    path = write_smplx_pkl(model, tempfile.mkdtemp())
     layer = smplx.MANO(model_path=path, is_rhand=True, use_pca=False, flat_hand_mean=True, dtype=torch.float64)
     cfg = dataclasses.replace(mano.PRESETS["smplx"], pose_space="axis_angle", flat_hand_mean=True)
     print(f"threads: {torch.get_num_threads()}", flush=True)

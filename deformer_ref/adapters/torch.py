@@ -9,6 +9,8 @@ deformer_ref never imports torch. Contents (PORT-2..6):
 - `capture(module, names)`: forward hooks collecting named submodules' outputs as numpy arrays;
 - `official_mano_arrays(model)`: the dict MANO's `ready_arguments` returns, built from a MANOModel,
   so the official (manopth-style) MANO layers can be built without the licensed files;
+- `write_smplx_pkl(model, directory)`: the same model as the plain-array MANO_*.pkl that
+  `smplx.MANO(model_path=...)` reads (PORT-12);
 - `model_backend(build, dtype)`: a backend for the model/* golden cases from a function that
   builds an official-layout DeformerNet (attribute names of deformer-official.md section 6).
 """
@@ -38,6 +40,7 @@ __all__ = [
     "Captured",
     "default_dtype",
     "official_mano_arrays",
+    "write_smplx_pkl",
     "ChLike",
     "model_backend",
     "ModelBackend",
@@ -269,6 +272,33 @@ def official_mano_arrays(model: MANOModel) -> dict:
         "bs_style": "lbs",
         "bs_type": "lrotmin",
     }
+
+
+def write_smplx_pkl(model: MANOModel, directory) -> str:
+    """PORT-12. Write `model` as `<directory>/MANO_RIGHT.pkl` (or `MANO_LEFT.pkl` for a left model):
+    the MANO pkl keys with plain numpy arrays (no chumpy), which `smplx.MANO(model_path=that path,
+    is_rhand=...)` reads. kintree_table stores the root's parent as 4294967295. Returns the path.
+    """
+    import os
+    import pickle
+
+    if not isinstance(model, MANOModel):
+        raise TypeError(f"model: expected a MANOModel, got {type(model).__name__}")
+    arrays = {
+        "v_template": model.v_template,
+        "shapedirs": model.shapedirs,
+        "posedirs": model.posedirs,
+        "J_regressor": model.J_regressor,
+        "weights": model.weights,
+        "f": model.faces,
+        "kintree_table": np.stack([np.where(model.parents < 0, 4294967295, model.parents), np.arange(16)]),
+        "hands_components": model.hands_components,
+        "hands_mean": model.hands_mean,
+    }
+    path = os.path.join(os.fspath(directory), f"MANO_{model.side.upper()}.pkl")
+    with open(path, "wb") as fh:
+        pickle.dump({k: np.array(v) for k, v in arrays.items()}, fh)
+    return path
 
 
 # ------------------------------------------------------------------------------ model backend

@@ -2,35 +2,17 @@
 manopth / Deformer-DexYCB layer semantics."""
 
 import dataclasses
-import pickle
 
 import numpy as np
 import pytest
 
 torch = pytest.importorskip("torch")
 smplx = pytest.importorskip("smplx")
-
 from deformer_ref import mano
+from deformer_ref.adapters.torch import write_smplx_pkl
 from deformer_ref.mano import PRESETS
 
 torch.set_default_dtype(torch.float64)
-
-
-def _plain_pkl(model, path):
-    """The synthetic model as a MANO pkl with plain numpy arrays (what smplx needs, no chumpy)."""
-    d = {
-        "v_template": model.v_template,
-        "shapedirs": model.shapedirs,
-        "posedirs": model.posedirs,
-        "J_regressor": model.J_regressor,
-        "weights": model.weights,
-        "f": model.faces,
-        "kintree_table": np.stack([np.where(model.parents < 0, 4294967295, model.parents), np.arange(16)]),
-        "hands_components": model.hands_components,
-        "hands_mean": model.hands_mean,
-    }
-    with open(path, "wb") as fh:
-        pickle.dump({k: np.array(v) for k, v in d.items()}, fh)
 
 
 def _rounded(model):
@@ -45,10 +27,10 @@ def _rounded(model):
 @pytest.mark.parametrize("flat,ncomps", [(False, 6), (True, 12), (False, 45)])
 def test_smplx_preset_vs_smplx(tmp_path, side, flat, ncomps):
     model = mano.synthetic(side)
-    path = tmp_path / f"MANO_{side.upper()}.pkl"
-    _plain_pkl(model, path)
+    path = write_smplx_pkl(model, tmp_path)
+    assert path.endswith(f"MANO_{side.upper()}.pkl")
     layer = smplx.MANO(
-        model_path=str(path),
+        model_path=path,
         is_rhand=side == "right",
         use_pca=True,
         num_pca_comps=ncomps,
