@@ -10,7 +10,7 @@ import math
 import numpy as np
 
 from . import _checks as C
-from .nn import linear, softmax_
+from .nn import _softmax_in_place, linear
 from .parallel import map_slices
 
 __all__ = ["scaled_dot_product_attention", "multi_head_attention"]
@@ -27,15 +27,15 @@ def _attend(q, k, v, mask):
     scores = q @ k.T  # S = q k^T
     if mask is not None:
         scores += mask  # S + M
-    weights = softmax_(scores, axis=-1)  # W = softmax(S) over keys (in place: S is ours)
+    weights = _softmax_in_place(scores, axis=-1)  # W = softmax(S) over keys (S is ours to overwrite)
     return weights @ v, weights  # out = W v
 
 
-_PARALLEL = 2**16  # fewer scores than this in all: one thread (handing heads to threads costs more)
+_MIN_SCORES_FOR_THREADS = 2**16  # below this many scores in all, handing heads to threads costs more
 
 
 def _attention(q, k, v, mask, keep_weights):
-    """ATTN-1b over the broadcast leading dims, one (batch element, head) at a time.
+    """ATTN-1b over the broadcast leading dims, each (batch element, head) on its own.
 
     q (..., Lq, d), k (..., Lk, d), v (..., Lk, dv), mask additive, broadcastable to
     (..., Lq, Lk), or None -> (out (..., Lq, dv), weights (..., Lq, Lk) or None).
@@ -54,12 +54,13 @@ def _attention(q, k, v, mask, keep_weights):
     weights = np.empty(lead + (lq, lk)) if keep_weights else None
 
     def head(i):  # writes only out[i] and weights[i]
-        out[i], w = _attend(q[i], k[i], v[i], None if mask is None else mask[i])
+        o, w = _attend(q[i], k[i], v[i], None if mask is None else mask[i])
+        out[i] = o
         if keep_weights:
             weights[i] = w
 
     items = list(np.ndindex(*lead))
-    if len(items) * lq * lk >= _PARALLEL:
+    if len(items) * lq * lk >= _MIN_SCORES_FOR_THREADS:
         map_slices(head, items)
     else:
         for i in items:

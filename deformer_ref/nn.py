@@ -66,19 +66,23 @@ def softmax(x, axis=-1):
     """
     x = C.as_float(x, "x")
     C.nonempty(x, "x", C.axis_index(axis, x.ndim, "axis"))
-    return softmax_(x.copy(order="K"), axis)  # "K": the memory layout of x, as x - m had
-
-
-def softmax_(x, axis=-1):
-    """NN-4 in place: x (float64, owned by the caller) is overwritten by softmax(x) and returned.
-
-    The same three steps as softmax (which calls this on a copy), without a new array.
-    """
     with np.errstate(invalid="ignore"):  # -inf - (-inf) and inf - inf are NaN, as documented
+        e = x - np.max(x, axis=axis, keepdims=True)  # x - m
+    return _exp_normalise(e, axis)
+
+
+def _softmax_in_place(x, axis=-1):
+    """NN-4 on a float64 array the caller owns (attention's fresh scores), overwritten and returned."""
+    with np.errstate(invalid="ignore"):
         x -= np.max(x, axis=axis, keepdims=True)  # x - m
-    np.exp(x, out=x)  # e = exp(x - m)
-    x /= np.sum(x, axis=axis, keepdims=True)  # e / sum e
-    return x
+    return _exp_normalise(x, axis)
+
+
+def _exp_normalise(e, axis):
+    """The rest of NN-4, in place on e = x - m: exp(e) / sum exp(e)."""
+    np.exp(e, out=e)
+    e /= np.sum(e, axis=axis, keepdims=True)
+    return e
 
 
 _ACTIVATIONS = {"relu": relu, "leaky_relu": leaky_relu, "none": lambda x: x}

@@ -1,36 +1,54 @@
 """Independent slices of one computation on every core (spec/parallel.md, PAR-1 .. PAR-4).
 
 `map_slices(fn, items)` is `[fn(x) for x in items]`, run on up to `get_num_threads()` threads.
-numpy releases the GIL inside its ufuncs and reductions, so slices that are pure array work
-(one attention head's softmax) run side by side. Each slice is computed exactly as the loop
-would compute it, so the result never depends on the number of threads or on the order in
-which slices finish (PAR-2).
+numpy releases the GIL inside its ufuncs, reductions and BLAS calls, so slices that are array
+work (one attention head) run side by side. Each slice is computed exactly as the loop would
+compute it, in a copy of the caller's context (numpy's error state included), so the result
+never depends on the number of threads or on the order in which slices finish (PAR-2).
+The thread count and the pool are the package's only process-wide state (PAR-3).
 """
 
 from __future__ import annotations
 
+import contextvars
 import os
 import threading
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 
 from . import _checks as C
 
 __all__ = ["map_slices", "set_num_threads", "get_num_threads"]
 
+_PREFIX = "deformer_ref-slice"  # names of the pool's threads: a slice's own map_slices runs as a loop
+
+
+def _cores():
+    """The cores this process may run on (affinity and cpusets count), at least 1."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):  # no sched_getaffinity (macOS, Windows)
+        return max(1, os.cpu_count() or 1)
+
+
 _lock = threading.Lock()
-_pool = None
-_threads = os.cpu_count() or 1
+_threads = _cores()
+_pool = None  # ThreadPoolExecutor with _threads - 1 workers; the calling thread is the last one
 
 
 def set_num_threads(n):
-    """PAR-3. Threads map_slices may use (>= 1; 1 = the plain loop). Default: os.cpu_count()."""
+    """PAR-3. Threads map_slices may use, the calling thread included (>= 1; 1 = the plain loop).
+
+    Default: the cores this process may run on. Safe to call while other threads map: their
+    slices finish on the pool they started on.
+    """
     global _threads, _pool
     n = C.positive_int(n, "n")
     with _lock:
-        if _pool is not None and n != _threads:
-            _pool.shutdown(wait=True)
+        old, _threads = (_pool, n) if n != _threads else (None, n)
+        if old is not None:
             _pool = None
-        _threads = n
+    if old is not None:
+        old.shutdown(wait=False)  # queued slices still run; no join (this may be a slice's thread)
 
 
 def get_num_threads():
@@ -38,15 +56,7 @@ def get_num_threads():
     return _threads
 
 
-def _executor():
-    global _pool
-    with _lock:
-        if _pool is None:
-            _pool = ThreadPoolExecutor(max_workers=_threads, thread_name_prefix="deformer_ref")
-        return _pool
-
-
-def _forget_pool():  # a forked child has the pool object but none of its threads
+def _forget_pool():  # a forked child has the pool object but none of its threads (PAR-4)
     global _pool, _lock
     _pool, _lock = None, threading.Lock()
 
@@ -55,14 +65,46 @@ if hasattr(os, "register_at_fork"):
     os.register_at_fork(after_in_child=_forget_pool)
 
 
-def map_slices(fn, items):
-    """PAR-1. [fn(x) for x in items], slices on up to get_num_threads() threads, results in order.
+def _run_here(fn, x):
+    """fn(x) on this thread, as a Future (an exception is kept for map_slices to raise in order)."""
+    done = Future()
+    try:
+        done.set_result(contextvars.copy_context().run(fn, x))
+    except Exception as exc:  # KeyboardInterrupt and SystemExit propagate at once
+        done.set_exception(exc)
+    return done
 
-    fn may read shared inputs and write only its own part of a shared output (as one
-    attention head writes out[i]); slices must not depend on each other.
-    An exception in any slice is raised here, as the loop would raise it.
+
+def _submit_all(fn, items):
+    """Queue every item on the pool, each in its own copy of the caller's context; None if the
+    pool cannot take work (one thread, or the interpreter is shutting down)."""
+    global _pool
+    with _lock:  # set_num_threads cannot shut this pool down between creation and submission
+        if _threads == 1:
+            return None
+        if _pool is None:
+            _pool = ThreadPoolExecutor(max_workers=_threads - 1, thread_name_prefix=_PREFIX)
+        try:
+            return [_pool.submit(contextvars.copy_context().run, fn, x) for x in items]
+        except RuntimeError:  # "cannot schedule new futures after interpreter shutdown"
+            return None
+
+
+def map_slices(fn, items):
+    """PAR-1. [fn(x) for x in items], on up to get_num_threads() threads; results in item order.
+
+    fn may read shared inputs and write only its own part of a shared output (as one attention
+    head writes out[i]); slices must not depend on each other. The pool's threads take items
+    from the front while the calling thread runs the ones still queued from the back, so a call
+    always finishes, even if every pool thread is busy elsewhere. The first exception in item
+    order is raised, as the loop would raise it.
     """
     items = list(items)
-    if _threads == 1 or len(items) < 2 or threading.current_thread().name.startswith("deformer_ref"):
-        return [fn(x) for x in items]  # one thread, one slice, or already inside a slice
-    return list(_executor().map(fn, items))
+    inside = threading.current_thread().name.startswith(_PREFIX)
+    futures = None if len(items) < 2 or inside else _submit_all(fn, items)
+    if futures is None:
+        return [fn(x) for x in items]  # one thread, one item, inside a slice, or no pool
+    for i in reversed(range(len(items))):
+        if futures[i].cancel():  # still queued: run it here
+            futures[i] = _run_here(fn, items[i])
+    return [f.result() for f in futures]

@@ -89,6 +89,27 @@ def test_softmax_accuracy_at_any_magnitude(rng):  # NN-4: the max shift keeps ev
         np.testing.assert_allclose(got, exact(x), rtol=2e-14, atol=1e-300, err_msg=str(top))
 
 
+@given(st.integers(0, 10_000), st.integers(1, 40), st.integers(1, 140))
+def test_softmax_bits_do_not_depend_on_the_memory_layout(seed, n, length):  # NN-4 on views
+    rng = np.random.default_rng(seed)
+    x = rng.normal(scale=5.0, size=(n, length))
+    rows = np.stack([nn.softmax(r) for r in x])  # each row alone, contiguous
+    assert np.array_equal(nn.softmax(x), rows)
+    assert np.array_equal(nn.softmax(x[::-1])[::-1], rows)  # negative strides
+    assert np.array_equal(nn.softmax(x.T, axis=0).T, rows)  # transposed, softmax down the columns
+    wide = np.broadcast_to(x[0], (3, 5, length))  # stride-0 leading dims
+    assert np.array_equal(nn.softmax(wide), np.broadcast_to(rows[0], wide.shape))
+
+
+def test_attention_in_place_softmax_is_softmax(rng):  # NN-4: the private in-place form, same bits
+    for shape in [(7,), (5, 33), (3, 4, 129)]:
+        x = rng.normal(scale=30.0, size=shape)
+        assert np.array_equal(nn._softmax_in_place(x.copy()), nn.softmax(x))
+    x = np.array([[-np.inf, -np.inf], [0.0, -np.inf]])
+    got = nn._softmax_in_place(x.copy())
+    assert np.isnan(got[0]).all() and np.array_equal(got[1], [1.0, 0.0])
+
+
 @given(st.integers(0, 10_000), st.integers(1, 6), st.integers(1, 9))
 def test_softmax_is_batch_invariant(seed, n, length):  # NN-4: a slice's result depends on that slice only
     rng = np.random.default_rng(seed)

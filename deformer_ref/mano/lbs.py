@@ -193,13 +193,13 @@ def regress_joints(j_regressor, v_template, shapedirs, betas):
 
     By linearity, J = J_regressor T + (J_regressor S) beta: the regressor is applied once to the
     template and to the 10 shape directions, then one (n, 10) @ (10, 3K) GEMM gives every
-    sample's joints (equal to J_regressor v_shaped up to rounding, without n (K, V) @ (V, 3)
-    products). j_regressor (K, V), v_template (V, 3), shapedirs (V, 3, 10), betas (n, 10)
-    -> joints (n, K, 3).
+    sample's joints (equal to J_regressor v_shaped up to rounding; 33 K V + 30 K n multiply-adds
+    instead of 3 K V n). j_regressor (K, V), v_template (V, 3), shapedirs (V, 3, 10),
+    betas (n, 10) -> joints (n, K, 3).
     """
     j_template = j_regressor @ v_template  # J T: (K, 3)
     j_dirs = np.tensordot(j_regressor, shapedirs, axes=(1, 0))  # J S: (K, 3, 10)
-    joints = (betas @ j_dirs.reshape(-1, NUM_BETAS).T).reshape(-1, NUM_JOINTS, 3)  # (J S) beta
+    joints = (betas @ j_dirs.reshape(-1, betas.shape[-1]).T).reshape((-1,) + j_template.shape)  # (J S) beta
     joints += j_template
     return joints
 
