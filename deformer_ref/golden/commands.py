@@ -1,177 +1,34 @@
-"""regenerate / verify / check / show over the one registry and the store (spec/golden-format.md).
+"""check / verify / show over the one registry and the store (spec/golden-format.md GOLD-4, GOLD-6,
+GOLD-11..14).
 
 The registry decides what runs: a case's function, component and file come from its declaration;
 the manifest only describes the stored bytes, and an entry that disagrees with the registry is a
 tamper error naming the case (GOLD-11). Every per-case problem becomes that case's result.
+Reading the store is storeview.py (Store, open_store); regenerate and RefusedWrite are regen.py;
+both are re-exported here, so `commands.regenerate`, `commands.Store` etc. keep working.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import os
-import re
 import shlex
 
 import numpy as np
 
 from . import backends, codec, registry, store
 from .errata import ERRATA, applies
+from .regen import RefusedWrite, _built, _entry, _owned_files, _walk_models, regenerate  # noqa: F401 (re-exported)
 from .report import NOT_PROVIDED, CaseResult, Report, compare, first_failure
 from .store import StoreDamaged
+from .storeview import _HEX, _MEMBER, _OPEN, _OUTPUT, Store, _meta, open_store  # noqa: F401 (re-exported)
 from .tolerances import TOLERANCES, VERIFY, tolerance
 
-_HEX = re.compile(r"^[0-9a-f]{32,64}$")
-_MEMBER = re.compile(r"^(in|out)(/[A-Za-z0-9_.\-]+)+$")
-_OUTPUT = re.compile(r"^out(\.[A-Za-z0-9_\-]+)*$")  # out, out.0, out.intermediates.spatial_encoder.0
 OPTIONAL = {"mano.forward": {"transforms"}}  # outputs a backend may leave out (GOLD-12), besides intermediates
-
-
-class RefusedWrite(Exception):
-    """regenerate would write over a file the store does not own."""
 
 
 class _Interrupted(Exception):
     pass
-
-
-# ------------------------------------------------------------------------------------ store reader
-def _meta(m, where):
-    """Validated (shape, dtype) of a manifest array description."""
-    if not isinstance(m, dict):
-        raise StoreDamaged(store.MANIFEST, f"{where}: expected an object")
-    shape, dtype, digest = m.get("shape"), m.get("dtype"), m.get("sha256")
-    if (
-        not isinstance(shape, list)
-        or len(shape) > 8
-        or not all(isinstance(s, int) and not isinstance(s, bool) and 0 <= s <= 1 << 26 for s in shape)
-    ):
-        raise StoreDamaged(store.MANIFEST, f"{where}: bad shape {shape!r}")
-    try:
-        dt = np.dtype(dtype) if isinstance(dtype, str) and len(dtype) <= 8 else None
-    except TypeError:
-        dt = None
-    if dt is None or dt.kind not in store.ARRAY_KINDS:
-        raise StoreDamaged(store.MANIFEST, f"{where}: bad dtype {dtype!r}")
-    if not isinstance(digest, str) or not _HEX.match(digest):
-        raise StoreDamaged(store.MANIFEST, f"{where}: bad sha256")
-    return tuple(shape), dt, digest
-
-
-class Store:
-    """One store directory opened for reading; arrays are read lazily and checked once."""
-
-    def __init__(self, directory):
-        self.dir = directory
-        self.manifest = store.read_manifest(directory)
-        self._archives, self._arrays, self._models = {}, {}, {}
-
-    @property
-    def exists(self):
-        return self.manifest is not None
-
-    def ids(self):
-        return set(self.manifest["cases"]) if self.manifest else set()
-
-    def _archive(self, name):
-        path = self.dir / name
-        st = os.stat(path) if os.path.lexists(path) else None
-        key = (st.st_mtime_ns, st.st_size, st.st_ino) if st else None
-        hit = self._archives.get(name)
-        if hit is None or hit[0] != key:
-            if st is None:
-                raise StoreDamaged(name, "missing file")
-            hit = self._archives[name] = (key, store.Archive(path))
-        return hit[1]
-
-    def _array(self, fname, member, meta, where):
-        shape, dt, digest = _meta(meta, where)
-        key = (fname, member)
-        if key not in self._arrays:
-            a = self._archive(fname).read(member, shape, dt)
-            if store.sha256(a) != digest:
-                raise StoreDamaged(fname, f"array {member!r}: sha256 mismatch (the bytes changed)")
-            self._arrays[key] = a
-        return self._arrays[key]
-
-    def entry(self, case):
-        e = self.manifest["cases"].get(case.id)
-        if not isinstance(e, dict):
-            raise StoreDamaged(store.MANIFEST, f"case {case.id}: missing or not an object")
-        if e.get("function") != case.function:
-            raise StoreDamaged(
-                store.MANIFEST,
-                f"case {case.id}: function {e.get('function')!r} is not the "
-                f"registry's {case.function!r} (tampered manifest)",
-            )
-        for key, kind in (("arrays", dict), ("outputs", list), ("inputs", dict)):
-            if not isinstance(e.get(key), kind):
-                raise StoreDamaged(store.MANIFEST, f"case {case.id}: '{key}' must be a {kind.__name__}")
-        return e
-
-    def model(self, digest):
-        if digest not in self._models:
-            spec = self.manifest["models"].get(digest) if _HEX.match(digest) else None
-            if not isinstance(spec, dict) or not isinstance(spec.get("arrays"), dict):
-                raise codec.CaseDamaged(f"MANO model {digest[:16]!r} is not in the store")
-            fname = store.file_of(store.MODELS)
-            arrays = {
-                k: self._array(fname, f"{digest}/{k}", spec["arrays"].get(k), f"model {digest[:16]}: {k}")
-                for k in codec.MODEL_FLOATS + codec.MODEL_INTS
-            }
-            if codec.model_digest(arrays, str(spec.get("side"))) != digest:
-                raise StoreDamaged(
-                    store.MANIFEST, f"MANO model {digest[:16]}: its side or arrays do not match its digest"
-                )
-            self._models[digest] = codec.model_from_arrays(arrays, spec.get("side"))
-        return self._models[digest]
-
-    def inputs(self, case, e):
-        fname = store.file_of(case.component)
-
-        def get_array(name):
-            if name not in e["arrays"] or not _MEMBER.match(name):
-                raise codec.CaseDamaged(f"{name}: no such stored array")
-            return self._array(fname, f"{case.local}/{name}", e["arrays"][name], f"case {case.id}: {name}")
-
-        return codec.decode_inputs(e["inputs"], get_array, self.model)
-
-    def input_arrays(self, case, e):
-        """{name: array} of every stored input array of the case."""
-        fname = store.file_of(case.component)
-        return {
-            k: self._array(fname, f"{case.local}/{k}", m, f"case {case.id}: {k}")
-            for k, m in e["arrays"].items()
-            if _MEMBER.match(k)
-        }
-
-    def outputs(self, case, e):
-        """[(name, path, expected array)] in stored (pipeline) order."""
-        fname, out = store.file_of(case.component), []
-        for i, o in enumerate(e["outputs"]):
-            name, path = (o.get("name"), o.get("path")) if isinstance(o, dict) else (None, None)
-            if (
-                not isinstance(name, str)
-                or not _OUTPUT.match(name)
-                or not isinstance(path, list)
-                or not all(isinstance(s, int) or (isinstance(s, str) and not s.startswith("_")) for s in path)
-            ):
-                raise StoreDamaged(store.MANIFEST, f"case {case.id}: output {i} is malformed")
-            out.append((name, path, self._array(fname, f"{case.local}/out/{name}", o, f"case {case.id}: {name}")))
-        return out
-
-
-_OPEN: dict = {}
-
-
-def open_store(directory):
-    """A Store for `directory`, reused while its manifest file is unchanged (the plugin checks per case)."""
-    path = directory / store.MANIFEST
-    st = os.stat(path) if os.path.lexists(path) else None
-    key = (st.st_mtime_ns, st.st_size, st.st_ino) if st else None
-    hit = _OPEN.get(str(directory))
-    if hit is None or hit[0] != key:
-        hit = _OPEN[str(directory)] = (key, Store(directory))
-    return hit[1]
 
 
 # -------------------------------------------------------------------------------------- one case
@@ -374,170 +231,6 @@ def check(
         rep.results.append(stop.args[0])
         rep.notes.append("interrupted (KeyboardInterrupt): the remaining cases were not run")
     return rep
-
-
-# -------------------------------------------------------------------------------------- regenerate
-def _built(c):
-    """(input spec, input arrays, models, outputs) of case c, computed by the oracle."""
-    args, kwargs = c.build(np.random.default_rng(c.seed))
-    arrays, models = {}, {}
-    spec = {
-        "args": [codec.encode(a, f"in/args/{i}", arrays, models) for i, a in enumerate(args)],
-        "kwargs": {k: codec.encode(v, f"in/kwargs/{k}", arrays, models) for k, v in kwargs.items()},
-    }
-    built = {d: codec.model_from_arrays(a, side) for d, (side, a) in models.items()}
-    args, kwargs = codec.decode_inputs(spec, arrays.__getitem__, built.__getitem__)  # the stored form is what runs
-    outs = codec.flatten(registry.oracle_function(c)(*args, **kwargs))
-    for n, _, a in outs:
-        if a.dtype.kind not in store.ARRAY_KINDS:
-            raise TypeError(f"{c.id}: output {n} has dtype {a.dtype}; the store holds bool/int/float only")
-    return spec, arrays, models, outs
-
-
-def _entry(c, spec, arrays, outs):
-    return {
-        "function": c.function,
-        "component": c.component,
-        "local": c.local,
-        "seed": c.seed,
-        "note": c.note,
-        "erratum": c.erratum,
-        "inputs": spec,
-        "arrays": {
-            k: {"shape": list(v.shape), "dtype": v.dtype.str, "sha256": store.sha256(v)}
-            for k, v in sorted(arrays.items())
-        },
-        "outputs": [
-            {
-                "name": n,
-                "path": p,
-                "shape": list(a.shape),
-                "dtype": a.dtype.str,
-                "sha256": store.sha256(a),
-                "stats": store.stats(a),
-            }
-            for n, p, a in outs
-        ],
-        "tolerance": {
-            prof: dict(zip(("atol", "rtol", "reason"), tolerance(c.id, c.component, prof))) for prof in TOLERANCES
-        },
-    }
-
-
-def _owned_files(manifest):
-    if not manifest:
-        return set()
-    files, components = set(), {c.component for c in registry.CASES}
-    for cid in manifest.get("cases", {}):
-        comp = cid.split("/", 1)[0] if isinstance(cid, str) else ""
-        if comp in components:  # a name from the registry, never one made up by the manifest
-            files.add(store.file_of(comp))
-    if manifest.get("models"):
-        files.add(store.file_of(store.MODELS))
-    return files
-
-
-def regenerate(only=None, include_large=False, golden_dir=None, progress=None):
-    """Rebuild the selected cases with the oracle and write the store (atomically, manifest last).
-
-    Unselected cases already in the store are kept (rebuilt too if their stored form is
-    unreadable). Deletes only files that the old manifest owned and that are no longer used;
-    refuses to overwrite a file in a directory that is not a store. Returns the ids written.
-    """
-    selected = registry.select(only, include_large)
-    written = []
-    for large in (False, True):
-        group = [c for c in selected if c.large == large]
-        if not group:
-            continue
-        d = store.resolve_dir(golden_dir, large)
-        d.mkdir(parents=True, exist_ok=True)
-        try:
-            old = Store(d)
-            old_manifest = old.manifest
-        except StoreDamaged as exc:
-            if any(os.path.lexists(d / store.file_of(c.component)) for c in registry.CASES if c.large == large):
-                raise RefusedWrite(
-                    f"refusing to write into {d}: {exc} (not a readable store; remove its files or regenerate "
-                    "into an empty directory)"
-                ) from None
-            old, old_manifest = None, {"cases": {}, "models": {}}
-        entries, models, files = {}, {}, {}
-        rebuild = list(group)
-        for c in registry.CASES:
-            if c.large != large or c in group or old is None or c.id not in old.ids():
-                continue
-            try:
-                e = old.entry(c)
-                args_kw = old.inputs(c, e)
-                arrays = old.input_arrays(c, e)
-                outs = old.outputs(c, e)
-            except (StoreDamaged, codec.CaseDamaged):
-                rebuild.append(c)
-                continue
-            entries[c.id] = {k: v for k, v in e.items() if k != "file"}
-            entries[c.id].update(erratum=c.erratum, note=c.note, component=c.component, local=c.local)
-            f = files.setdefault(store.file_of(c.component), {})
-            f.update({f"{c.local}/{k}": v for k, v in arrays.items()})
-            f.update({f"{c.local}/out/{n}": a for n, _, a in outs})
-            for v in _walk_models(args_kw):
-                a = codec.model_arrays(v)
-                models[codec.model_digest(a, v.side)] = (v.side, a)
-        for i, c in enumerate(rebuild):
-            if progress:
-                progress(f"[{i + 1}/{len(rebuild)}] {c.id}")
-            spec, arrays, used, outs = _built(c)
-            models.update(used)
-            entries[c.id] = _entry(c, spec, arrays, outs)
-            f = files.setdefault(store.file_of(c.component), {})
-            f.update({f"{c.local}/{k}": v for k, v in arrays.items()})
-            f.update({f"{c.local}/out/{n}": a for n, _, a in outs})
-            if c in group:
-                written.append(c.id)
-        if models:
-            files[store.file_of(store.MODELS)] = {f"{dg}/{k}": v for dg, (_, a) in models.items() for k, v in a.items()}
-        is_store = os.path.lexists(d / store.MANIFEST)
-        owned = _owned_files(old_manifest) if is_store else set()
-        clash = [f for f in sorted(files) if not is_store and os.path.lexists(d / f)]
-        if clash:
-            raise RefusedWrite(
-                f"refusing to overwrite {d / clash[0]}: {d} has no {store.MANIFEST}, so it is not a store"
-            )
-        manifest = {
-            "schema_version": store.SCHEMA_VERSION,
-            "provenance": store.provenance(),
-            "cases": entries,
-            "models": {
-                dg: {
-                    "side": side,
-                    "arrays": {
-                        k: {"shape": list(v.shape), "dtype": v.dtype.str, "sha256": store.sha256(v)}
-                        for k, v in a.items()
-                    },
-                }
-                for dg, (side, a) in models.items()
-            },
-        }
-        for fname, arrs in sorted(files.items()):
-            store.write_atomic(d / fname, store.npz_bytes(arrs))
-        store.write_atomic(d / store.MANIFEST, store.manifest_bytes(manifest))
-        for stale in sorted(owned - set(files)):
-            p = d / stale
-            if p.is_file() and not p.is_symlink():
-                p.unlink()
-        _OPEN.pop(str(d), None)
-    return written
-
-
-def _walk_models(value):
-    if isinstance(value, codec.MANOModel):
-        yield value
-    elif isinstance(value, dict):
-        for v in value.values():
-            yield from _walk_models(v)
-    elif isinstance(value, (list, tuple)):
-        for v in value:
-            yield from _walk_models(v)
 
 
 # -------------------------------------------------------------------------------------------- show

@@ -1,0 +1,198 @@
+"""The model backend of the torch adapter (spec/porting.md PORT-3, PORT-7, PORT-8), re-exported
+by `deformer_ref.adapters.torch` (import it from there): `default_dtype` (torch's default dtype for
+the run's precision while an official module is built), `intermediate_hooks` (official submodule
+names -> the oracle's intermediates, PORT-7) and `model_backend` / `ModelBackend` (a checker
+backend for the model/* golden cases on top of an official-layout torch DeformerNet, PORT-8).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import types
+
+import numpy as np
+import torch
+
+from ..mano import MANOModel
+from ._torch_tensors import PROFILE_DTYPES, _check_dtype, capture, load_state_dict, to_numpy, to_torch
+
+
+# ------------------------------------------------------------------------------ model backend
+@contextlib.contextmanager
+def default_dtype(dtype):
+    """torch's default dtype set to `dtype` (float32 for dtypes torch cannot make the default,
+    e.g. bfloat16) inside the block: tensors a module builds from Python or numpy values
+    (`torch.Tensor(array)`, `nn.Linear`) are then made in the run's precision instead of being
+    rounded to float32 first (the official MANO layers' `th_*` buffers are made that way)."""
+    old = torch.get_default_dtype()
+    torch.set_default_dtype(dtype if dtype in (torch.float32, torch.float64) else torch.float32)
+    try:
+        yield
+    finally:
+        torch.set_default_dtype(old)
+
+
+def _tokens(B, T):  # (HW, B*T, C) sequence-first -> (B, T, HW, C)
+    return lambda a: a.transpose(1, 0, 2).reshape(B, T, a.shape[0], a.shape[2])
+
+
+def _squeeze_query(a):  # DETR decoder stack (L, 1, N, C) or (L, N, 1, C) -> (L, N, C)
+    if a.ndim == 4 and a.shape[1] == 1:
+        return a[:, 0]
+    if a.ndim == 4 and a.shape[2] == 1:
+        return a[:, :, 0]
+    return a
+
+
+def _mapping(cfg, B, T):
+    """PORT-7: submodule (official name) -> (oracle intermediate, converter to the oracle's shape)."""
+    c, r, J = cfg.channels, cfg.roi_res, cfg.num_joints
+    m = {"position_embedding": ("spatial_pos", lambda a: a[0].reshape(c, r * r).T)}
+    for i in range(cfg.spatial_layers):
+        m[f"hand_transformer.encoder.layers.{i}"] = (f"spatial_encoder.{i}", _tokens(B, T))
+    m["hand_transformer.decoder"] = ("spatial_decoder", lambda a: _squeeze_query(a).reshape(-1, B, T, c))
+    m["hand_hm_embed"] = ("heatmap_logits", lambda a: a.transpose(1, 2, 0).reshape(B, T, J, r, r))
+    m["hand_hm_layer.softmax"] = ("heatmaps", lambda a: a.reshape(B, T, J, r, r))
+    m["temporal_position_embedding"] = ("temporal_pos", lambda a: a[0].T)
+    for i in range(cfg.temporal_layers):
+        m[f"temporal_hand_transformer_encoder.layers.{i}"] = (f"temporal_encoder.{i}", lambda a: a.transpose(1, 0, 2))
+    m["temporal_hand_transformer_decoder"] = ("shape_feature", lambda a: _squeeze_query(a)[-1].reshape(B, c))
+    m["mano_branch.mano_base_layer"] = ("pose_features", lambda a: a.reshape(B, T, -1))
+    for mod, key in (("pose_reg", "pose6d"), ("fw_dynamic_pose_reg", "d_fw"), ("bw_dynamic_pose_reg", "d_bw")):
+        m[f"mano_branch.{mod}"] = (key, lambda a: a.reshape(B, T, 96))
+    m["mano_branch.confidence_reg"] = ("confidence_logits", lambda a: a.reshape(B, T))
+    return m
+
+
+# the oracle's intermediates in pipeline order (model.md MODEL-3..11); used to order the result
+_ORDER = (
+    "spatial_pos",
+    "spatial_encoder",
+    "spatial_decoder",
+    "heatmap_logits",
+    "heatmaps",
+    "temporal_pos",
+    "temporal_encoder",
+    "shape_feature",
+    "pose_input",
+    "pose_features",
+    "pose6d",
+    "d_fw",
+    "d_bw",
+    "confidence_logits",
+    "confidences",
+    "fused_pose6d",
+)
+
+
+def intermediate_hooks(config, B, T) -> dict:
+    """PORT-7. {official submodule name: oracle intermediate name} for a config and batch (the
+    table of spec/porting.md; `pose_input` is mano_branch's first input, `confidences` the eval
+    output, `fused_pose6d` is never captured)."""
+    return {mod: key for mod, (key, _) in _mapping(config, B, T).items()}
+
+
+def _models(mano):
+    if isinstance(mano, MANOModel):
+        return {mano.side: mano}
+    if hasattr(mano, "items") and all(isinstance(v, MANOModel) for v in mano.values()):
+        return dict(mano)
+    raise TypeError(
+        f"mano: expected a MANOModel or {{'right': MANOModel, 'left': MANOModel}}, got {type(mano).__name__}"
+    )
+
+
+class ModelBackend:
+    """PORT-8. A checker backend exposing `model.forward` (the oracle's signature) on top of a
+    torch DeformerNet built by `build(config, mano_models) -> torch.nn.Module`."""
+
+    def __init__(self, build, dtype, allow_missing=("base_net.",)):
+        if not callable(build):
+            raise TypeError(f"build: expected a callable (config, mano) -> torch.nn.Module, got {type(build).__name__}")
+        self.build, self.dtype, self.allow_missing = build, _check_dtype(dtype), tuple(allow_missing)
+        self.__name__ = f"model_backend({getattr(build, '__qualname__', type(build).__name__)})"
+        self.model = types.SimpleNamespace(forward=self.forward)
+
+    def set_profile(self, profile):
+        """PORT-3: the checker's hook; the profile picks the torch dtype (PROFILE_DTYPES)."""
+        if profile not in PROFILE_DTYPES:
+            raise ValueError(f"profile: expected one of {sorted(PROFILE_DTYPES)}, got {profile!r}")
+        self.dtype = PROFILE_DTYPES[profile]
+
+    def forward(
+        self, features, params, config, mano, *, side=None, roots3d=None, mode="eval", return_intermediates=False
+    ) -> dict:
+        """model.forward's signature (spec/model.md): features (B, T, C, H, W) -> the oracle's dict."""
+        if mode not in ("eval", "train"):
+            raise ValueError(f"mode: expected 'eval' or 'train', got {mode!r}")
+        feats = np.asarray(features)
+        B, T = feats.shape[:2]
+        models = _models(mano)
+        side = np.full((B, T), 0 if "right" in models else 1) if side is None else np.asarray(side)
+        if mode == "eval":  # the official DynamicFusionModule takes the eval path iff roots3d is given
+            roots3d = np.zeros((B, T, 3)) if roots3d is None else roots3d
+        else:
+            roots3d = None
+        with default_dtype(self.dtype):
+            net = self.build(config, models)
+        load_state_dict(net, params, self.dtype, allow_missing=self.allow_missing)
+        net.eval()
+        hooks = _mapping(config, B, T)
+        with torch.no_grad(), capture(net, list(hooks), inputs=["mano_branch"], strict=False) as got:
+            res = net.net_forward(
+                to_torch(feats, self.dtype),
+                None,
+                mano_side=to_torch(side, torch.long),
+                roots3d=None if roots3d is None else to_torch(roots3d, self.dtype),
+            )
+        joints2d, preds = res[0], res[1]
+        preds = preds[-1] if isinstance(preds, (list, tuple)) else preds
+        out = {"joints2d": to_numpy(joints2d).reshape(B, T, -1, 2)}
+        for k, v in preds.items():
+            a = to_numpy(v)
+            per_frame = mode == "train" and not k.startswith(("t_", "expanded_")) and a.ndim and a.shape[0] == B * T
+            out[k] = a.reshape((B, T) + a.shape[1:]) if per_frame else a
+        if return_intermediates:
+            out["intermediates"] = self._intermediates(got, hooks, out, B, T)
+        return out
+
+    @staticmethod
+    def _intermediates(got, hooks, out, B, T):
+        inter = {}
+        for mod, (key, conv) in hooks.items():
+            calls = got.get(mod, [])
+            if len(calls) != 1:
+                continue  # absent or called more than once: not provided (the checker skips it)
+            a = calls[0][0] if isinstance(calls[0], tuple) else calls[0]
+            try:
+                inter[key] = conv(a)
+            except (ValueError, IndexError):
+                inter[key] = a  # a layout the mapping does not know: the checker reports the shape
+        pin = got.inputs.get("mano_branch", [])
+        if len(pin) == 1 and pin[0] is not None:
+            inter["pose_input"] = pin[0].reshape(B, T, -1)
+        if "confidences" in out and out["confidences"].shape == (B, T):
+            inter["confidences"] = out["confidences"]
+        rank = {k: i for i, k in enumerate(_ORDER)}
+
+        def order(kv):
+            stem, _, idx = kv[0].partition(".")
+            return rank.get(stem, len(rank)), int(idx) if idx.isdigit() else -1
+
+        return dict(sorted(inter.items(), key=order))
+
+
+def model_backend(build, dtype=torch.float32, *, allow_missing=("base_net.",)) -> ModelBackend:
+    """PORT-8. A backend for the model/* cases: `deformer-ref check mypkg.backend:BACKEND`.
+
+    build(config: DeformerConfig, mano: {"right"/"left": MANOModel}) -> torch.nn.Module with the
+    official DeformerNet attribute names and `net_forward(rois (B, T, C, H, W), bbox_hand=None, *,
+    mano_side (B, T) long, roots3d (B, T, 3) or None)` returning (joints2d (B*T, 21, 2),
+    [pred_mano_results dict], gt) like the official net_forward minus the backbone. roots3d None
+    selects the official training outputs (mode="train"). `build` may raise NotImplementedError
+    for a variant it lacks (the case is skipped); it runs with torch's default dtype set to the
+    run's dtype (`default_dtype`). dtype: the default precision; the checker's profile overrides
+    it through `set_profile`. allow_missing: parameter prefixes the golden params do not hold
+    (the backbone).
+    """
+    return ModelBackend(build, dtype, allow_missing)

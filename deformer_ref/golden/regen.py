@@ -1,0 +1,185 @@
+"""regenerate: the selected cases rebuilt with the oracle and the store written (spec/golden-format.md
+GOLD-1, GOLD-2, GOLD-4, GOLD-11): each case's inputs built from its seed, encoded, decoded and run
+in their stored form; unselected cases already stored are kept (rebuilt if unreadable); every file
+written atomically, the manifest last; only files the old manifest owned are deleted, and a file in
+a directory that is not a store is never overwritten (RefusedWrite).
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+from . import codec, registry, store
+from .store import StoreDamaged
+from .storeview import _OPEN, Store
+from .tolerances import TOLERANCES, tolerance
+
+
+class RefusedWrite(Exception):
+    """regenerate would write over a file the store does not own."""
+
+
+# -------------------------------------------------------------------------------------- regenerate
+def _built(c):
+    """(input spec, input arrays, models, outputs) of case c, computed by the oracle."""
+    args, kwargs = c.build(np.random.default_rng(c.seed))
+    arrays, models = {}, {}
+    spec = {
+        "args": [codec.encode(a, f"in/args/{i}", arrays, models) for i, a in enumerate(args)],
+        "kwargs": {k: codec.encode(v, f"in/kwargs/{k}", arrays, models) for k, v in kwargs.items()},
+    }
+    built = {d: codec.model_from_arrays(a, side) for d, (side, a) in models.items()}
+    args, kwargs = codec.decode_inputs(spec, arrays.__getitem__, built.__getitem__)  # the stored form is what runs
+    outs = codec.flatten(registry.oracle_function(c)(*args, **kwargs))
+    for n, _, a in outs:
+        if a.dtype.kind not in store.ARRAY_KINDS:
+            raise TypeError(f"{c.id}: output {n} has dtype {a.dtype}; the store holds bool/int/float only")
+    return spec, arrays, models, outs
+
+
+def _entry(c, spec, arrays, outs):
+    return {
+        "function": c.function,
+        "component": c.component,
+        "local": c.local,
+        "seed": c.seed,
+        "note": c.note,
+        "erratum": c.erratum,
+        "inputs": spec,
+        "arrays": {
+            k: {"shape": list(v.shape), "dtype": v.dtype.str, "sha256": store.sha256(v)}
+            for k, v in sorted(arrays.items())
+        },
+        "outputs": [
+            {
+                "name": n,
+                "path": p,
+                "shape": list(a.shape),
+                "dtype": a.dtype.str,
+                "sha256": store.sha256(a),
+                "stats": store.stats(a),
+            }
+            for n, p, a in outs
+        ],
+        "tolerance": {
+            prof: dict(zip(("atol", "rtol", "reason"), tolerance(c.id, c.component, prof))) for prof in TOLERANCES
+        },
+    }
+
+
+def _owned_files(manifest):
+    if not manifest:
+        return set()
+    files, components = set(), {c.component for c in registry.CASES}
+    for cid in manifest.get("cases", {}):
+        comp = cid.split("/", 1)[0] if isinstance(cid, str) else ""
+        if comp in components:  # a name from the registry, never one made up by the manifest
+            files.add(store.file_of(comp))
+    if manifest.get("models"):
+        files.add(store.file_of(store.MODELS))
+    return files
+
+
+def regenerate(only=None, include_large=False, golden_dir=None, progress=None):
+    """Rebuild the selected cases with the oracle and write the store (atomically, manifest last).
+
+    Unselected cases already in the store are kept (rebuilt too if their stored form is
+    unreadable). Deletes only files that the old manifest owned and that are no longer used;
+    refuses to overwrite a file in a directory that is not a store. Returns the ids written.
+    """
+    selected = registry.select(only, include_large)
+    written = []
+    for large in (False, True):
+        group = [c for c in selected if c.large == large]
+        if not group:
+            continue
+        d = store.resolve_dir(golden_dir, large)
+        d.mkdir(parents=True, exist_ok=True)
+        try:
+            old = Store(d)
+            old_manifest = old.manifest
+        except StoreDamaged as exc:
+            if any(os.path.lexists(d / store.file_of(c.component)) for c in registry.CASES if c.large == large):
+                raise RefusedWrite(
+                    f"refusing to write into {d}: {exc} (not a readable store; remove its files or regenerate "
+                    "into an empty directory)"
+                ) from None
+            old, old_manifest = None, {"cases": {}, "models": {}}
+        entries, models, files = {}, {}, {}
+        rebuild = list(group)
+        for c in registry.CASES:
+            if c.large != large or c in group or old is None or c.id not in old.ids():
+                continue
+            try:
+                e = old.entry(c)
+                args_kw = old.inputs(c, e)
+                arrays = old.input_arrays(c, e)
+                outs = old.outputs(c, e)
+            except (StoreDamaged, codec.CaseDamaged):
+                rebuild.append(c)
+                continue
+            entries[c.id] = {k: v for k, v in e.items() if k != "file"}
+            entries[c.id].update(erratum=c.erratum, note=c.note, component=c.component, local=c.local)
+            f = files.setdefault(store.file_of(c.component), {})
+            f.update({f"{c.local}/{k}": v for k, v in arrays.items()})
+            f.update({f"{c.local}/out/{n}": a for n, _, a in outs})
+            for v in _walk_models(args_kw):
+                a = codec.model_arrays(v)
+                models[codec.model_digest(a, v.side)] = (v.side, a)
+        for i, c in enumerate(rebuild):
+            if progress:
+                progress(f"[{i + 1}/{len(rebuild)}] {c.id}")
+            spec, arrays, used, outs = _built(c)
+            models.update(used)
+            entries[c.id] = _entry(c, spec, arrays, outs)
+            f = files.setdefault(store.file_of(c.component), {})
+            f.update({f"{c.local}/{k}": v for k, v in arrays.items()})
+            f.update({f"{c.local}/out/{n}": a for n, _, a in outs})
+            if c in group:
+                written.append(c.id)
+        if models:
+            files[store.file_of(store.MODELS)] = {f"{dg}/{k}": v for dg, (_, a) in models.items() for k, v in a.items()}
+        is_store = os.path.lexists(d / store.MANIFEST)
+        owned = _owned_files(old_manifest) if is_store else set()
+        clash = [f for f in sorted(files) if not is_store and os.path.lexists(d / f)]
+        if clash:
+            raise RefusedWrite(
+                f"refusing to overwrite {d / clash[0]}: {d} has no {store.MANIFEST}, so it is not a store"
+            )
+        manifest = {
+            "schema_version": store.SCHEMA_VERSION,
+            "provenance": store.provenance(),
+            "cases": entries,
+            "models": {
+                dg: {
+                    "side": side,
+                    "arrays": {
+                        k: {"shape": list(v.shape), "dtype": v.dtype.str, "sha256": store.sha256(v)}
+                        for k, v in a.items()
+                    },
+                }
+                for dg, (side, a) in models.items()
+            },
+        }
+        for fname, arrs in sorted(files.items()):
+            store.write_atomic(d / fname, store.npz_bytes(arrs))
+        store.write_atomic(d / store.MANIFEST, store.manifest_bytes(manifest))
+        for stale in sorted(owned - set(files)):
+            p = d / stale
+            if p.is_file() and not p.is_symlink():
+                p.unlink()
+        _OPEN.pop(str(d), None)
+    return written
+
+
+def _walk_models(value):
+    if isinstance(value, codec.MANOModel):
+        yield value
+    elif isinstance(value, dict):
+        for v in value.values():
+            yield from _walk_models(v)
+    elif isinstance(value, (list, tuple)):
+        for v in value:
+            yield from _walk_models(v)

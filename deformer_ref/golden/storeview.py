@@ -1,0 +1,160 @@
+"""Reading a golden store (spec/golden-format.md GOLD-1, GOLD-2, GOLD-11): `_meta` validates a
+manifest array description, `Store` opens one store directory for reading (arrays read lazily,
+bounded and checked against their sha256 once; a manifest entry whose function is not the
+registry's is a tamper error naming the case) and `open_store` reuses a Store while its manifest
+file is unchanged. check / verify / show (commands) and regenerate (regen) read through it.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+
+import numpy as np
+
+from . import codec, store
+from .store import StoreDamaged
+
+_HEX = re.compile(r"^[0-9a-f]{32,64}$")
+_MEMBER = re.compile(r"^(in|out)(/[A-Za-z0-9_.\-]+)+$")
+_OUTPUT = re.compile(r"^out(\.[A-Za-z0-9_\-]+)*$")  # out, out.0, out.intermediates.spatial_encoder.0
+
+
+# ------------------------------------------------------------------------------------ store reader
+def _meta(m, where):
+    """Validated (shape, dtype) of a manifest array description."""
+    if not isinstance(m, dict):
+        raise StoreDamaged(store.MANIFEST, f"{where}: expected an object")
+    shape, dtype, digest = m.get("shape"), m.get("dtype"), m.get("sha256")
+    if (
+        not isinstance(shape, list)
+        or len(shape) > 8
+        or not all(isinstance(s, int) and not isinstance(s, bool) and 0 <= s <= 1 << 26 for s in shape)
+    ):
+        raise StoreDamaged(store.MANIFEST, f"{where}: bad shape {shape!r}")
+    try:
+        dt = np.dtype(dtype) if isinstance(dtype, str) and len(dtype) <= 8 else None
+    except TypeError:
+        dt = None
+    if dt is None or dt.kind not in store.ARRAY_KINDS:
+        raise StoreDamaged(store.MANIFEST, f"{where}: bad dtype {dtype!r}")
+    if not isinstance(digest, str) or not _HEX.match(digest):
+        raise StoreDamaged(store.MANIFEST, f"{where}: bad sha256")
+    return tuple(shape), dt, digest
+
+
+class Store:
+    """One store directory opened for reading; arrays are read lazily and checked once."""
+
+    def __init__(self, directory):
+        self.dir = directory
+        self.manifest = store.read_manifest(directory)
+        self._archives, self._arrays, self._models = {}, {}, {}
+
+    @property
+    def exists(self):
+        return self.manifest is not None
+
+    def ids(self):
+        return set(self.manifest["cases"]) if self.manifest else set()
+
+    def _archive(self, name):
+        path = self.dir / name
+        st = os.stat(path) if os.path.lexists(path) else None
+        key = (st.st_mtime_ns, st.st_size, st.st_ino) if st else None
+        hit = self._archives.get(name)
+        if hit is None or hit[0] != key:
+            if st is None:
+                raise StoreDamaged(name, "missing file")
+            hit = self._archives[name] = (key, store.Archive(path))
+        return hit[1]
+
+    def _array(self, fname, member, meta, where):
+        shape, dt, digest = _meta(meta, where)
+        key = (fname, member)
+        if key not in self._arrays:
+            a = self._archive(fname).read(member, shape, dt)
+            if store.sha256(a) != digest:
+                raise StoreDamaged(fname, f"array {member!r}: sha256 mismatch (the bytes changed)")
+            self._arrays[key] = a
+        return self._arrays[key]
+
+    def entry(self, case):
+        e = self.manifest["cases"].get(case.id)
+        if not isinstance(e, dict):
+            raise StoreDamaged(store.MANIFEST, f"case {case.id}: missing or not an object")
+        if e.get("function") != case.function:
+            raise StoreDamaged(
+                store.MANIFEST,
+                f"case {case.id}: function {e.get('function')!r} is not the "
+                f"registry's {case.function!r} (tampered manifest)",
+            )
+        for key, kind in (("arrays", dict), ("outputs", list), ("inputs", dict)):
+            if not isinstance(e.get(key), kind):
+                raise StoreDamaged(store.MANIFEST, f"case {case.id}: '{key}' must be a {kind.__name__}")
+        return e
+
+    def model(self, digest):
+        if digest not in self._models:
+            spec = self.manifest["models"].get(digest) if _HEX.match(digest) else None
+            if not isinstance(spec, dict) or not isinstance(spec.get("arrays"), dict):
+                raise codec.CaseDamaged(f"MANO model {digest[:16]!r} is not in the store")
+            fname = store.file_of(store.MODELS)
+            arrays = {
+                k: self._array(fname, f"{digest}/{k}", spec["arrays"].get(k), f"model {digest[:16]}: {k}")
+                for k in codec.MODEL_FLOATS + codec.MODEL_INTS
+            }
+            if codec.model_digest(arrays, str(spec.get("side"))) != digest:
+                raise StoreDamaged(
+                    store.MANIFEST, f"MANO model {digest[:16]}: its side or arrays do not match its digest"
+                )
+            self._models[digest] = codec.model_from_arrays(arrays, spec.get("side"))
+        return self._models[digest]
+
+    def inputs(self, case, e):
+        fname = store.file_of(case.component)
+
+        def get_array(name):
+            if name not in e["arrays"] or not _MEMBER.match(name):
+                raise codec.CaseDamaged(f"{name}: no such stored array")
+            return self._array(fname, f"{case.local}/{name}", e["arrays"][name], f"case {case.id}: {name}")
+
+        return codec.decode_inputs(e["inputs"], get_array, self.model)
+
+    def input_arrays(self, case, e):
+        """{name: array} of every stored input array of the case."""
+        fname = store.file_of(case.component)
+        return {
+            k: self._array(fname, f"{case.local}/{k}", m, f"case {case.id}: {k}")
+            for k, m in e["arrays"].items()
+            if _MEMBER.match(k)
+        }
+
+    def outputs(self, case, e):
+        """[(name, path, expected array)] in stored (pipeline) order."""
+        fname, out = store.file_of(case.component), []
+        for i, o in enumerate(e["outputs"]):
+            name, path = (o.get("name"), o.get("path")) if isinstance(o, dict) else (None, None)
+            if (
+                not isinstance(name, str)
+                or not _OUTPUT.match(name)
+                or not isinstance(path, list)
+                or not all(isinstance(s, int) or (isinstance(s, str) and not s.startswith("_")) for s in path)
+            ):
+                raise StoreDamaged(store.MANIFEST, f"case {case.id}: output {i} is malformed")
+            out.append((name, path, self._array(fname, f"{case.local}/out/{name}", o, f"case {case.id}: {name}")))
+        return out
+
+
+_OPEN: dict = {}
+
+
+def open_store(directory):
+    """A Store for `directory`, reused while its manifest file is unchanged (the plugin checks per case)."""
+    path = directory / store.MANIFEST
+    st = os.stat(path) if os.path.lexists(path) else None
+    key = (st.st_mtime_ns, st.st_size, st.st_ino) if st else None
+    hit = _OPEN.get(str(directory))
+    if hit is None or hit[0] != key:
+        hit = _OPEN[str(directory)] = (key, Store(directory))
+    return hit[1]
