@@ -69,6 +69,17 @@ def _print_failures(rep):
                 print(f"     repro: {r.repro}")
 
 
+def _print_skips(rep):
+    """One line per distinct skip reason, with how many cases and the first few ids."""
+    by_reason = {}
+    for r in rep.results:
+        if r.status == "skip":
+            by_reason.setdefault(r.message or "no reason given", []).append(r.id)
+    for reason, ids in by_reason.items():
+        more = f", ... (+{len(ids) - 3})" if len(ids) > 3 else ""
+        print(f"SKIP {len(ids)} case{'s' * (len(ids) > 1)} ({', '.join(ids[:3])}{more}): {reason}")
+
+
 def _cmd_verify(args) -> int:
     from .golden import commands as runner
 
@@ -196,6 +207,7 @@ def _cmd_check(args) -> int:
     )
     _done(prog)
     _print_failures(rep)
+    _print_skips(rep)
     if args.report:
         text = (
             rep.to_json()

@@ -311,3 +311,18 @@ def test_python_m_and_plugin(tmp_path):
         cwd=ROOT,
     )
     assert plain.returncode == 0 and "golden[" not in plain.stdout
+
+
+def test_cli_check_prints_each_skip_reason_once(tmp_path, capsys, monkeypatch):  # GOLD-13: skips are explained
+    (tmp_path / "relu_only.py").write_text(
+        "import types\nimport numpy as np\n"
+        "BACKEND = types.SimpleNamespace(nn=types.SimpleNamespace(relu=lambda x: np.maximum(x, 0.0)))\n"
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    assert cli.main(["check", "relu_only:BACKEND", "--only", "nn/*", "-q"]) == 0
+    out = capsys.readouterr().out
+    skips = [line for line in out.splitlines() if line.startswith("SKIP ")]
+    reasons = [line.split("): ", 1)[1] for line in skips]
+    assert skips and len(reasons) == len(set(reasons)), out  # one line per distinct reason
+    n = sum(int(line.split()[1]) for line in skips)
+    assert f"{n} skipped" in out and "nn/layer_norm" in out, out
