@@ -17,7 +17,7 @@ from concurrent.futures import Future, ThreadPoolExecutor
 
 from . import _checks as C
 
-__all__ = ["map_slices", "set_num_threads", "get_num_threads"]
+__all__ = ["map_slices", "set_num_threads", "get_num_threads", "MAX_THREADS"]
 
 _PREFIX = "deformer_ref-slice"  # names of the pool's threads: a slice's own map_slices runs as a loop
 
@@ -30,19 +30,25 @@ def _cores():
         return max(1, os.cpu_count() or 1)
 
 
+MAX_THREADS = 32  # numpy's OpenBLAS keeps buffers for a bounded number of concurrent callers (128 measured)
 _lock = threading.Lock()
-_threads = _cores()
+_threads = min(_cores(), MAX_THREADS)
 _pool = None  # ThreadPoolExecutor with _threads - 1 workers; the calling thread is the last one
 
 
 def set_num_threads(n):
-    """PAR-3. Threads map_slices may use, the calling thread included (>= 1; 1 = the plain loop).
+    """PAR-3. Threads map_slices may use, the calling thread included: 1 (the plain loop) .. MAX_THREADS.
 
-    Default: the cores this process may run on. Safe to call while other threads map: their
-    slices finish on the pool they started on.
+    Default: the cores this process may run on, at most MAX_THREADS. Safe to call while other
+    threads map: their slices finish on the pool they started on.
     """
     global _threads, _pool
     n = C.positive_int(n, "n")
+    if n > MAX_THREADS:
+        raise ValueError(
+            f"n: expected at most {MAX_THREADS} threads (numpy's OpenBLAS corrupts memory with more than"
+            f" about 128 concurrent callers), got {n}"
+        )
     with _lock:
         old, _threads = (_pool, n) if n != _threads else (None, n)
         if old is not None:

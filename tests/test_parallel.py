@@ -151,7 +151,7 @@ def test_small_attention_stays_on_the_calling_thread(monkeypatch, rng):  # PAR-1
         A.scaled_dot_product_attention(big, big, big)
 
 
-@pytest.mark.parametrize("bad", [0, -1, 1.5, True, "2", None])
+@pytest.mark.parametrize("bad", [0, -1, 1.5, True, "2", None, parallel.MAX_THREADS + 1, 10**30])
 def test_set_num_threads_refuses_bad_counts(bad):  # PAR-3
     before = parallel.get_num_threads()
     with pytest.raises((ValueError, TypeError), match=r"^n: "):

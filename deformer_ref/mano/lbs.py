@@ -199,7 +199,7 @@ def regress_joints(j_regressor, v_template, shapedirs, betas):
     """
     j_template = j_regressor @ v_template  # J T: (K, 3)
     j_dirs = np.tensordot(j_regressor, shapedirs, axes=(1, 0))  # J S: (K, 3, 10)
-    joints = (betas @ j_dirs.reshape(-1, betas.shape[-1]).T).reshape((-1,) + j_template.shape)  # (J S) beta
+    joints = (betas @ j_dirs.reshape(-1, j_dirs.shape[-1]).T).reshape((-1,) + j_dirs.shape[:2])  # (J S) beta
     joints += j_template
     return joints
 
