@@ -162,9 +162,17 @@ def _cmd_invariants(args) -> int:
     except ImportError as exc:  # hypothesis is the `test` extra
         print(f"the invariant suite needs hypothesis (pip install deformer-ref[test]): {exc}", file=sys.stderr)
         return 2
+    if args.timeout is not None and not args.timeout > 0:
+        print(f"--timeout: expected a positive number of seconds, got {args.timeout}", file=sys.stderr)
+        return 2
     prog = _progress(args.quiet)
     rep = invariants.run(
-        args.backend, only=args.only, profile=args.profile, hypothesis_profile=args.hypothesis_profile, progress=prog
+        args.backend,
+        only=args.only,
+        profile=args.profile,
+        hypothesis_profile=args.hypothesis_profile,
+        progress=prog,
+        timeout=args.timeout,
     )
     _done(prog)
     for r in rep.results:
@@ -313,6 +321,13 @@ def build_parser() -> argparse.ArgumentParser:
         "long: a long random search",
     )
     iv.add_argument("--report", help="write a report: FILE.md or FILE.json")
+    iv.add_argument(
+        "--timeout",
+        type=float,
+        default=None,
+        metavar="SECONDS",
+        help="abandon an invariant that takes longer, all its examples together (reported as its error)",
+    )
     iv.add_argument("-q", "--quiet", action="store_true", help="no progress output")
     iv.set_defaults(func=_cmd_invariants)
     return p

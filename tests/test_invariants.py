@@ -146,6 +146,31 @@ def test_missing_functions_and_not_implemented_skip_with_reason():
     assert rep.passed == [] and not rep.ok
 
 
+def test_timeout_abandons_a_hanging_invariant_and_goes_on(capsys):  # INV-R: --timeout
+    import threading
+    import time
+
+    release = threading.Event()
+
+    def hang(*a, **k):
+        release.wait(60)  # a backend stuck in a call
+        return deformer_ref.nn.softmax(*a, **k)
+
+    be = {"nn": {"softmax": hang, "relu": deformer_ref.nn.relu, "leaky_relu": deformer_ref.nn.leaky_relu}}
+    t = time.perf_counter()
+    try:
+        rep = invariants.run(be, only="INV-1,INV-4", timeout=1.0)
+    finally:
+        release.set()
+    by = {r.id: r for r in rep.results}
+    assert by["INV-1"].status == "error" and "did not finish within 1 s" in by["INV-1"].message
+    assert by["INV-4"].status == "pass" and time.perf_counter() - t < 30
+    with pytest.raises(ValueError, match="timeout"):
+        invariants.run(be, only="INV-4", timeout=0)
+    assert cli.main(["invariants", "deformer_ref", "--only", "INV-4", "--timeout", "-1"]) == 2
+    assert "--timeout" in capsys.readouterr().err
+
+
 def test_dict_and_attribute_layouts():
     rep = invariants.run({"nn": {"relu": deformer_ref.nn.relu, "leaky_relu": deformer_ref.nn.leaky_relu}}, only="INV-4")
     assert rep.passed == ["INV-4"]

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import fnmatch
 import json
+import threading
 import time
 import traceback
 from dataclasses import asdict, dataclass, field
@@ -279,9 +280,37 @@ def run_one(inv, be, ctx, hypothesis_profile="ci"):
     hypothesis_settings(hypothesis_profile, inv.examples)(test)()
 
 
-def run(backend, only=None, profile="float32", hypothesis_profile="ci", progress=None) -> InvariantReport:
+class InvariantTimeout(Exception):
+    """An invariant that did not finish within run(timeout=...)."""
+
+
+def _run_bounded(inv, be, ctx, hypothesis_profile, timeout):
+    """run_one, abandoned after `timeout` seconds (its thread is left to finish on its own)."""
+    if timeout is None:
+        return run_one(inv, be, ctx, hypothesis_profile)
+    box = {}
+
+    def target():
+        try:
+            run_one(inv, be, ctx, hypothesis_profile)
+        except BaseException as exc:  # handed to the caller, which classifies it
+            box["exc"] = exc
+
+    t = threading.Thread(target=target, name=f"invariant {inv.id}", daemon=True)
+    t.start()
+    t.join(timeout)
+    if t.is_alive():
+        raise InvariantTimeout(f"did not finish within {timeout:g} s (abandoned; the run goes on)")
+    if "exc" in box:
+        raise box["exc"]
+
+
+def run(backend, only=None, profile="float32", hypothesis_profile="ci", progress=None, timeout=None) -> InvariantReport:
     """Run the invariants (those matching `only`) on `backend` (an object, module or dict, or a
-    'pkg.module:attr' string) -> InvariantReport (.passed / .failed / .skipped, .to_markdown(), .to_json())."""
+    'pkg.module:attr' string) -> InvariantReport (.passed / .failed / .skipped, .to_markdown(), .to_json()).
+    timeout: seconds one invariant may take (all its examples), or None; a late one is an error."""
+    if timeout is not None and (isinstance(timeout, bool) or not isinstance(timeout, (int, float)) or not timeout > 0):
+        raise ValueError(f"timeout: expected a positive number of seconds or None, got {timeout!r}")
     from ..backends import load_backend
 
     name = backend if isinstance(backend, str) else getattr(backend, "__name__", type(backend).__name__)
@@ -296,7 +325,7 @@ def run(backend, only=None, profile="float32", hypothesis_profile="ci", progress
         t = time.perf_counter()
         res = InvariantResult(inv.id, inv.name, inv.component, "pass", calls=inv.calls)
         try:
-            run_one(inv, be, ctx, hypothesis_profile)
+            _run_bounded(inv, be, ctx, hypothesis_profile, timeout)
         except Unsupported as exc:
             res.status, res.message = "skip", str(exc)
         except AssertionError as exc:
