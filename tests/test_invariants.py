@@ -171,6 +171,13 @@ def test_timeout_abandons_a_hanging_invariant_and_goes_on(capsys):  # INV-R: --t
     assert "--timeout" in capsys.readouterr().err
 
 
+def test_complex_outputs_fail_instead_of_losing_their_imaginary_part():  # INV-R2
+    be = {"nn": {"relu": lambda x: deformer_ref.nn.relu(x) + 0j, "leaky_relu": deformer_ref.nn.leaky_relu}}
+    rep = invariants.run(be, only="INV-4")
+    assert rep.failed == ["INV-4"], rep.to_markdown()
+    assert "complex128" in rep.results[0].message
+
+
 def test_dict_and_attribute_layouts():
     rep = invariants.run({"nn": {"relu": deformer_ref.nn.relu, "leaky_relu": deformer_ref.nn.leaky_relu}}, only="INV-4")
     assert rep.passed == ["INV-4"]

@@ -33,7 +33,12 @@ def dyadic(shape, k=1024, denom=64):
 
 
 def a64(x):
-    return np.asarray(x, dtype=np.float64)
+    """x as a float64 array; a complex, string or object value fails the invariant (INV-R2)
+    instead of losing its imaginary part or raising a conversion error."""
+    arr = np.asarray(x)
+    if arr.dtype.kind not in "fiub":
+        raise AssertionError(f"expected a real numeric array, got dtype {arr.dtype} (shape {arr.shape})")
+    return arr.astype(np.float64, copy=False)
 
 
 def close(got, want, atol, rtol=0.0, what=""):
