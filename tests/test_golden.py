@@ -85,6 +85,21 @@ def test_flipped_byte_names_the_case(tmp_path):
     assert cli.main(["golden", "verify", "--golden-dir", str(d), "-q"]) == 1
 
 
+def test_an_array_no_manifest_entry_names_is_store_damage(tmp_path):  # GOLD-11: nothing rides along
+    import io
+    import zipfile
+
+    d = _copy_store(tmp_path)
+    buf = io.BytesIO()
+    np.save(buf, np.zeros(3))
+    with zipfile.ZipFile(d / "nn.npz", "a", compression=zipfile.ZIP_STORED) as z:
+        z.writestr("smuggled/extra.npy", buf.getvalue())
+    rep = golden.verify(golden_dir=d)
+    bad = [r.message for r in rep.results if r.id == "(store)"]
+    assert bad == ["store damaged: nn.npz: array 'smuggled/extra' is in no manifest entry"], bad
+    assert not rep.ok and "nn/relu" in rep.passed  # the cases themselves still verify
+
+
 def test_missing_and_orphan_cases(tmp_path):
     d = _copy_store(tmp_path)
     m = json.loads((d / "manifest.json").read_text())

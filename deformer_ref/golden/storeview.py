@@ -69,6 +69,27 @@ class Store:
             hit = self._archives[name] = (key, store.Archive(path))
         return hit[1]
 
+    def unknown_members(self):
+        """[(file, member)] stored in a store file but named by no manifest entry (GOLD-11)."""
+        expected = {}
+        for cid, e in self.manifest["cases"].items():
+            if not isinstance(e, dict) or "/" not in cid:
+                continue  # a malformed entry is reported when its case is read
+            comp, local = cid.split("/", 1)
+            names = expected.setdefault(store.file_of(comp) if comp.isidentifier() else None, set())
+            names.update(f"{local}/{k}" for k in e.get("arrays") or {})
+            names.update(f"{local}/out/{o.get('name')}" for o in e.get("outputs") or [] if isinstance(o, dict))
+        models = expected.setdefault(store.file_of(store.MODELS), set())
+        for digest, spec in (self.manifest.get("models") or {}).items():
+            if isinstance(spec, dict):
+                models.update(f"{digest}/{k}" for k in spec.get("arrays") or {})
+        out = []
+        for fname, names in sorted(expected.items(), key=lambda kv: str(kv[0])):
+            if fname is None or not os.path.lexists(self.dir / fname):
+                continue  # missing files are reported by the cases that need them
+            out += [(fname, m) for m in sorted(set(self._archive(fname).names()) - names)]
+        return out
+
     def _array(self, fname, member, meta, where):
         shape, dt, digest = _meta(meta, where)
         key = (fname, member)
