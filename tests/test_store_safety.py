@@ -128,7 +128,9 @@ def test_paths_in_the_manifest_are_ignored(copy, tmp_path):
     _write_manifest(copy, m)
     rep = golden.verify(golden_dir=copy)
     assert "store damaged" in _result(rep, "nn/relu").message
-    assert len(rep.passed) == len(rep.results) - 1
+    unnamed = [r.message for r in rep.results if r.id == "(store)"]  # relu's real arrays, now unnamed
+    assert unnamed and all("nn.npz: array 'relu/" in m for m in unnamed), unnamed
+    assert len(rep.passed) == len(rep.results) - 1 - len(unnamed)
     commands.regenerate(golden_dir=copy, only="nn/*")
     assert victim.read_bytes() == b"precious" and not (tmp_path / "x").exists()
     assert sorted(p.name for p in copy.iterdir()) == sorted(

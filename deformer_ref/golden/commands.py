@@ -163,11 +163,7 @@ def verify(golden_dir=None, include_large=None, progress=None) -> Report:
         known = {c.id for c in registry.CASES}
         for cid in sorted(st.ids() - known):
             rep.results.append(CaseResult(cid, "", "error", message="orphan: in the store but not in the registry"))
-        try:
-            extra = st.unknown_members()
-        except StoreDamaged as exc:
-            extra, rep.results = [], rep.results + [CaseResult("(store)", "", "error", message=str(exc))]
-        for fname, member in extra:
+        for fname, member in st.unknown_members():
             rep.results.append(
                 CaseResult(
                     "(store)", "", "error", message=f"store damaged: {fname}: array {member!r} is in no manifest entry"

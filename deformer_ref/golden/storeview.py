@@ -71,14 +71,22 @@ class Store:
 
     def unknown_members(self):
         """[(file, member)] stored in a store file but named by no manifest entry (GOLD-11)."""
-        expected = {}
+        expected, exempt = {}, {}  # file -> member names; file -> prefixes of malformed entries
         for cid, e in self.manifest["cases"].items():
-            if not isinstance(e, dict) or "/" not in cid:
-                continue  # a malformed entry is reported when its case is read
+            if "/" not in cid:
+                continue
             comp, local = cid.split("/", 1)
-            names = expected.setdefault(store.file_of(comp) if comp.isidentifier() else None, set())
-            names.update(f"{local}/{k}" for k in e.get("arrays") or {})
-            names.update(f"{local}/out/{o.get('name')}" for o in e.get("outputs") or [] if isinstance(o, dict))
+            fname = store.file_of(comp) if comp.isidentifier() else None
+            names = expected.setdefault(fname, set())
+            if (
+                not isinstance(e, dict)
+                or not isinstance(e.get("arrays"), dict)
+                or not isinstance(e.get("outputs"), list)
+            ):
+                exempt.setdefault(fname, []).append(f"{local}/")  # reported when its case is read
+                continue
+            names.update(f"{local}/{k}" for k in e["arrays"])
+            names.update(f"{local}/out/{o.get('name')}" for o in e["outputs"] if isinstance(o, dict))
         models = expected.setdefault(store.file_of(store.MODELS), set())
         for digest, spec in (self.manifest.get("models") or {}).items():
             if isinstance(spec, dict):
@@ -87,7 +95,12 @@ class Store:
         for fname, names in sorted(expected.items(), key=lambda kv: str(kv[0])):
             if fname is None or not os.path.lexists(self.dir / fname):
                 continue  # missing files are reported by the cases that need them
-            out += [(fname, m) for m in sorted(set(self._archive(fname).names()) - names)]
+            try:
+                stored = set(self._archive(fname).names())
+            except StoreDamaged:
+                continue  # an unreadable file is reported by the cases that read it
+            skip = tuple(exempt.get(fname, ()))
+            out += [(fname, m) for m in sorted(stored - names) if not m.startswith(skip)]
         return out
 
     def _array(self, fname, member, meta, where):
