@@ -65,6 +65,10 @@ CATCHES = {
     "INV-43": "mano_posedirs_column_major",
     "INV-44": "mano_centre_with_trans",
     "INV-45": "ffn_gelu",
+    "INV-46": "roi_aligned_flipped",
+    "INV-47": "roi_sampling_ratio_2",
+    "INV-48": "resize_align_corners",
+    "INV-49": "backbone_relu",
 }
 # more one-bug backends caught by the sub-checks added to an invariant
 ALSO_CATCHES = {
@@ -75,6 +79,7 @@ ALSO_CATCHES = {
     "INV-38": "pck_pooled_keypoints",
     "INV-39": "fscore_precision_recall_swapped",
     "INV-40": "accel_squared_norm",
+    "INV-47": "roi_aligned_flipped",
 }
 
 

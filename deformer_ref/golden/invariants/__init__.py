@@ -10,7 +10,7 @@ Needs hypothesis (the `test` extra).
 
 from __future__ import annotations
 
-from . import evaluation, geometry, hand, layers, sequence, temporal  # noqa: F401  (importing registers INV-1..42)
+from . import evaluation, frontend, geometry, hand, layers, sequence, temporal  # noqa: F401  (importing registers INV-1..49)
 from ._core import (
     HYPOTHESIS_PROFILES,
     INVARIANTS,
