@@ -50,9 +50,9 @@ def set_num_threads(n):
             f" about 128 concurrent callers), got {n}"
         )
     with _lock:
-        old, _threads = (_pool, n) if n != _threads else (None, n)
-        if old is not None:
-            _pool = None
+        if n == _threads:
+            return
+        old, _pool, _threads = _pool, None, n
     if old is not None:
         old.shutdown(wait=False)  # queued slices still run; no join (this may be a slice's thread)
 

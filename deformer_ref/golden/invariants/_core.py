@@ -8,13 +8,14 @@ from __future__ import annotations
 
 import fnmatch
 import json
-import threading
 import time
 import traceback
 from dataclasses import asdict, dataclass, field
 
 from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
+
+from ..backends import call, load_backend
 
 __all__ = [
     "Invariant",
@@ -285,24 +286,12 @@ class InvariantTimeout(Exception):
 
 
 def _run_bounded(inv, be, ctx, hypothesis_profile, timeout):
-    """run_one, abandoned after `timeout` seconds (its thread is left to finish on its own)."""
-    if timeout is None:
-        return run_one(inv, be, ctx, hypothesis_profile)
-    box = {}
-
-    def target():
-        try:
-            run_one(inv, be, ctx, hypothesis_profile)
-        except BaseException as exc:  # handed to the caller, which classifies it
-            box["exc"] = exc
-
-    t = threading.Thread(target=target, name=f"invariant {inv.id}", daemon=True)
-    t.start()
-    t.join(timeout)
-    if t.is_alive():
+    """run_one, abandoned after `timeout` seconds (backends.call: its thread finishes on its own)."""
+    outcome = call(run_one, (inv, be, ctx, hypothesis_profile), {}, timeout)
+    if "timeout" in outcome:
         raise InvariantTimeout(f"did not finish within {timeout:g} s (abandoned; the run goes on)")
-    if "exc" in box:
-        raise box["exc"]
+    if "exc" in outcome:
+        raise outcome["exc"]
 
 
 def run(backend, only=None, profile="float32", hypothesis_profile="ci", progress=None, timeout=None) -> InvariantReport:
@@ -311,8 +300,6 @@ def run(backend, only=None, profile="float32", hypothesis_profile="ci", progress
     timeout: seconds one invariant may take (all its examples), or None; a late one is an error."""
     if timeout is not None and (isinstance(timeout, bool) or not isinstance(timeout, (int, float)) or not timeout > 0):
         raise ValueError(f"timeout: expected a positive number of seconds or None, got {timeout!r}")
-    from ..backends import load_backend
-
     name = backend if isinstance(backend, str) else getattr(backend, "__name__", type(backend).__name__)
     be = Proxy(load_backend(backend), label=name)
     ctx = Ctx(profile)
