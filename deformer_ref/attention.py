@@ -16,11 +16,6 @@ from .parallel import map_slices
 __all__ = ["scaled_dot_product_attention", "multi_head_attention"]
 
 
-def _additive_mask(mask, name):
-    """bool mask (True = may not attend) -> 0 / -inf; float mask unchanged."""
-    return C.additive_mask(mask, name)  # INPUT-3: bool or float; integer masks are refused
-
-
 def _attend(q, k, v, mask):
     """ATTN-1 for one (batch element, head). q (Lq, d) already scaled by sqrt(1/d), k (Lk, d),
     v (Lk, dv), mask (Lq, Lk) additive or None -> (out (Lq, dv), weights (Lq, Lk))."""
@@ -91,7 +86,7 @@ def _sdpa(q, k, v, mask, keep_weights):
         ) from None
     add = None
     if mask is not None:
-        add = _additive_mask(mask, "mask")
+        add = C.additive_mask(mask, "mask")
         try:
             np.broadcast_shapes(add.shape, q.shape[:-2] + (q.shape[-2], k.shape[-2]))
         except ValueError:
@@ -147,7 +142,7 @@ def multi_head_attention(
 
     mask = None
     if attn_mask is not None:
-        am = _additive_mask(attn_mask, "attn_mask")
+        am = C.additive_mask(attn_mask, "attn_mask")
         if am.ndim == 2:
             C.exact(am, "attn_mask", (lq, lk))
         else:
@@ -158,7 +153,7 @@ def multi_head_attention(
                 )
         mask = am
     if key_padding_mask is not None:
-        kp = C.exact(_additive_mask(key_padding_mask, "key_padding_mask"), "key_padding_mask", batch + (lk,))
+        kp = C.exact(C.additive_mask(key_padding_mask, "key_padding_mask"), "key_padding_mask", batch + (lk,))
         kp = kp[..., None, None, :]
         mask = kp if mask is None else mask + kp
     if self_qk:

@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import _checks as C
+from .nn import scope
 
 __all__ = ["conv2d", "batch_norm", "max_pool2d", "resize_bilinear", "bottleneck", "fpn"]
 
@@ -206,8 +207,6 @@ def resize_bilinear(x, size):
     x (N, C, H, W), size int or (oh, ow) -> (N, C, oh, ow).
     """
     x = _nchw(x, "x")
-    if x.shape[2] < 1 or x.shape[3] < 1:
-        raise ValueError(f"x: expected H, W >= 1, got {tuple(x.shape)}")
     oh, ow = _pair(size, "size", 1)
     dt = x.dtype
     h0, h1, a0, a1 = _linear_taps(x.shape[2], oh)
@@ -286,17 +285,12 @@ def _blocks(params, layer):  # number of Bottlenecks under layer{N}.0.{b} (conti
     return n
 
 
-def _scoped(params, prefix):
-    p = prefix + "."
-    return {k[len(p) :]: v for k, v in params.items() if k.startswith(p)}
-
-
 def _fpn_one(x, params, slope):  # (1, 3, H, W) -> P2 (1, C_out, ceil(H/4), ceil(W/4))
     h = max_pool2d(_finish_(*_conv_bn(x, params, "layer0.0", "layer0.1", stride=2, padding=3), slope), 3, 2, 1)  # BB-6
     c = []
     for i in range(1, 5):  # BB-7 stages
         for b in range(_blocks(params, f"layer{i}")):
-            h = bottleneck(h, _scoped(params, f"layer{i}.0.{b}"), 2 if (b == 0 and i > 1) else 1, slope)
+            h = bottleneck(h, scope(params, f"layer{i}.0.{b}"), 2 if (b == 0 and i > 1) else 1, slope)
         c.append(h)
 
     def conv(v, name, pad=0):
@@ -320,8 +314,8 @@ def fpn(images, params, negative_slope=0.01):
     params: the FPN state_dict names (module docstring); C_out = smooth3.weight.shape[0].
     """
     x = _nchw(images, "images")
-    if x.shape[1] != 3 or x.shape[0] < 1 or x.shape[2] < 1 or x.shape[3] < 1:
-        raise ValueError(f"images: expected shape (N, 3, H, W) with N, H, W >= 1, got {tuple(x.shape)}")
+    if x.shape[1] != 3:  # _nchw has refused empty N, H, W
+        raise ValueError(f"images: expected shape (N, 3, H, W), got {tuple(x.shape)}")
     if not hasattr(params, "keys"):
         raise TypeError(f"params: expected a dict of arrays, got {type(params).__name__}")
     negative_slope = _slope(negative_slope)

@@ -20,6 +20,9 @@ _torch_tensors.py and the model backend (PORT-7, PORT-8) _torch_model.py, both r
 
 from __future__ import annotations
 
+import os
+import pickle
+
 import numpy as np
 
 try:
@@ -30,22 +33,15 @@ except ImportError as exc:  # pragma: no cover - exercised only without torch
     ) from exc
 
 from ..mano import MANOModel
-from ._torch_model import (  # noqa: F401 (re-exported)
-    _ORDER,
+from ._torch_model import (
     ModelBackend,
-    _mapping,
-    _models,
-    _squeeze_query,
-    _tokens,
     default_dtype,
     intermediate_hooks,
     model_backend,
 )
-from ._torch_tensors import (  # noqa: F401 (re-exported)
+from ._torch_tensors import (
     PROFILE_DTYPES,
     Captured,
-    _as_numpy_tree,
-    _check_dtype,
     capture,
     load_state_dict,
     to_numpy,
@@ -149,9 +145,6 @@ def write_smplx_pkl(model: MANOModel, directory) -> str:
     the MANO pkl keys with plain numpy arrays (no chumpy), which `smplx.MANO(model_path=that path,
     is_rhand=...)` reads. kintree_table stores the root's parent as 4294967295. Returns the path.
     """
-    import os
-    import pickle
-
     if not isinstance(model, MANOModel):
         raise TypeError(f"model: expected a MANOModel, got {type(model).__name__}")
     arrays = {

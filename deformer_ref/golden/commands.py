@@ -18,10 +18,10 @@ import numpy as np
 
 from . import backends, codec, registry, store
 from .errata import ERRATA, applies
-from .regen import RefusedWrite, _built, _entry, _owned_files, _walk_models, regenerate  # noqa: F401 (re-exported)
+from .regen import RefusedWrite, regenerate  # noqa: F401 (re-exported: golden.commands is the CLI's entry)
 from .report import NOT_PROVIDED, CaseResult, Report, compare, first_failure
 from .store import StoreDamaged
-from .storeview import _HEX, _MEMBER, _OPEN, _OUTPUT, Store, _meta, open_store  # noqa: F401 (re-exported)
+from .storeview import _OPEN, Store, open_store  # noqa: F401 (re-exported: the tests clear _OPEN)
 from .tolerances import TOLERANCES, VERIFY, tolerance
 
 OPTIONAL = {"mano.forward": {"transforms"}}  # outputs a backend may leave out (GOLD-12), besides intermediates
@@ -271,7 +271,7 @@ def show(case_id, golden_dir=None) -> str:
     return "\n".join(lines)
 
 
-def _describe(v, depth=0):
+def _describe(v):
     if isinstance(v, np.ndarray):
         return [
             f"array {v.shape} {v.dtype}" + (f" = {np.array2string(v, threshold=8, precision=4)}" if v.size <= 8 else "")
@@ -291,11 +291,11 @@ def _describe(v, depth=0):
             ]
         out = ["{"]
         for k, x in v.items():
-            sub = _describe(x, depth + 1)
+            sub = _describe(x)
             out += [f"  {k}: {sub[0]}"] + [f"  {s}" for s in sub[1:]]
         return out + ["}"]
     if isinstance(v, list) and any(isinstance(x, (np.ndarray, dict)) for x in v):
-        return [f"[{', '.join(_describe(x, depth + 1)[0] for x in v)}]"]
+        return [f"[{', '.join(_describe(x)[0] for x in v)}]"]
     return [repr(v)]
 
 

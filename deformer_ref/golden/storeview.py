@@ -49,6 +49,7 @@ class Store:
     def __init__(self, directory):
         self.dir = directory
         self.manifest = store.read_manifest(directory)
+        self._ids = frozenset(self.manifest["cases"]) if self.manifest else frozenset()
         self._archives, self._arrays, self._models = {}, {}, {}
 
     @property
@@ -56,7 +57,7 @@ class Store:
         return self.manifest is not None
 
     def ids(self):
-        return set(self.manifest["cases"]) if self.manifest else set()
+        return self._ids  # the manifest is read once, so the case ids are fixed
 
     def _archive(self, name):
         path = self.dir / name

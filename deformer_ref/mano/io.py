@@ -17,38 +17,18 @@ import numpy as np
 
 from .. import _checks as C
 from .. import _io
-from ._limits import (  # noqa: F401 (re-exported)
-    _MAX_DEPTH,
+from ._limits import (
     MAX_ARRAY_ELEMENTS,
     MAX_FILE_BYTES,
     MAX_PICKLE_OPS,
     MAX_TOTAL_ELEMENTS,
     MANOLoadError,
 )
-from ._pickle import (  # noqa: F401 (re-exported)
-    _ALLOWED,
-    _DTYPE_CODES,
-    _array,
-    _ArrayRecord,
+from ._pickle import (
     _Budget,
-    _ChRecord,
-    _csc,
-    _csc_shape,
-    _CscRecord,
-    _dtype,
-    _DtypeRecord,
-    _frombuffer,
-    _int_array,
     _kind,
-    _latin1_encode,
     _numeric,
-    _reconstruct,
-    _Record,
     _RestrictedUnpickler,
-    _select,
-    _SelectRecord,
-    _shape_tuple,
-    _state,
 )
 from .model import NUM_JOINTS, MANOModel
 

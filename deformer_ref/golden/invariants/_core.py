@@ -9,13 +9,12 @@ from __future__ import annotations
 import fnmatch
 import json
 import time
-import traceback
 from dataclasses import asdict, dataclass, field
 
 from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
-from ..backends import call, load_backend
+from ..backends import call, describe, load_backend, name_of
 
 __all__ = [
     "Invariant",
@@ -300,7 +299,7 @@ def run(backend, only=None, profile="float32", hypothesis_profile="ci", progress
     timeout: seconds one invariant may take (all its examples), or None; a late one is an error."""
     if timeout is not None and (isinstance(timeout, bool) or not isinstance(timeout, (int, float)) or not timeout > 0):
         raise ValueError(f"timeout: expected a positive number of seconds or None, got {timeout!r}")
-    name = backend if isinstance(backend, str) else getattr(backend, "__name__", type(backend).__name__)
+    name = backend if isinstance(backend, str) else name_of(backend)
     be = Proxy(load_backend(backend), label=name)
     ctx = Ctx(profile)
     hypothesis_settings(hypothesis_profile)  # validate before running anything
@@ -322,7 +321,7 @@ def run(backend, only=None, profile="float32", hypothesis_profile="ci", progress
             raise
         except BaseException as exc:  # a backend that crashes on valid input (SystemExit too) fails the invariant
             res.status = "error"
-            res.message = f"{type(exc).__name__}: {exc}\n" + "".join(traceback.format_exception_only(exc))[-400:]
+            res.message = describe(exc)[-400:]  # one line, once (format_exception_only repeated it)
             res.example = "\n".join(getattr(exc, "__notes__", []))
         res.seconds = time.perf_counter() - t
         rep.results.append(res)
