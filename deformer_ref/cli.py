@@ -248,7 +248,7 @@ def build_parser() -> argparse.ArgumentParser:
     g = sub.add_parser("golden", help="the golden store: regenerate, verify, show, cases, calibrate, mutants")
     gs = g.add_subparsers(dest="golden_command")
     r = gs.add_parser("regenerate", help="rebuild cases from the registry with the oracle")
-    r.add_argument("--only", help="fnmatch pattern(s) or substrings of case ids, comma-separated")
+    r.add_argument("--only", help="case ids (exact), fnmatch pattern(s) or substrings of case ids, comma-separated")
     r.add_argument(
         "--include-large", action="store_true", help="also the paper-scale cases (written to <golden>/large)"
     )
@@ -292,7 +292,7 @@ def build_parser() -> argparse.ArgumentParser:
     ch = sub.add_parser("check", help="run BACKEND (pkg.module:attr) against the golden cases")
     ch.add_argument("backend")
     ch.add_argument("--profile", default="float32", choices=["float64", "float32", "bfloat16"])
-    ch.add_argument("--only", help="fnmatch pattern(s) or substrings of case ids, comma-separated")
+    ch.add_argument("--only", help="case ids (exact), fnmatch pattern(s) or substrings of case ids, comma-separated")
     ch.add_argument("--report", help="write a report: FILE.md, FILE.json or FILE.html")
     ch.add_argument(
         "--timeout",

@@ -341,3 +341,12 @@ def test_cli_check_prints_each_skip_reason_once(tmp_path, capsys, monkeypatch): 
     assert skips and len(reasons) == len(set(reasons)), out  # one line per distinct reason
     n = sum(int(line.split()[1]) for line in skips)
     assert f"{n} skipped" in out and "nn/layer_norm" in out, out
+
+
+def test_an_exact_case_id_selects_that_case_only():  # GOLD: repro lines and plugin items run one case
+    from deformer_ref.golden import registry
+
+    assert [c.id for c in registry.select("nn/layer_norm")] == ["nn/layer_norm"]
+    assert {c.id for c in registry.select("nn/layer")} == {"nn/layer_norm", "nn/layer_norm_small_variance"}
+    assert {c.id for c in registry.select("nn/layer_norm*")} == {"nn/layer_norm", "nn/layer_norm_small_variance"}
+    assert len(registry.select("nn/layer_norm,mano/preset_smplx")) == 2

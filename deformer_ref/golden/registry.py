@@ -71,13 +71,19 @@ def get(case_id) -> Case:
 
 
 def select(only=None, include_large=False):
-    """Cases matching `only` (fnmatch pattern or substring of the id, comma-separated)."""
+    """Cases matching `only` (comma-separated): a pattern that is a case id selects that case only
+    (so a repro line runs one case); any other is an fnmatch pattern or a substring of the id."""
     pats = [p.strip() for p in only.split(",")] if only else None
+    ids = {c.id for c in CASES}
+
+    def hit(cid, p):
+        return cid == p if p in ids else fnmatch.fnmatch(cid, p) or p in cid
+
     out = []
     for c in CASES:
         if c.large and not include_large:
             continue
-        if pats and not any(fnmatch.fnmatch(c.id, p) or p in c.id for p in pats):
+        if pats and not any(hit(c.id, p) for p in pats):
             continue
         out.append(c)
     return out
