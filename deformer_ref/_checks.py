@@ -190,6 +190,20 @@ def positive_int(value, name: str) -> int:
     return int(value)
 
 
+def int_pair(value, name: str, minimum: int) -> tuple:
+    """INPUT-8. An int or a pair (a, b) of ints, each >= minimum (bools refused) -> (a, b)
+    (torch's int-or-tuple arguments: kernel_size, stride, padding, output_size, size)."""
+    pair = (value, value) if isinstance(value, (int, np.integer)) and not isinstance(value, bool) else value
+    try:
+        a, b = pair
+    except (TypeError, ValueError):
+        raise TypeError(f"{name}: expected an int or a pair of ints, got {value!r:.60}") from None
+    for i, u in enumerate((a, b)):
+        if isinstance(u, (bool, np.bool_)) or not isinstance(u, (int, np.integer)) or u < minimum:
+            raise ValueError(f"{name}[{i}]: expected an int >= {minimum}, got {u!r:.60} (from {value!r:.60})")
+    return int(a), int(b)
+
+
 def real_bool(value, name: str) -> bool:
     """INPUT-8. A real bool (Python or NumPy): 0, 1, None and strings are refused."""
     if not isinstance(value, (bool, np.bool_)):

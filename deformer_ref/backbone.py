@@ -18,18 +18,6 @@ __all__ = ["conv2d", "batch_norm", "max_pool2d", "resize_bilinear", "bottleneck"
 _COLS_BUDGET = 1 << 23  # im2col values per GEMM (64 MB in float64): output rows are chunked to fit
 
 
-def _pair(v, name, minimum):  # int or (a, b) -> (a, b), each an int >= minimum
-    vals = (v, v) if isinstance(v, (int, np.integer)) and not isinstance(v, bool) else v
-    try:
-        a, b = vals
-    except (TypeError, ValueError):
-        raise TypeError(f"{name}: expected an int or a pair of ints, got {v!r}") from None
-    for u in (a, b):
-        if isinstance(u, bool) or not isinstance(u, (int, np.integer)) or u < minimum:
-            raise ValueError(f"{name}: expected ints >= {minimum}, got {v!r}")
-    return int(a), int(b)
-
-
 def _nchw(x, name):
     x = C.as_float(x, name)
     if x.ndim != 4:
@@ -102,7 +90,7 @@ def conv2d(x, weight, bias=None, stride=1, padding=0):
         raise ValueError(
             f"weight: expected shape (Cout, {x.shape[1]}, kh, kw) for x {tuple(x.shape)}, got {tuple(w.shape)}"
         )
-    (sh, sw), (ph, pw) = _pair(stride, "stride", 1), _pair(padding, "padding", 0)
+    (sh, sw), (ph, pw) = C.int_pair(stride, "stride", 1), C.int_pair(padding, "padding", 0)
     N, cin, H, W = x.shape
     cout, _, kh, kw = w.shape
     if kh < 1 or kw < 1:
@@ -170,9 +158,9 @@ def max_pool2d(x, kernel_size=3, stride=2, padding=1):
     """
     x = _nchw(x, "x")
     (kh, kw), (sh, sw), (ph, pw) = (
-        _pair(kernel_size, "kernel_size", 1),
-        _pair(stride, "stride", 1),
-        _pair(padding, "padding", 0),
+        C.int_pair(kernel_size, "kernel_size", 1),
+        C.int_pair(stride, "stride", 1),
+        C.int_pair(padding, "padding", 0),
     )
     if ph > kh // 2 or pw > kw // 2:
         raise ValueError(f"padding: expected at most half the kernel size {(kh, kw)}, got {(ph, pw)}")
@@ -207,7 +195,7 @@ def resize_bilinear(x, size):
     x (N, C, H, W), size int or (oh, ow) -> (N, C, oh, ow).
     """
     x = _nchw(x, "x")
-    oh, ow = _pair(size, "size", 1)
+    oh, ow = C.int_pair(size, "size", 1)
     dt = x.dtype
     h0, h1, a0, a1 = _linear_taps(x.shape[2], oh)
     w0, w1, b0, b1 = _linear_taps(x.shape[3], ow)

@@ -20,16 +20,6 @@ _CHUNK_VALUES = 1 << 20
 _MAX_SAMPLES = 1 << 22  # ROI-7: samples per box beyond which a box is refused (memory of the taps)
 
 
-def _pair(output_size):  # int or (h, w) -> (oh, ow)
-    if isinstance(output_size, (int, np.integer)) and not isinstance(output_size, bool):
-        output_size = (output_size, output_size)
-    try:
-        oh, ow = output_size
-    except (TypeError, ValueError):
-        raise TypeError(f"output_size: expected an int or a pair (h, w) of ints, got {output_size!r}") from None
-    return C.positive_int(oh, "output_size[0]"), C.positive_int(ow, "output_size[1]")
-
-
 def _sample_coords(start, bin_size, bins, grid, dtype, taken, pure):
     """ROI-3 along one axis: (bins, taken) sample coordinates start + p * bin + (i + 0.5) * bin / grid,
     evaluated left to right as the kernel does (ROI-10: pure-torch order (i + 0.5) * (bin / grid))."""
@@ -128,7 +118,7 @@ def roi_align(features, boxes, output_size, spatial_scale=1.0, sampling_ratio=-1
         raise ValueError(f"boxes: expected shape (K, 5) rows [batch index, x1, y1, x2, y2], got {tuple(b.shape)}")
     if not np.all(np.isfinite(b)):
         raise ValueError("boxes: expected finite values")
-    oh, ow = _pair(output_size)
+    oh, ow = C.int_pair(output_size, "output_size", 1)
     if isinstance(sampling_ratio, bool) or not isinstance(sampling_ratio, (int, np.integer)):
         raise TypeError(f"sampling_ratio: expected an int (<= 0 for the adaptive grid), got {sampling_ratio!r}")
     if not isinstance(aligned, (bool, np.bool_)):
