@@ -53,11 +53,7 @@ class MANOModel:
 
     def __post_init__(self):
         for name, shape in _FLOAT_SHAPES.items():
-            arr = C.as_float(getattr(self, name), f"MANOModel.{name}")  # INPUT-1: no complex, bool, str
-            if arr.shape != shape:
-                raise ValueError(f"MANOModel.{name}: expected shape {shape}, got {tuple(arr.shape)}")
-            if not np.all(np.isfinite(arr)):
-                raise ValueError(f"MANOModel.{name}: contains {int(np.sum(~np.isfinite(arr)))} non-finite values")
+            arr = C.finite_matrix(getattr(self, name), f"MANOModel.{name}", shape)  # INPUT-1, INPUT-6
             object.__setattr__(self, name, _frozen(arr))
         rows = self.weights.sum(axis=1)
         if np.max(np.abs(rows - 1.0)) > 1e-6:
