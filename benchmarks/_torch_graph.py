@@ -1,8 +1,10 @@
 """The Deformer head (no backbone) as the official code runs it, in torch float64, for timing only.
 
 Sequence-first (L, N, E) like the official DETR layers, torch.nn modules under the official
-state_dict names, so `load` takes the oracle's params dict unchanged. Self-contained: the
-benchmarks never import tests/. Correctness is the cross-checks' job (tests/crosscheck); the
+state_dict names, so `load` takes the oracle's params dict unchanged. Self-contained, so
+forward.py does not import tests/ (forward_images.py does: it reuses the cross-checks' torch FPN
+and two-sided head from tests/crosscheck, and runs from a checkout only; this graph covers one
+side and the HO3D preset). Correctness is the cross-checks' job (tests/crosscheck); the
 benchmark only checks that this graph agrees with the oracle before it times anything.
 The HO3D configuration (mano_preset "deformer_ho3d": axis-angle MANO, HO3D tips, wrist-centred)
 lets MANO take the decoded rotation matrices directly (the official code converts them to
