@@ -17,11 +17,11 @@ import json
 import os
 import pathlib
 import platform
-import stat
-import uuid
 import zipfile
 
 import numpy as np
+
+from .. import _io
 
 SCHEMA_VERSION = 2
 MANIFEST = "manifest.json"
@@ -99,33 +99,16 @@ def provenance() -> dict:
 
 # ----------------------------------------------------------------------------------------- reads
 def read_bounded(path, limit=MAX_FILE_BYTES) -> bytes:
-    """The bytes of a regular file of at most `limit` bytes; StoreDamaged otherwise.
-
-    Opened non-blocking and checked with fstat, so a FIFO or a device neither blocks nor is read.
-    """
+    """The bytes of a regular file of at most `limit` bytes (deformer_ref._io's bounded read:
+    stat'ed, opened non-blocking and fstat'ed, so a FIFO or a device neither blocks nor is read);
+    StoreDamaged otherwise."""
     path = pathlib.Path(path)
-    try:
-        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_NOCTTY", 0))
-    except OSError as exc:
-        raise StoreDamaged(path, f"cannot open: {exc.strerror or exc}") from None
-    try:
-        st = os.fstat(fd)
-        if not stat.S_ISREG(st.st_mode):
-            raise StoreDamaged(path, "not a regular file")
-        if st.st_size > limit:
-            raise StoreDamaged(path, f"{st.st_size} bytes, more than the {limit} a store file may have")
-        chunks, left = [], st.st_size
-        while left > 0:
-            b = os.read(fd, min(left, 1 << 20))
-            if not b:
-                break
-            chunks.append(b)
-            left -= len(b)
-        if left:
-            raise StoreDamaged(path, "file shrank while being read")
-        return b"".join(chunks)
-    finally:
-        os.close(fd)
+
+    def damaged(msg):  # _io's messages start with the path, which StoreDamaged names itself
+        return StoreDamaged(path, msg.removeprefix(f"{path}: "))
+
+    with _io.open_regular(path, damaged, limit) as fh:
+        return _io.read_bounded(fh, path, damaged, limit)
 
 
 def read_manifest(directory) -> dict | None:
@@ -236,17 +219,9 @@ def manifest_bytes(manifest: dict) -> bytes:
 
 
 def write_atomic(path, data: bytes) -> None:
-    """Write `data` to `path` through a temporary file in the same directory and os.replace."""
+    """Write `data` to `path` atomically (deformer_ref._io.write_atomic: a temporary file in the same
+    directory, fsync, os.replace), refusing to replace anything but a regular file."""
     path = pathlib.Path(path)
     if os.path.lexists(path) and not (path.is_file() and not path.is_symlink()):
         raise StoreDamaged(path, "exists and is not a regular file; refusing to replace it")
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp")
-    try:
-        with open(tmp, "xb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    finally:
-        if os.path.lexists(tmp):
-            os.unlink(tmp)
+    _io.write_atomic(path, lambda fh: fh.write(data))
