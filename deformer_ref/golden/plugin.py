@@ -61,7 +61,7 @@ class GoldenItem(pytest.Item):
         if res.status == "skip":
             pytest.skip(res.message)
         if res.status not in ("pass", "partial"):
-            worst = max(res.outputs, key=lambda o: o.headroom, default=None)
+            worst = res.worst
             detail = (
                 ""
                 if worst is None

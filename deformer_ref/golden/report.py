@@ -68,6 +68,11 @@ class CaseResult:
     def component(self):
         return self.id.split("/", 1)[0]
 
+    @property
+    def worst(self):
+        """The output with the largest headroom (a NaN headroom counts as the worst), or None."""
+        return max(self.outputs, key=lambda o: math.inf if math.isnan(o.headroom) else o.headroom, default=None)
+
 
 def _num(v):
     """A float for JSON: non-finite values as the strings 'NaN', 'Infinity', '-Infinity'."""
@@ -174,7 +179,7 @@ class Report:
         for r in self.results:
             if r.status == "skip":
                 continue
-            worst = max(r.outputs, key=lambda o: o.headroom if not math.isnan(o.headroom) else math.inf, default=None)
+            worst = r.worst
             msg = (r.first_failure + "; " if r.first_failure else "") + r.message
             if r.not_provided:
                 msg += ("; " if msg else "") + f"not provided: {', '.join(r.not_provided)}"
