@@ -180,7 +180,7 @@ def _cmd_invariants(args) -> int:
             print(f"FAIL {r.id} {r.name}: {r.message}".rstrip())
             if r.example:
                 print("     " + r.example.replace("\n", "\n     "))
-            print(f"     repro: deformer-ref invariants {args.backend} --profile {args.profile} --only {r.id}")
+            print(f"     repro: {invariants.repro_line(args.backend, args.profile, r.id)}")
     if args.report:
         with open(args.report, "w") as fh:
             fh.write(rep.to_json() if args.report.endswith(".json") else rep.to_markdown())

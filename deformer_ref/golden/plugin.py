@@ -101,10 +101,11 @@ class InvariantItem(pytest.Item):
     def repr_failure(self, excinfo):
         exc = excinfo.value
         if isinstance(exc, AssertionError):
+            from .invariants import repro_line
+
             notes = "\n".join(getattr(exc, "__notes__", []))
-            return (
-                f"{self.inv.id} {self.inv.name}: {exc}\n{notes}\n  repro: deformer-ref invariants "
-                f"{self.config.getoption('deformer_backend')} --profile {self.profile} --only {self.inv.id}"
+            return f"{self.inv.id} {self.inv.name}: {exc}\n{notes}\n  repro: " + repro_line(
+                self.config.getoption("deformer_backend"), self.profile, self.inv.id
             )
         return super().repr_failure(excinfo)
 

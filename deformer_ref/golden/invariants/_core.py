@@ -252,7 +252,7 @@ class InvariantReport:
                     r.message.strip(),
                     r.example.strip(),
                     "```",
-                    f"repro: `deformer-ref invariants BACKEND --profile {self.profile} --only {r.id}`",
+                    f"repro: `{repro_line(self.backend, self.profile, r.id)}`",
                 ]
         skipped = [r for r in self.results if r.status == "skip"]
         if skipped:
@@ -278,6 +278,11 @@ def run_one(inv, be, ctx, hypothesis_profile="ci"):
         raise Unsupported(f"backend has no {', '.join(missing)}")
     test = given(be=st.just(be), ctx=st.just(ctx), **inv.strategies)(inv.body)
     hypothesis_settings(hypothesis_profile, inv.examples)(test)()
+
+
+def repro_line(backend, profile, inv_id):
+    """The command that reruns one invariant on one backend."""
+    return f"deformer-ref invariants {backend} --profile {profile} --only {inv_id}"
 
 
 class InvariantTimeout(Exception):
