@@ -1,4 +1,4 @@
-"""Independent slices of one computation on every core (spec/parallel.md, PAR-1 .. PAR-4).
+"""Independent slices of one computation on every core (spec/parallel.md, PAR-1 .. PAR-5).
 
 `map_slices(fn, items)` is `[fn(x) for x in items]`, run on up to `get_num_threads()` threads.
 numpy releases the GIL inside its ufuncs, reductions and BLAS calls, so slices that are array
@@ -13,7 +13,7 @@ from __future__ import annotations
 import contextvars
 import os
 import threading
-from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor, wait
 
 from . import _checks as C
 
@@ -72,11 +72,14 @@ if hasattr(os, "register_at_fork"):
 
 
 def _run_here(fn, x):
-    """fn(x) on this thread, as a Future (an exception is kept for map_slices to raise in order)."""
+    """fn(x) on this thread, as a Future (an exception is kept for map_slices to raise in order,
+    as a pool thread keeps it; KeyboardInterrupt propagates at once)."""
     done = Future()
     try:
         done.set_result(contextvars.copy_context().run(fn, x))
-    except Exception as exc:  # KeyboardInterrupt and SystemExit propagate at once
+    except KeyboardInterrupt:
+        raise
+    except BaseException as exc:  # SystemExit too: a pool thread would keep it in its Future
         done.set_exception(exc)
     return done
 
@@ -97,20 +100,28 @@ def _submit_all(fn, items):
 
 
 def map_slices(fn, items):
-    """PAR-1. [fn(x) for x in items], on up to get_num_threads() threads; results in item order.
+    """PAR-1/PAR-5. [fn(x) for x in items], on up to get_num_threads() threads; results in item order.
 
     fn may read shared inputs and write only its own part of a shared output (as one attention
     head writes out[i]); slices must not depend on each other. The pool's threads take items
     from the front while the calling thread runs the ones still queued from the back, so a call
-    always finishes, even if every pool thread is busy elsewhere. The first exception in item
-    order is raised, as the loop would raise it.
+    always finishes, even if every pool thread is busy elsewhere. The call returns or raises only
+    after every item has finished; then the first exception in item order is raised, as the loop
+    would raise it. A KeyboardInterrupt in the calling thread cancels the still-queued items and
+    propagates at once.
     """
     items = list(items)
     inside = threading.current_thread().name.startswith(_PREFIX)
     futures = None if len(items) < 2 or inside else _submit_all(fn, items)
     if futures is None:
         return [fn(x) for x in items]  # one thread, one item, inside a slice, or no pool
-    for i in reversed(range(len(items))):
-        if futures[i].cancel():  # still queued: run it here
-            futures[i] = _run_here(fn, items[i])
+    try:
+        for i in reversed(range(len(items))):
+            if futures[i].cancel():  # still queued: run it here
+                futures[i] = _run_here(fn, items[i])
+        wait(futures)  # the pool's threads finish the items they took (PAR-5)
+    except KeyboardInterrupt:
+        for f in futures:
+            f.cancel()
+        raise
     return [f.result() for f in futures]

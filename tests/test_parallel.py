@@ -3,6 +3,7 @@
 import os
 import sys
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -241,3 +242,55 @@ def test_a_forked_child_gets_a_working_pool(threads):  # PAR-4
         os.kill(pid, 9)
     os.waitpid(pid, 0)
     assert got == b"1"
+
+
+def test_map_slices_raises_only_after_every_item_has_finished(threads):  # PAR-5
+    threads(2)
+    finished, raised_at = {}, []
+
+    def fn(i):
+        if i == 0:
+            raise ZeroDivisionError("slice 0")  # the pool's worker takes it first and fails at once
+        threading.Event().wait(0.3 if i == 1 else 0.02)  # slice 1 is still running on the worker
+        finished[i] = time.monotonic()
+        return i
+
+    with pytest.raises(ZeroDivisionError, match="slice 0"):
+        try:
+            parallel.map_slices(fn, range(10))
+        finally:
+            raised_at.append(time.monotonic())
+    assert sorted(finished) == list(range(1, 10))  # every other item ran ...
+    assert max(finished.values()) <= raised_at[0]  # ... and had finished before the call raised
+
+
+def test_map_slices_raises_the_first_error_in_item_order(threads):  # PAR-5
+    threads(3)
+
+    def fn(i):
+        if i == 2:
+            threading.Event().wait(0.2)  # fails last in time, first in item order
+            raise KeyError("slice 2")
+        if i in (5, 9):
+            raise ZeroDivisionError(f"slice {i}")
+        return i
+
+    for _ in range(3):
+        with pytest.raises(KeyError, match="slice 2"):
+            parallel.map_slices(fn, range(10))
+
+
+@pytest.mark.parametrize("where", ["first", "last"])
+def test_map_slices_lets_keyboard_interrupt_through(threads, where):  # PAR-5
+    threads(2)
+    stop = 0 if where == "first" else 7  # the first item runs on the pool, the last on the caller
+
+    def fn(i):
+        if i == stop:
+            raise KeyboardInterrupt
+        threading.Event().wait(0.01)
+        return i
+
+    with pytest.raises(KeyboardInterrupt):
+        parallel.map_slices(fn, range(8))
+    assert parallel.map_slices(lambda x: x + 1, range(6)) == list(range(1, 7))  # the pool still works
