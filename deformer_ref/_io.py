@@ -115,6 +115,8 @@ def read_npz(path, error, *, max_bytes: int, max_elements: int, max_total: int, 
             for info in infos:
                 name = info.filename[:-4] if info.filename.endswith(".npy") else info.filename
                 where = f"{path}: member '{name}'"
+                if name in out:  # two members 'x' or 'x' and 'x.npy': which one is meant? (INPUT-16)
+                    raise error(f"{where}: appears twice in the archive")
                 if info.file_size > max_bytes * 4 or info.file_size > 64 + max_elements * 16:
                     raise error(f"{where}: declared size {info.file_size} bytes exceeds the limit")
                 ratio_cap = _DEFLATE_MAX_RATIO * info.compress_size + 4096

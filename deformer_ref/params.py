@@ -8,6 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import _checks as C
+from . import _guard as G
 from . import _io
 
 __all__ = ["param_shapes", "init_params", "load_params", "save_params", "from_state_dict", "IGNORED_PREFIXES"]
@@ -203,34 +204,52 @@ def init_params(config, seed=0, backbone=False) -> dict:
     return out
 
 
-def _checked(params, config, where, backbone=None):
-    """PARAM-5. Every expected name present with its shape, finite; one error listing every problem.
-    backbone None: the `base_net.*` names are expected iff params holds any (PARAM-7)."""
+def _listed(label, items):
+    return f"{label} {len(items)}: {', '.join(items[:20])}{' ...' if len(items) > 20 else ''}"
+
+
+def _checked(params, config, where, backbone=None, keys=None):
+    """PARAM-5, INPUT-13. Every expected name present with its shape, finite; one error listing
+    every problem. Names and declared shapes (`.shape`, read without converting) are checked
+    first; only values under an expected name with the expected declared shape are converted.
+    keys: name -> the caller's key, for messages (default: the name). backbone None: the
+    `base_net.*` names are expected iff params holds any (PARAM-7)."""
+    keys = keys or {}
     if backbone is None:
         backbone = any(k.startswith(BACKBONE) for k in params)
     shapes = param_shapes(config, backbone=bool(backbone))
     missing = [k for k in shapes if k not in params]
-    unexpected = [k for k in params if k not in shapes]
-    out, bad, nonfinite = {}, [], []
+    unexpected = [k for k in params if k not in shapes]  # never converted, never even looked at
+    out, bad, nonfinite, unconvertible = {}, [], [], []
     for k, shape in shapes.items():
-        if k in params:
-            v = C.as_float(params[k], f"{where}['{k}']")
-            if v.shape != tuple(shape):
-                bad.append(f"{k}: expected {tuple(shape)}, got {tuple(v.shape)}")
-            elif not np.all(np.isfinite(v)):
-                nonfinite.append(k)
-            out[k] = v
-    problems = []
-    if missing:
-        problems.append(f"missing {len(missing)}: {', '.join(missing[:20])}{' ...' if len(missing) > 20 else ''}")
+        if k not in params:
+            continue
+        label = f"{where}['{keys.get(k, k)}']"
+        declared = G.declared_shape(params[k], label)
+        if declared is not None and declared != tuple(shape):
+            bad.append(f"{k}: expected {tuple(shape)}, got {declared}")
+            continue
+        try:
+            v = _as_float(params[k], label)
+        except (TypeError, ValueError) as exc:
+            unconvertible.append(exc)
+            continue
+        if v.shape != tuple(shape):
+            bad.append(f"{k}: expected {tuple(shape)}, got {tuple(v.shape)}")
+        elif not np.all(np.isfinite(v)):
+            nonfinite.append(k)
+        out[k] = v
+    problems = [_listed("missing", missing)] if missing else []
     if unexpected:
-        problems.append(
-            f"unexpected {len(unexpected)}: {', '.join(unexpected[:20])}{' ...' if len(unexpected) > 20 else ''}"
-        )
+        problems.append(_listed("unexpected", unexpected))
     if bad:
         problems.append(f"mis-shaped {len(bad)}: " + "; ".join(bad[:20]))
     if nonfinite:
-        problems.append(f"non-finite {len(nonfinite)}: {', '.join(nonfinite[:20])}")
+        problems.append(_listed("non-finite", nonfinite))
+    if unconvertible and not problems:
+        raise unconvertible[0]  # a type problem only: its own TypeError / ValueError (INPUT-1)
+    if unconvertible:
+        problems.append(_listed("unconvertible", [str(e) for e in unconvertible]))
     if problems:
         raise ValueError(f"{where} does not match {config!r}:\n  " + "\n  ".join(problems))
     return out
@@ -242,16 +261,48 @@ MAX_PARAM_ELEMENTS = 2**25
 MAX_PARAMS_TOTAL = 2**27
 
 
+# ---- hostile values (INPUT-12 .. INPUT-16): nothing but KeyboardInterrupt escapes unnamed ----------
+
+
+def _as_float(v, where):
+    """INPUT-1/14/15. A param value as float64: torch tensors detached and moved to the CPU; torch
+    floats of at most 16 bits (float16, bfloat16, float8) widened to float32 first, which holds
+    every one of their values exactly; anything raised but KeyboardInterrupt is a TypeError
+    naming `where`."""
+    with G.named(where, "converting it to an array"):
+        if hasattr(v, "detach") and hasattr(v, "numpy"):  # a torch tensor, without importing torch
+            t = v.detach()
+            if getattr(t.dtype, "is_floating_point", False) and t.dtype.itemsize <= 2:
+                t = t.float()
+            v = t.cpu().resolve_conj().resolve_neg().numpy()
+        return C.as_float(v, where)
+
+
+def _bounded(arrays, where):
+    """INPUT-16. The size limits load_params enforces, checked on the declared shapes first."""
+    total = 0
+    for k, v in arrays:
+        shape = G.declared_shape(v, f"{where}['{k}']")
+        n = int(np.prod(shape, dtype=object)) if shape is not None else 0
+        if n > MAX_PARAM_ELEMENTS:
+            raise ValueError(f"{where}['{k}']: {n} elements, more than the limit of {MAX_PARAM_ELEMENTS}")
+        total += n
+    if total > MAX_PARAMS_TOTAL:
+        raise ValueError(f"{where}: {total} elements in total, more than the limit of {MAX_PARAMS_TOTAL}")
+
+
 def save_params(params, path) -> None:
     """PARAM-3. Write params as an uncompressed .npz (names as keys) at exactly `path` (no
-    '.npz' appended), atomically (temporary file in the same directory, then os.replace)."""
+    '.npz' appended), atomically (temporary file in the same directory, then os.replace).
+    Sizes above load_params' limits are refused before anything is converted (INPUT-16)."""
     if not hasattr(params, "items"):
         raise TypeError(f"params: expected a dict of arrays, got {type(params).__name__}")
-    arrays = {}
-    for k, v in params.items():
-        if not isinstance(k, str) or not k:
-            raise TypeError(f"params: names must be non-empty strings, got {k!r:.40}")
-        arrays[k] = C.as_float(v, f"params['{k}']")
+    pairs = G.str_items(params, "params")
+    if any(not k for k, _ in pairs):
+        raise TypeError("params: names must be non-empty strings, got ''")
+    _bounded(pairs, "params")
+    arrays = {k: _as_float(v, f"params['{k}']") for k, v in pairs}
+    _bounded(arrays.items(), "params")  # a value that did not declare its shape
     _io.save_npz_exact(C.as_path(path, "path"), arrays)
 
 
@@ -266,28 +317,20 @@ def load_params(path, config=None) -> dict:
     return params if config is None else _checked(params, config, f"params file {path}")
 
 
-def from_state_dict(state_dict, config, backbone=None) -> dict:
-    """PARAM-4/7. Official checkpoint dict (arrays or anything np.asarray takes, e.g. CPU tensors) -> params.
-
-    Strips `honet.module.`, `honet.`, `module.` prefixes; ignores the buffers `hand_hm_layer.uu/vv`,
-    `mano_branch.coord_change_mat`, `mano_branch.mano_layer_*` and every `num_batches_tracked`;
-    a nested {"state_dict": {...}} is unwrapped. The backbone (`base_net.*`, PARAM-6) is kept and
-    checked when present (backbone=None), required (True) or dropped (False). One ValueError
-    lists every missing, unexpected, mis-shaped or non-finite name.
-    """
-    if backbone not in (None, True, False):
-        raise TypeError(f"backbone: expected None, True or False, got {backbone!r}")
-    if hasattr(state_dict, "keys") and "state_dict" in state_dict and hasattr(state_dict["state_dict"], "keys"):
-        state_dict = state_dict["state_dict"]
-    if not hasattr(state_dict, "items"):
-        raise TypeError(f"state_dict: expected a mapping of names to arrays, got {type(state_dict).__name__}")
-    params = {}
-    for k, v in state_dict.items():
-        name = str(k)
+def _official_names(pairs, backbone):
+    """PARAM-4, INPUT-12. (key, value) -> {name: value} and {name: key}: prefixes stripped, ignored
+    names dropped; two keys with the same name are refused, naming both."""
+    params, keys, dup = {}, {}, []
+    for key, v in pairs:
+        name = key
         for p in _STRIP:
             if name.startswith(p):
                 name = name[len(p) :]
                 break
+        if name in keys:
+            dup.append(f"'{keys[name]}' and '{key}' (both '{name}')")
+            continue
+        keys[name] = key
         if (
             name.startswith(IGNORED_PREFIXES)
             or name.endswith(".num_batches_tracked")
@@ -295,7 +338,30 @@ def from_state_dict(state_dict, config, backbone=None) -> dict:
             or (backbone is False and name.startswith(BACKBONE))
         ):
             continue
-        if hasattr(v, "detach"):
-            v = v.detach().cpu().numpy()
-        params[name] = C.as_float(v, f"state_dict['{k}']")
-    return _checked(params, config, "state_dict", backbone)
+        params[name] = v
+    if dup:
+        raise ValueError(f"state_dict: {len(dup)} names given twice after prefix stripping: " + "; ".join(dup[:20]))
+    return params, keys
+
+
+def from_state_dict(state_dict, config, backbone=None) -> dict:
+    """PARAM-4/7, INPUT-12..15. Official checkpoint dict (arrays, CPU tensors or anything
+    np.asarray takes) -> params.
+
+    Strips `honet.module.`, `honet.`, `module.` prefixes (two keys that strip to one name are
+    refused, naming both); ignores the buffers `hand_hm_layer.uu/vv`,
+    `mano_branch.coord_change_mat`, `mano_branch.mano_layer_*` and every `num_batches_tracked`;
+    a nested {"state_dict": {...}} is unwrapped. The backbone (`base_net.*`, PARAM-6) is kept and
+    checked when present (backbone=None), required (True) or dropped (False). Names and declared
+    shapes are checked before any value is converted; one ValueError lists every missing,
+    unexpected, mis-shaped or non-finite name.
+    """
+    if backbone not in (None, True, False):
+        raise TypeError(f"backbone: expected None, True or False, got {backbone!r}")
+    with G.named("state_dict", "looking up 'state_dict' in it"):
+        if hasattr(state_dict, "keys") and "state_dict" in state_dict and hasattr(state_dict["state_dict"], "keys"):
+            state_dict = state_dict["state_dict"]
+    if not hasattr(state_dict, "items"):
+        raise TypeError(f"state_dict: expected a mapping of names to arrays, got {type(state_dict).__name__}")
+    params, keys = _official_names(G.str_items(state_dict, "state_dict"), backbone)
+    return _checked(params, config, "state_dict", backbone, keys)

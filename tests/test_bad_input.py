@@ -39,8 +39,10 @@ def test_complex_is_refused_everywhere_it_was_dropped():
         rotation.axis_angle_to_matrix(np.zeros(3) + 1j)
     with pytest.raises(TypeError, match="MANOModel.v_template: complex input"):
         mano.MANOModel(**{**RIGHT.arrays(), "v_template": RIGHT.v_template + 0j})
-    with pytest.raises(TypeError, match="state_dict\\['a'\\]: complex input"):
-        params.from_state_dict({"a": np.zeros(2, complex)}, model.DeformerConfig.tiny())
+    tiny = model.DeformerConfig.tiny()
+    sd = {**params.init_params(tiny), "hand_hm_layer.betas": np.zeros((21, 1), complex)}
+    with pytest.raises(TypeError, match="state_dict\\['hand_hm_layer.betas'\\]: complex input"):
+        params.from_state_dict(sd, tiny)  # an unknown name is never converted (INPUT-13)
 
 
 @pytest.mark.filterwarnings("ignore::PendingDeprecationWarning")

@@ -104,3 +104,168 @@ def test_from_state_dict_keeps_backbone():  # PARAM-7
     del sd["honet.module.base_net.layer2.0.1.conv2.weight"]
     with pytest.raises(ValueError, match="missing 1: base_net.layer2.0.1.conv2.weight"):
         P.from_state_dict(sd, TINY)
+
+
+# ---- INPUT-12 .. INPUT-16: hostile checkpoints and values -----------------------------------------
+
+FULL = P.init_params(TINY, 6)
+NAME = "hand_query_embed.weight"  # (1, 16) in the tiny config
+
+
+@pytest.mark.parametrize(("a", "b"), [("module.", ""), ("honet.module.", "honet."), ("honet.", "module.")])
+def test_two_keys_with_one_name_are_refused_naming_both(a, b):  # INPUT-12
+    sd = {f"{b}{k}": v for k, v in FULL.items()}
+    sd[a + NAME] = FULL[NAME] + 1.0  # which one is meant? the later one used to win silently
+    with pytest.raises(ValueError) as e:
+        P.from_state_dict(sd, TINY)
+    msg = str(e.value)
+    assert msg.startswith("state_dict: 1 names given twice") and f"'{a}{NAME}'" in msg and f"'{b}{NAME}'" in msg
+
+
+class Declared:
+    """An array-like that declares a shape and records whether anything converted it."""
+
+    def __init__(self, shape):
+        self.shape, self.dtype, self.converted = shape, np.dtype(np.float64), False
+
+    def __array__(self, dtype=None, copy=None):
+        self.converted = True
+        return np.zeros(self.shape)
+
+
+def test_names_and_declared_shapes_are_checked_before_anything_is_converted():  # INPUT-13
+    unknown, wrong = Declared((3,)), Declared((2, 16))
+    with pytest.raises(ValueError) as e:
+        P.from_state_dict({**FULL, "extra.weight": unknown, NAME: wrong}, TINY)
+    assert "unexpected 1: extra.weight" in str(e.value) and f"{NAME}: expected (1, 16), got (2, 16)" in str(e.value)
+    assert not unknown.converted and not wrong.converted
+    # 2^32 float32 elements in 4 bytes: converting it to float64 would need 32 GiB
+    huge = np.lib.stride_tricks.as_strided(np.zeros(1, np.float32), shape=(2**32,), strides=(0,))
+    with pytest.raises(ValueError, match="unexpected 1: unknown.x"):
+        P.from_state_dict({**FULL, "unknown.x": huge}, TINY)
+    with pytest.raises(ValueError, match=r"hand_hm_layer.betas: expected \(21, 1\), got \(4294967296,\)"):
+        P.from_state_dict({**FULL, "hand_hm_layer.betas": huge}, TINY)
+    ok = Declared((1, 16))
+    assert np.array_equal(P.from_state_dict({**FULL, NAME: ok}, TINY)[NAME], np.zeros((1, 16))) and ok.converted
+
+
+@pytest.mark.filterwarnings("ignore:ComplexHalf support is experimental")
+def test_low_precision_torch_tensors_widen_exactly():  # INPUT-14
+    torch = pytest.importorskip("torch")
+    bits = np.random.default_rng(0).integers(0, 2**16, size=(1, 16), dtype=np.uint32)
+    bits[0, :3] = [0x7F80, 0x0001, 0x8000]  # inf, the smallest subnormal, -0
+    bits[(bits & 0x7F80) == 0x7F80] &= 0xFF7F  # no NaN (params must be finite)
+    bits[0, 0] = 0x3F80  # 1.0
+    want = (bits << 16).view(np.float32).astype(np.float64)  # bfloat16 = the top half of a float32
+    t = torch.from_numpy(want.astype(np.float32)).to(torch.bfloat16)  # exact: the low half is zero
+    got = P.from_state_dict({**FULL, NAME: t}, TINY)[NAME]
+    assert got.dtype == np.float64 and np.array_equal(got, want)
+    half = torch.from_numpy(np.linspace(-2, 2, 16).reshape(1, 16)).to(torch.float16)
+    got = P.from_state_dict({**FULL, NAME: half}, TINY)[NAME]
+    assert np.array_equal(got, half.numpy().astype(np.float64))
+    with pytest.raises(TypeError, match=rf"^state_dict\['{NAME}'\]: "):
+        P.from_state_dict({**FULL, NAME: torch.zeros((1, 16), dtype=torch.complex32)}, TINY)
+    with pytest.raises(TypeError, match=rf"^state_dict\['{NAME}'\]: .*bool"):
+        P.from_state_dict({**FULL, NAME: torch.zeros((1, 16), dtype=torch.bool)}, TINY)
+
+
+class BadStr:
+    def __str__(self):
+        raise RuntimeError("no __str__")
+
+    __repr__ = __str__
+
+
+class QuietStr(str):
+    def __str__(self):
+        raise RuntimeError("no __str__")
+
+
+class Unprintable(Exception):
+    def __str__(self):
+        raise RuntimeError("no __str__")
+
+
+class Raises:
+    def __init__(self, exc, shape=(1, 16)):
+        self.exc, self.shape = exc, shape
+
+    def __array__(self, dtype=None, copy=None):
+        raise self.exc
+
+
+class BadShape:
+    @property
+    def shape(self):
+        raise SystemExit("shape")
+
+
+class BadMapping(dict):
+    def items(self):
+        raise SystemExit("items")
+
+
+@pytest.mark.parametrize(
+    ("sd", "match"),
+    [
+        ({**FULL, BadStr(): np.zeros(2)}, r"^state_dict: names must be strings, got a key of type BadStr"),
+        ({**FULL, NAME: Raises(SystemExit(3))}, rf"^state_dict\['{NAME}'\]: .*SystemExit: 3"),
+        ({**FULL, NAME: Raises(MemoryError())}, rf"^state_dict\['{NAME}'\]: .*MemoryError"),
+        ({**FULL, NAME: Raises(Unprintable())}, rf"^state_dict\['{NAME}'\]: "),
+        ({**FULL, NAME: BadShape()}, rf"^state_dict\['{NAME}'\]: reading its .shape raised SystemExit: shape"),
+        ({**FULL, NAME: Declared(("a", 16))}, rf"^state_dict\['{NAME}'\]: .shape must be a tuple"),
+        (BadMapping(FULL), r"^state_dict: reading its items raised SystemExit: items"),
+    ],
+)
+def test_hostile_keys_and_values_give_named_errors(sd, match):  # INPUT-15
+    with pytest.raises((TypeError, ValueError), match=match):
+        P.from_state_dict(sd, TINY)
+
+
+def test_str_subclass_keys_are_their_text_and_keyboard_interrupt_propagates():  # INPUT-12, INPUT-15
+    got = P.from_state_dict({QuietStr("module." + k): v for k, v in FULL.items()}, TINY)
+    assert set(got) == set(FULL) and all(type(k) is str for k in got)
+    with pytest.raises(KeyboardInterrupt):
+        P.from_state_dict({**FULL, NAME: Raises(KeyboardInterrupt())}, TINY)
+
+
+def test_save_and_load_refuse_the_same_hostile_input(tmp_path):  # INPUT-15, INPUT-16
+    f = tmp_path / "p.npz"
+    for bad, match in (
+        ({BadStr(): np.zeros(2)}, r"^params: names must be strings"),
+        ({"x": Raises(SystemExit(3))}, r"^params\['x'\]: .*SystemExit: 3"),
+        ({"x": BadShape()}, r"^params\['x'\]: reading its .shape raised SystemExit"),
+        (BadMapping({"x": np.zeros(2)}), r"^params: reading its items raised"),
+        # 2^32 elements in 8 bytes: load_params would refuse the file, so it is never written
+        (
+            {"x": np.lib.stride_tricks.as_strided(np.zeros(1), shape=(2**32,), strides=(0,))},
+            r"^params\['x'\]: 4294967296",
+        ),
+    ):
+        with pytest.raises((TypeError, ValueError), match=match):
+            P.save_params(bad, f)
+        assert not f.exists()
+    torch = pytest.importorskip("torch")
+    P.save_params({"x": torch.ones(3, dtype=torch.bfloat16)}, f)
+    assert np.array_equal(P.load_params(f)["x"], np.ones(3))
+
+
+def test_load_refuses_a_member_given_twice(tmp_path):  # INPUT-16
+    import io
+    import warnings
+    import zipfile
+
+    def npy(a):
+        b = io.BytesIO()
+        np.save(b, a)
+        return b.getvalue()
+
+    for first, second in (("x.npy", "x.npy"), ("x", "x.npy")):
+        f = tmp_path / "dup.npz"
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # zipfile warns about the duplicate name
+            with zipfile.ZipFile(f, "w") as z:
+                z.writestr(first, npy(np.zeros(2)))
+                z.writestr(second, npy(np.ones(2)))
+        with pytest.raises(ValueError, match=r"dup.npz: member 'x': appears twice"):
+            P.load_params(f)
