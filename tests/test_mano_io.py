@@ -7,6 +7,7 @@ import pickle
 import subprocess
 import sys
 import textwrap
+import warnings
 import zipfile
 
 import numpy as np
@@ -320,3 +321,78 @@ def test_pickle_protocols_round_trip(tmp_path):
         path.write_bytes(pickle.dumps(d, protocol=proto))
         got = mano.load(path, side="right")
         assert all(np.array_equal(getattr(got, k), v) for k, v in MODEL.arrays().items())
+
+
+# ---- MANO-23: pathological values name the file and the field, never a raw OverflowError ----------
+
+
+def _kt(dtype, where, value):
+    kt = official_dict(MODEL)["kintree_table"].astype(dtype)
+    kt[where] = value
+    return kt
+
+
+def _faces(dtype, value):
+    f = MODEL.faces.astype(dtype)
+    f[0, 0] = value
+    return f
+
+
+def _with_state(rec, **state):
+    rec.state.update(state)
+    return rec
+
+
+BASE = official_dict(MODEL)
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "match"),
+    [
+        ("hands_mean", 10**400, "hands_mean: an integer of 401 digits does not fit in 64 bits"),
+        ("hands_mean", -(10**400), "hands_mean: an integer of 401 digits"),
+        ("weights", 2**64, "weights: an integer of 20 digits"),
+        ("hands_mean", [10**400] * 45, "hands_mean: expected an array, got list"),
+        ("hands_mean", [[10**400]], "hands_mean: expected an array, got list"),
+        ("hands_mean", float("1e400"), r"MANOModel.hands_mean: expected shape \(45,\)"),
+        ("hands_mean", float("nan"), r"MANOModel.hands_mean: expected shape \(45,\)"),
+        ("hands_mean", Ch(np.full(45, np.nan)), "MANOModel.hands_mean: contains 45 non-finite"),
+        ("v_template", np.full((778, 3), -np.inf), "MANOModel.v_template: contains 2334 non-finite"),
+        ("weights", np.full((778, 16), 1e308), "MANOModel.weights: rows must sum to 1"),  # the sum overflows
+        ("kintree_table", _kt(np.float64, (0, 3), np.inf), "kintree_table: expected integers"),
+        ("kintree_table", _kt(np.float64, (0, 3), 1e300), r"kintree_table: values must lie in \[-1, 4294967295\]"),
+        ("kintree_table", _kt(np.uint64, (0, 0), 2**64 - 1), "kintree_table: values must lie in"),  # not -1
+        ("f", _faces(np.float64, np.inf), "f: expected integers"),
+        ("f", _faces(np.uint64, 2**64 - 1), r"f: values must lie in \[0, 4294967295\]"),
+        ("f", _faces(np.int64, -(2**63)), "f: values must lie in"),
+        ("shapedirs", _with_state(BASE["shapedirs"], preferred_shape=(10**400, 3, 10)), "entry 0 is more than"),
+        (
+            "shapedirs",
+            _with_state(Select(Ch(np.zeros(4)), [0], (1,)), idxs=np.array([2**64 - 1], np.uint64)),
+            "idxs.*does not fit",
+        ),
+        ("J_regressor", _with_state(BASE["J_regressor"], _shape=(16, 10**400)), r"csc _shape\): entry 1 is more"),
+        ("posedirs", _FakeArray((2,), "\u1234" * 16), "posedirs: array data must be raw bytes, got text"),
+        ("posedirs", _FakeArray((10**400,), b""), "posedirs: entry 0 is more than the limit"),
+    ],
+)
+def test_pathological_values_name_the_file_and_the_field(tmp_path, field, value, match):  # MANO-23
+    d = official_dict(MODEL)
+    d[field] = value
+    with warnings.catch_warnings(), np.errstate(all="raise"):
+        warnings.simplefilter("error")  # no RuntimeWarning or FloatingPointError escapes either
+        msg = _refused(_pkl(tmp_path, d), match)
+    assert len(msg) < 600, msg  # the 401-digit number is never printed
+
+
+def test_pathological_npz_integers_name_the_file_and_the_field(tmp_path):  # MANO-23
+    for name, arrays, match in (
+        ("parents", {"parents": np.array([2**64 - 1, *MODEL.parents[1:]], np.uint64)}, "kintree_table: values must"),
+        ("faces", {"faces": _faces(np.float64, np.nan)}, "f: expected integers"),
+        ("hands_mean", {"hands_mean": np.full(45, np.inf, np.float16)}, "MANOModel.hands_mean: contains 45"),
+    ):
+        path = tmp_path / f"{name}.npz"
+        np.savez(path, **{**MODEL.arrays(), **arrays, "side": np.array("right")})
+        with warnings.catch_warnings(), np.errstate(all="raise"):
+            warnings.simplefilter("error")
+            _refused(path, match)

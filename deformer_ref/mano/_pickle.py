@@ -123,12 +123,13 @@ def _array(rec, where, budget):
     if not isinstance(st, tuple) or len(st) not in (4, 5):
         raise MANOLoadError(f"{where}: an ndarray record without a valid state (never built by _reconstruct)")
     shape, dtype_rec, fortran, raw = st[-4:]
-    if isinstance(shape, list):
-        shape = tuple(shape)
-    n = _io.checked_count(shape, where, MANOLoadError, MAX_ARRAY_ELEMENTS)
+    shape, n = _shape_tuple(shape, where, MAX_ARRAY_ELEMENTS)
     dt = _dtype(dtype_rec, where)
     if isinstance(raw, str):  # a Python-2 str read with encoding="latin1"
-        raw = raw.encode("latin1")
+        try:
+            raw = raw.encode("latin1")
+        except UnicodeEncodeError:  # a unicode string with characters above U+00FF is not bytes
+            raise MANOLoadError(f"{where}: array data must be raw bytes, got text beyond latin-1") from None
     if isinstance(raw, pickle.PickleBuffer):
         raw = raw.raw()
     if not isinstance(raw, (bytes, bytearray, memoryview)):
@@ -177,8 +178,12 @@ def _numeric(obj, where, budget, depth=0):
         return _select(obj, where, budget, depth)
     if isinstance(obj, _CscRecord):
         return _csc(obj, where, budget, depth)
-    if isinstance(obj, (int, float)) and not isinstance(obj, bool):
+    if isinstance(obj, float):
         return np.asarray(obj, dtype=np.float64)
+    if isinstance(obj, int) and not isinstance(obj, bool):  # MANO-23: never a raw OverflowError
+        if not -(2**63) <= obj < 2**63:
+            raise MANOLoadError(f"{where}: an integer of {len(str(abs(obj)))} digits does not fit in 64 bits")
+        return np.asarray(obj, dtype=np.int64)
     raise MANOLoadError(f"{where}: expected an array, got {_kind(obj)}")
 
 
@@ -186,6 +191,8 @@ def _int_array(obj, where, budget, depth):
     a = _numeric(obj, where, budget, depth + 1)
     if a.dtype.kind not in "iu":
         raise MANOLoadError(f"{where}: expected integers, got dtype {a.dtype}")
+    if a.dtype.kind == "u" and a.size and a.max() > np.iinfo(np.int64).max:  # MANO-23: never wrapped
+        raise MANOLoadError(f"{where}: index {a.max()} does not fit in int64")
     return a.astype(np.int64).ravel()
 
 
@@ -194,6 +201,9 @@ def _shape_tuple(value, where, max_elements):
         value = tuple(value)
     if isinstance(value, tuple):
         value = tuple(int(s) if isinstance(s, (int, np.integer)) and not isinstance(s, bool) else s for s in value)
+        for i, s in enumerate(value):
+            if isinstance(s, int) and s > max_elements:  # MANO-23: not a 400-digit number in the message
+                raise MANOLoadError(f"{where}: entry {i} is more than the limit of {max_elements} elements")
     return value, _io.checked_count(value, where, MANOLoadError, max_elements)
 
 

@@ -16,6 +16,7 @@ import struct
 import numpy as np
 
 from .. import _checks as C
+from .. import _guard as G
 from .. import _io
 from ._limits import (
     MAX_ARRAY_ELEMENTS,
@@ -49,17 +50,29 @@ _NEED = [
 ]
 
 
+def _integers(a, where, low, high):
+    """MANO-23. An integer field (kintree_table, f) as int64: integers, or integral finite floats,
+    every value in [low, high]; refused, never wrapped or cast from inf (uint64 2^64 - 1 is not -1)."""
+    if a.dtype.kind not in "iuf":
+        raise MANOLoadError(f"{where}: expected integers, got dtype {a.dtype}")
+    if a.dtype.kind == "f" and not np.all(np.isfinite(a) & (a == np.round(a))):
+        raise MANOLoadError(f"{where}: expected integers, got non-integral or non-finite floats")
+    if a.size and (a.min() < low or a.max() > high):
+        raise MANOLoadError(f"{where}: values must lie in [{low}, {high}], got [{a.min()}, {a.max()}]")
+    return a.astype(np.int64)
+
+
 def _kintree(kt, path):
-    """MANO-20: kintree_table (2, 16) integers, row 1 = 0..15 (the joint ids); row 0 the parents."""
+    """MANO-20: kintree_table (2, 16) integers, row 1 = 0..15 (the joint ids); row 0 the parents
+    (-1 or 4294967295 for the root, MANO-23)."""
     if kt.shape != (2, NUM_JOINTS) or kt.dtype.kind not in "iuf":
         raise MANOLoadError(
             f"{path}: kintree_table: expected shape (2, {NUM_JOINTS}) integers, got {tuple(kt.shape)} {kt.dtype}"
         )
-    if kt.dtype.kind == "f" and not np.all(kt == np.round(kt)):
-        raise MANOLoadError(f"{path}: kintree_table: expected integers")
+    kt = _integers(kt, f"{path}: kintree_table", -1, 2**32 - 1)
     if not np.array_equal(kt[1], np.arange(NUM_JOINTS)):
         raise MANOLoadError(f"{path}: kintree_table: row 1 must be the joint ids 0..15, got {kt[1].tolist()}")
-    return kt[0].astype(np.int64)
+    return kt[0]
 
 
 def _model(vals, path, side):
@@ -71,7 +84,7 @@ def _model(vals, path, side):
             J_regressor=vals["J_regressor"],
             weights=vals["weights"],
             parents=_kintree(vals["kintree_table"], path),
-            faces=vals["f"],
+            faces=_integers(np.asarray(vals["f"]), f"{path}: f", 0, 2**32 - 1),
             hands_components=vals["hands_components"],
             hands_mean=vals["hands_mean"],
             side=side,
@@ -141,7 +154,14 @@ def _load_pkl(path, raw, side):
     if missing:
         raise MANOLoadError(f"{path}: missing keys {missing}")
     budget = _Budget()
-    vals = {k: _numeric(d[k], f"{path}: {k}", budget) for k in _NEED}
+    vals = {}
+    for k in _NEED:
+        try:
+            vals[k] = _numeric(d[k], f"{path}: {k}", budget)
+        except MANOLoadError:
+            raise
+        except Exception as exc:  # MANO-23: whatever a value does, the error names the file and field
+            raise MANOLoadError(f"{path}: {k}: {G.why(exc)}") from None
     return _model(vals, path, _side(path, side, None))
 
 
@@ -192,12 +212,17 @@ def load(path, side=None) -> MANOModel:
             is_zip, raw = True, None
         else:
             is_zip, raw = False, head + _io.read_bounded(fh, path, MANOLoadError, MAX_FILE_BYTES - len(head))
-    if is_zip:
-        return _load_npz(path, side)
-    if not raw:
+    if not is_zip and not raw:
         raise MANOLoadError(f"{path}: empty file")
-    _side(path, side, None)  # the official pkl does not record its side: fail before parsing
-    return _load_pkl(path, raw, side)
+    if not is_zip:
+        _side(path, side, None)  # the official pkl does not record its side: fail before parsing
+    with np.errstate(all="ignore"):  # MANO-23: every value is checked explicitly, none raises or warns
+        try:
+            return _load_npz(path, side) if is_zip else _load_pkl(path, raw, side)
+        except MANOLoadError:
+            raise
+        except Exception as exc:  # MANO-23: a failure nothing above foresaw still names the file
+            raise MANOLoadError(f"{path}: could not be read ({G.why(exc)})") from None
 
 
 def save_npz(model: MANOModel, path) -> None:
