@@ -1,5 +1,5 @@
 """Loading MANO models: the official .pkl (no chumpy, no code execution) and .npz (MANO-2, MANO-3,
-MANO-17..MANO-21): every size is checked before anything is allocated.
+MANO-17..MANO-21, MANO-23): every size is checked before anything is allocated.
 
 This module reads the two formats and writes .npz; the MANO-18 limits and MANOLoadError are
 _limits.py, the restricted unpickler and its records -> arrays decoding (MANO-3, MANO-19)
