@@ -1,8 +1,9 @@
 """Tensor glue of the torch adapter (spec/porting.md PORT-2..5), re-exported by
 `deformer_ref.adapters.torch` (import it from there): `PROFILE_DTYPES` (the torch dtype of each
 checker profile, PORT-3), `to_torch` / `to_numpy` (conversions with an explicit dtype, PORT-2),
-`load_state_dict` (the module converted to the dtype first, then loaded; silent rounding refused,
-PORT-4) and `capture` / `Captured` (forward hooks collecting named submodules' outputs, PORT-5).
+`load_state_dict` (every name, shape and value checked before the module is touched, then the
+module converted to the dtype, then loaded; silent rounding refused and undone, PORT-4) and
+`capture` / `Captured` (forward hooks collecting named submodules' outputs, PORT-5).
 """
 
 from __future__ import annotations
@@ -11,6 +12,8 @@ import contextlib
 
 import numpy as np
 import torch
+
+from .. import _guard as G
 
 # PORT-3: the torch dtype a backend runs in for each checker profile
 PROFILE_DTYPES = {"float64": torch.float64, "float32": torch.float32, "bfloat16": torch.bfloat16}
@@ -31,65 +34,138 @@ def to_torch(x, dtype) -> "torch.Tensor":
     _check_dtype(dtype)
     if isinstance(x, torch.Tensor):
         return x.detach().to(dtype=dtype, copy=True)
-    a = np.asarray(x)
+    return torch.from_numpy(_native(x, "x")).to(dtype)
+
+
+def _native(x, name):
+    """x as a new numpy array of a real dtype in native byte order (a big-endian '>f8' is
+    converted exactly; torch reads native order only); anything raised is named (INPUT-15)."""
+    with G.named(name, "converting it to an array"):
+        a = to_numpy(x) if isinstance(x, torch.Tensor) else np.asarray(x)
     if a.dtype.kind not in "biuf":
-        raise TypeError(f"x: expected a numeric array, got dtype {a.dtype} ({type(x).__name__})")
-    return torch.from_numpy(np.array(a, copy=True)).to(dtype)
+        raise TypeError(f"{name}: expected a numeric array, got dtype {a.dtype} ({type(x).__name__})")
+    return np.array(a, dtype=a.dtype.newbyteorder("="), copy=True)
 
 
 def to_numpy(t) -> np.ndarray:
     """PORT-2. tensor (any shape) -> a numpy copy in the tensor's own precision (float64 stays
-    float64, float32 stays float32); bfloat16/float16 widen exactly to float32 (numpy has no
-    bfloat16). Non-tensors go through np.asarray."""
+    float64, float32 stays float32); bfloat16, float16 and the float8 types widen exactly to
+    float32 (numpy has no bfloat16 or float8). Non-tensors go through np.asarray."""
     if isinstance(t, torch.Tensor):
         t = t.detach().cpu()
-        if t.dtype in (torch.bfloat16, torch.float16):
+        if t.dtype.is_floating_point and t.dtype.itemsize <= 2:
             t = t.to(torch.float32)
         return t.numpy().copy()
     return np.asarray(t)
 
 
 # -------------------------------------------------------------------------------------- loading
+def _fits(a, target, where):
+    """PORT-4. Refuse a value an integer or bool tensor of `target` would not hold exactly
+    (2.7, NaN, 2^63 in int64, 2 in bool): never truncated or wrapped."""
+    if target.is_floating_point or target.is_complex:
+        return
+    info = torch.iinfo(target) if target != torch.bool else None
+    low, high = (0, 1) if info is None else (info.min, info.max)
+    if a.dtype.kind == "f" and not np.all(np.isfinite(a) & (a == np.round(a))):
+        raise ValueError(f"{where}: expected integers for a {target} tensor, got non-integral or non-finite values")
+    top = float(high) + 1 if a.dtype.kind == "f" else None  # 2^k: exact in float, unlike float(2^63 - 1)
+    if a.size and (a.min() < low or (a.max() >= top if top else a.max() > high)):
+        raise ValueError(
+            f"{where}: values must lie in [{low}, {high}] for a {target} tensor, got [{a.min()}, {a.max()}]"
+        )
+
+
+def _checked_values(own, pairs, dtype):
+    """PORT-4. name -> a tensor ready to copy_ (floating names in `dtype`, others in the module's
+    own dtype), every value converted once and checked; nothing of the module is touched."""
+    out = {}
+    for k, v in pairs:
+        where = f"state['{k}']"
+        target = dtype if own[k].is_floating_point() else own[k].dtype
+        a = _native(v, where)
+        if a.shape != tuple(own[k].shape):
+            raise ValueError(f"{where}: given {a.shape}, module {tuple(own[k].shape)}")
+        _fits(a, target, where)
+        out[k] = (torch.from_numpy(a).to(target), a)
+    return out
+
+
+def _snapshot(module):
+    """Every parameter and buffer of module (owner, kind, name, object, a copy of its data):
+    enough to undo .to() and copy_() exactly."""
+    snap = []
+    for mod in module.modules():
+        for kind in ("_parameters", "_buffers"):
+            for name, t in getattr(mod, kind).items():
+                if t is not None:
+                    snap.append((mod, kind, name, t, t.detach().clone()))
+    return snap
+
+
+def _restore(snap):
+    with torch.no_grad():
+        for mod, kind, name, t, data in snap:
+            t.data = data
+            getattr(mod, kind)[name] = t
+
+
+def _mismatch(module, state, own, allow_missing):
+    params = {n for n, _ in module.named_parameters()}
+    names = {k for k, _ in state}
+    missing = sorted(n for n in params - names if not n.startswith(allow_missing))
+    unexpected = sorted(names - set(own))
+    shapes = []
+    for k, v in state:
+        given = G.declared_shape(v, f"state['{k}']") if k in own else None
+        if given is not None and given != tuple(own[k].shape):
+            shapes.append(f"{k}: given {given}, module {tuple(own[k].shape)}")
+    parts = [f"missing {missing}" if missing else "", f"unexpected {unexpected}" if unexpected else ""]
+    parts.append(f"mis-shaped {shapes}" if shapes else "")
+    if any(parts):
+        raise ValueError("state: does not fit the module: " + "; ".join(x for x in parts if x))
+
+
 def load_state_dict(module, state, dtype, *, allow_missing=()):
     """PORT-4. Load `state` (name -> numpy array or tensor) into `module` in `dtype`; returns module.
 
-    Order: module.to(dtype) FIRST, then copy every value (converted once to dtype). Every module
-    parameter must be in `state` except those under an `allow_missing` prefix (e.g. "base_net."
-    for an official DeformerNet that keeps its backbone); buffers may be absent (they keep the
-    module's values); every name in `state` must exist in the module with the same shape.
-    Refuses silent rounding: raises ValueError if any floating parameter or buffer is not `dtype`
-    after loading, or if a value given in float64 does not arrive bit-exact while `dtype` is float64.
+    Everything is checked before the module is touched: names (every module parameter in `state`
+    except those under an `allow_missing` prefix, e.g. "base_net." for an official DeformerNet that
+    keeps its backbone; buffers may be absent and keep the module's values; every name in `state`
+    must exist in the module), shapes, and each value converted once (floating tensors to `dtype`,
+    integer and bool buffers refuse values they would not hold exactly). Then module.to(dtype),
+    then the copies. Refuses silent rounding: if after loading a floating parameter or buffer is
+    not `dtype`, or (for float64) a float64 value did not arrive bit-exact (NaN payloads and -0.0
+    included), the module is put back exactly as it was and ValueError is raised.
     """
     _check_dtype(dtype)
     if not dtype.is_floating_point:
         raise TypeError(f"dtype: expected a floating dtype, got {dtype}")
-    module.to(dtype)
+    if not isinstance(module, torch.nn.Module):
+        raise TypeError(f"module: expected a torch.nn.Module, got {type(module).__name__}")
+    if not isinstance(allow_missing, (tuple, list)) or not all(isinstance(p, str) for p in allow_missing):
+        raise TypeError(f"allow_missing: expected a tuple of name prefixes, got {type(allow_missing).__name__}")
+    if not hasattr(state, "items"):
+        raise TypeError(f"state: expected a mapping of names to arrays or tensors, got {type(state).__name__}")
+    pairs = G.str_items(state, "state")
     own = module.state_dict()
-    params = {n for n, _ in module.named_parameters()}
-    missing = sorted(n for n in params - set(state) if not n.startswith(tuple(allow_missing)))
-    unexpected = sorted(set(state) - set(own))
-    shapes = [
-        f"{k}: given {tuple(np.shape(v))}, module {tuple(own[k].shape)}"
-        for k, v in state.items()
-        if k in own and tuple(np.shape(v)) != tuple(own[k].shape)
-    ]
-    if missing or unexpected or shapes:
-        raise ValueError(
-            "state: does not fit the module: "
-            + "; ".join(
-                x
-                for x in (
-                    f"missing {missing}" if missing else "",
-                    f"unexpected {unexpected}" if unexpected else "",
-                    f"mis-shaped {shapes}" if shapes else "",
-                )
-                if x
-            )
-        )
-    converted = {k: to_torch(v, own[k].dtype if not own[k].is_floating_point() else dtype) for k, v in state.items()}
-    with torch.no_grad():
-        for k, v in converted.items():
-            own[k].copy_(v)
+    _mismatch(module, pairs, own, tuple(allow_missing))
+    converted = _checked_values(own, pairs, dtype)
+    snap = _snapshot(module)
+    try:
+        module.to(dtype)
+        own = module.state_dict()
+        with torch.no_grad():
+            for k, (t, _) in converted.items():
+                own[k].copy_(t)
+        _verify(module, converted, dtype)
+    except BaseException:
+        _restore(snap)
+        raise
+    return module
+
+
+def _verify(module, converted, dtype):
     wrong = [
         f"{n} ({t.dtype})"
         for n, t in list(module.named_parameters()) + list(module.named_buffers())
@@ -104,12 +180,13 @@ def load_state_dict(module, state, dtype, *, allow_missing=()):
         after = module.state_dict()
         rounded = [
             k
-            for k, v in state.items()
-            if np.asarray(to_numpy(v)).dtype == np.float64 and not np.array_equal(to_numpy(after[k]), to_numpy(v))
+            for k, (_, a) in converted.items()
+            if a.dtype == np.float64
+            and after[k].is_floating_point()
+            and not np.array_equal(to_numpy(after[k]).view(np.uint64), np.ascontiguousarray(a).view(np.uint64))
         ]
         if rounded:
             raise ValueError(f"state: float64 values were rounded on the way into the module: {rounded[:8]}")
-    return module
 
 
 # -------------------------------------------------------------------------------------- capture
