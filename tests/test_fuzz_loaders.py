@@ -18,6 +18,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from deformer_ref import mano, model, params
+from tests.hostile import BadItems, BadShape, BadStr, Declared, Raises, Unprintable, zero_stride
 from tests.mano_pkl import Ch, CscMatrix, Py2Pickler, Select, official_dict
 from tests.test_mano_io import _FakeArray, _Strided
 
@@ -42,73 +43,20 @@ def _strict(fn, *args, **kwargs):
         return fn(*args, **kwargs)
 
 
-# ---- hostile objects ----------------------------------------------------------------------------
-
-
-class Unprintable(Exception):
-    def __str__(self):
-        raise RuntimeError("no __str__")
-
-
-class BadStr:
-    def __str__(self):
-        raise RuntimeError("no __str__")
-
-    __repr__ = __str__
-
-    def __hash__(self):
-        return 7
-
-
-class Raises:
-    def __init__(self, exc, shape=None):
-        self.exc = exc
-        if shape is not None:
-            self.shape = shape
-
-    def __array__(self, dtype=None, copy=None):
-        raise self.exc
-
-
-class Shaped:
-    """Declares a shape; converts to `value` (which may disagree with it)."""
-
-    def __init__(self, shape, value):
-        self.shape, self.value = shape, value
-
-    def __array__(self, dtype=None, copy=None):
-        return np.asarray(self.value)
-
-
-class BadShape:
-    @property
-    def shape(self):
-        raise SystemExit("shape")
-
-
-class BadItems(dict):
-    def items(self):
-        raise SystemExit("items")
-
-
-def _zero_stride(n, dtype=np.float32):
-    return np.lib.stride_tricks.as_strided(np.zeros(1, dtype), shape=(n,), strides=(0,))
-
-
 def _hostile_values(v):
     """(label, harmless, value) replacing the param value v."""
     return [
         ("list", True, v.tolist()),
-        ("declared", True, Shaped(v.shape, v)),
-        ("lying shape", False, Shaped(v.shape, np.zeros(v.size + 1))),
-        ("wrong shape", False, Shaped((v.size + 3,), np.zeros(v.size + 3))),
-        ("zero-stride 2^32", False, _zero_stride(2**32)),
+        ("declared", True, Declared(v.shape, v)),
+        ("lying shape", False, Declared(v.shape, np.zeros(v.size + 1))),
+        ("wrong shape", False, Declared((v.size + 3,), np.zeros(v.size + 3))),
+        ("zero-stride 2^32", False, zero_stride(2**32)),
         ("SystemExit", False, Raises(SystemExit(3), v.shape)),
         ("MemoryError", False, Raises(MemoryError(), v.shape)),
         ("RecursionError", False, Raises(RecursionError())),
         ("unprintable", False, Raises(Unprintable(), v.shape)),
         ("bad .shape", False, BadShape()),
-        ("shape of strings", False, Shaped(("a",) * v.ndim, v)),
+        ("shape of strings", False, Declared(("a",) * v.ndim, v)),
         ("huge ints", False, [[10**400] * v.shape[-1]] * (v.shape[0] if v.ndim > 1 else 1)),
         ("nan", False, np.full(v.shape, np.nan)),
         ("inf", False, np.full(v.shape, -np.inf)),

@@ -5,6 +5,7 @@ import pytest
 
 from deformer_ref import params as P
 from deformer_ref.model import DeformerConfig
+from tests.hostile import BadItems, BadShape, BadStr, Declared, QuietStr, Raises, Unprintable, zero_stride
 
 TINY = DeformerConfig.tiny()
 
@@ -122,17 +123,6 @@ def test_two_keys_with_one_name_are_refused_naming_both(a, b):  # INPUT-12
     assert msg.startswith("state_dict: 1 names given twice") and f"'{a}{NAME}'" in msg and f"'{b}{NAME}'" in msg
 
 
-class Declared:
-    """An array-like that declares a shape and records whether anything converted it."""
-
-    def __init__(self, shape):
-        self.shape, self.dtype, self.converted = shape, np.dtype(np.float64), False
-
-    def __array__(self, dtype=None, copy=None):
-        self.converted = True
-        return np.zeros(self.shape)
-
-
 def test_names_and_declared_shapes_are_checked_before_anything_is_converted():  # INPUT-13
     unknown, wrong = Declared((3,)), Declared((2, 16))
     with pytest.raises(ValueError) as e:
@@ -140,7 +130,7 @@ def test_names_and_declared_shapes_are_checked_before_anything_is_converted():  
     assert "unexpected 1: extra.weight" in str(e.value) and f"{NAME}: expected (1, 16), got (2, 16)" in str(e.value)
     assert not unknown.converted and not wrong.converted
     # 2^32 float32 elements in 4 bytes: converting it to float64 would need 32 GiB
-    huge = np.lib.stride_tricks.as_strided(np.zeros(1, np.float32), shape=(2**32,), strides=(0,))
+    huge = zero_stride(2**32)
     with pytest.raises(ValueError, match="unexpected 1: unknown.x"):
         P.from_state_dict({**FULL, "unknown.x": huge}, TINY)
     with pytest.raises(ValueError, match=r"hand_hm_layer.betas: expected \(21, 1\), got \(4294967296,\)"):
@@ -169,52 +159,16 @@ def test_low_precision_torch_tensors_widen_exactly():  # INPUT-14
         P.from_state_dict({**FULL, NAME: torch.zeros((1, 16), dtype=torch.bool)}, TINY)
 
 
-class BadStr:
-    def __str__(self):
-        raise RuntimeError("no __str__")
-
-    __repr__ = __str__
-
-
-class QuietStr(str):
-    def __str__(self):
-        raise RuntimeError("no __str__")
-
-
-class Unprintable(Exception):
-    def __str__(self):
-        raise RuntimeError("no __str__")
-
-
-class Raises:
-    def __init__(self, exc, shape=(1, 16)):
-        self.exc, self.shape = exc, shape
-
-    def __array__(self, dtype=None, copy=None):
-        raise self.exc
-
-
-class BadShape:
-    @property
-    def shape(self):
-        raise SystemExit("shape")
-
-
-class BadMapping(dict):
-    def items(self):
-        raise SystemExit("items")
-
-
 @pytest.mark.parametrize(
     ("sd", "match"),
     [
         ({**FULL, BadStr(): np.zeros(2)}, r"^state_dict: names must be strings, got a key of type BadStr"),
-        ({**FULL, NAME: Raises(SystemExit(3))}, rf"^state_dict\['{NAME}'\]: .*SystemExit: 3"),
-        ({**FULL, NAME: Raises(MemoryError())}, rf"^state_dict\['{NAME}'\]: .*MemoryError"),
-        ({**FULL, NAME: Raises(Unprintable())}, rf"^state_dict\['{NAME}'\]: "),
+        ({**FULL, NAME: Raises(SystemExit(3), (1, 16))}, rf"^state_dict\['{NAME}'\]: .*SystemExit: 3"),
+        ({**FULL, NAME: Raises(MemoryError(), (1, 16))}, rf"^state_dict\['{NAME}'\]: .*MemoryError"),
+        ({**FULL, NAME: Raises(Unprintable(), (1, 16))}, rf"^state_dict\['{NAME}'\]: "),
         ({**FULL, NAME: BadShape()}, rf"^state_dict\['{NAME}'\]: reading its .shape raised SystemExit: shape"),
         ({**FULL, NAME: Declared(("a", 16))}, rf"^state_dict\['{NAME}'\]: .shape must be a tuple"),
-        (BadMapping(FULL), r"^state_dict: reading its items raised SystemExit: items"),
+        (BadItems(FULL), r"^state_dict: reading its items raised SystemExit: items"),
     ],
 )
 def test_hostile_keys_and_values_give_named_errors(sd, match):  # INPUT-15
@@ -226,19 +180,19 @@ def test_str_subclass_keys_are_their_text_and_keyboard_interrupt_propagates():  
     got = P.from_state_dict({QuietStr("module." + k): v for k, v in FULL.items()}, TINY)
     assert set(got) == set(FULL) and all(type(k) is str for k in got)
     with pytest.raises(KeyboardInterrupt):
-        P.from_state_dict({**FULL, NAME: Raises(KeyboardInterrupt())}, TINY)
+        P.from_state_dict({**FULL, NAME: Raises(KeyboardInterrupt(), (1, 16))}, TINY)
 
 
 def test_save_and_load_refuse_the_same_hostile_input(tmp_path):  # INPUT-15, INPUT-16
     f = tmp_path / "p.npz"
     for bad, match in (
         ({BadStr(): np.zeros(2)}, r"^params: names must be strings"),
-        ({"x": Raises(SystemExit(3))}, r"^params\['x'\]: .*SystemExit: 3"),
+        ({"x": Raises(SystemExit(3), (1, 16))}, r"^params\['x'\]: .*SystemExit: 3"),
         ({"x": BadShape()}, r"^params\['x'\]: reading its .shape raised SystemExit"),
-        (BadMapping({"x": np.zeros(2)}), r"^params: reading its items raised"),
+        (BadItems({"x": np.zeros(2)}), r"^params: reading its items raised"),
         # 2^32 elements in 8 bytes: load_params would refuse the file, so it is never written
         (
-            {"x": np.lib.stride_tricks.as_strided(np.zeros(1), shape=(2**32,), strides=(0,))},
+            {"x": zero_stride(2**32, np.float64)},
             r"^params\['x'\]: 4294967296",
         ),
     ):

@@ -9,6 +9,7 @@ torch = pytest.importorskip("torch")
 from torch import nn
 
 from deformer_ref.adapters import torch as A
+from tests.hostile import BadStr, Raises
 
 
 def _snapshot(module):
@@ -114,26 +115,12 @@ def test_an_integer_buffer_takes_exact_integers(value):  # PORT-4
     assert net.bn.num_batches_tracked.dtype == torch.int64 and int(net.bn.num_batches_tracked) == 3
 
 
-class Raises:
-    shape = (2,)
-
-    def __array__(self, dtype=None, copy=None):
-        raise SystemExit(3)
-
-
-class BadKey:
-    def __str__(self):
-        raise RuntimeError("no __str__")
-
-    __repr__ = __str__
-
-
 @pytest.mark.parametrize(
     ("state", "match"),
     [
         ([("lin.weight", np.zeros((2, 3)))], r"^state: expected a mapping"),
-        ({BadKey(): np.zeros(2)}, r"^state: names must be strings, got a key of type BadKey"),
-        ({"lin.bias": Raises()}, r"^state\['lin.bias'\]: .*SystemExit: 3"),
+        ({BadStr(): np.zeros(2)}, r"^state: names must be strings, got a key of type BadStr"),
+        ({"lin.bias": Raises(SystemExit(3), (2,))}, r"^state\['lin.bias'\]: .*SystemExit: 3"),
         ({"lin.bias": torch.zeros(2, dtype=torch.complex64)}, r"^state\['lin.bias'\]: "),
     ],
 )
