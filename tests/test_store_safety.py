@@ -289,7 +289,8 @@ def test_malformed_entries_fail_only_their_case(copy):
     bad = {r.id: r.message for r in rep.results if r.status == "error"}
     assert set(bad) == {"nn/relu", "nn/softmax_axis0", "mano/preset_smplx", "nn/layer_norm", "nn/mlp_detr_3_layers"}
     assert all(v.startswith("store damaged: ") for v in bad.values()), bad
-    assert "evil" in bad["mano/preset_smplx"]
+    assert "tampered manifest" in bad["mano/preset_smplx"]  # an input edit is refused before decoding (GOLD-15)
+    assert "inputs are not the inputs the case declares" in bad["nn/relu"]
 
 
 @pytest.mark.skipif(not hasattr(os, "mkfifo"), reason="no FIFOs here")

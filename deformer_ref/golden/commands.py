@@ -17,6 +17,7 @@ import shlex
 import numpy as np
 
 from . import backends, codec, registry, store
+from ._text import printable
 from .errata import ERRATA, applies
 from .regen import RefusedWrite, regenerate  # noqa: F401 (re-exported: golden.commands is the CLI's entry)
 from .report import NOT_PROVIDED, CaseResult, Report, compare, first_failure
@@ -36,10 +37,11 @@ def _optional(case, path):
     return path[:1] == ["intermediates"] or (bool(path) and path[-1] in OPTIONAL.get(case.function, ()))
 
 
-def run_case(fn, st, case, atol, rtol, repro, timeout=None, profile=None) -> CaseResult:
+def run_case(fn, st, case, atol, rtol, repro, timeout=None, profile=None, who="the backend") -> CaseResult:
     """Run `fn` on the stored inputs of `case` and compare every stored output.
 
     A failure is "known" when the case pins an erratum that can explain a failure under `profile`.
+    `who` names the caller in messages ("the oracle" in verify: its failure is never the backend's).
     """
     res = CaseResult(case.id, case.function, "pass", repro=repro, atol=atol, rtol=rtol, erratum=case.erratum)
     try:
@@ -60,13 +62,13 @@ def run_case(fn, st, case, atol, rtol, repro, timeout=None, profile=None) -> Cas
         if outcome["kind"] == "NotImplementedError":
             res.status, res.message = "skip", outcome["error"]
             return res
-        res.status, res.message = "error", f"the backend raised {outcome['error']}"
+        res.status, res.message = "error", f"{who} raised {outcome['error']}"
         if outcome["kind"] == "KeyboardInterrupt":
             raise _Interrupted(res)
         return res
     changed = [k for k, v in named.items() if backends.fingerprint(v) != before[k]]
     if changed:
-        res.status, res.message = "error", f"the backend modified its input {changed[0]} in place"
+        res.status, res.message = "error", f"{who} modified its input {changed[0]} in place"
         return res
     result = outcome["value"]
     for name, path, exp in expected:
@@ -89,7 +91,7 @@ def run_case(fn, st, case, atol, rtol, repro, timeout=None, profile=None) -> Cas
             o.passed, o.message, o.headroom = False, missing, float("inf")
         res.outputs.append(o)
     if not res.outputs:
-        res.status, res.message = "fail", "the backend provided none of the outputs"
+        res.status, res.message = "fail", f"{who} provided none of the outputs"
         return res
     bad = [o for o in res.outputs if not o.passed]
     if bad:
@@ -162,7 +164,9 @@ def verify(golden_dir=None, include_large=None, progress=None) -> Report:
         cases = _cases_in(large, None)
         known = {c.id for c in registry.CASES}
         for cid in sorted(st.ids() - known):
-            rep.results.append(CaseResult(cid, "", "error", message="orphan: in the store but not in the registry"))
+            rep.results.append(
+                CaseResult(printable(cid), "", "error", message="orphan: in the store but not in the registry")
+            )
         for fname, member in st.unknown_members():
             rep.results.append(
                 CaseResult(
@@ -179,9 +183,17 @@ def verify(golden_dir=None, include_large=None, progress=None) -> Report:
                     )
                 )
                 continue
-            rep.results.append(
-                run_case(registry.oracle_function(c), st, c, atol, rtol, f"deformer-ref golden show {c.id}")
-            )
+            try:
+                res = run_case(
+                    registry.oracle_function(c), st, c, atol, rtol, f"deformer-ref golden show {c.id}", who="the oracle"
+                )
+            except _Interrupted:
+                raise KeyboardInterrupt from None
+            except BaseException as exc:  # the oracle's own comparison failing is the oracle's, never the backend's
+                if isinstance(exc, KeyboardInterrupt):
+                    raise
+                res = CaseResult(c.id, c.function, "error", message=f"the oracle raised {backends.describe(exc)}")
+            rep.results.append(res)
     return rep
 
 
@@ -241,34 +253,63 @@ def check(
 
 # -------------------------------------------------------------------------------------------- show
 def show(case_id, golden_dir=None) -> str:
-    """Everything about one stored case: function, every input (arrays, configs, values), outputs, tolerances."""
-    try:
-        c = registry.get(case_id)
-    except KeyError:
-        raise KeyError(f"no golden case {case_id!r} (deformer-ref golden cases lists them)") from None
+    """Everything about one stored case: function, every input by its parameter name (arrays,
+    configs, values), outputs with stats computed from the stored arrays, tolerances (GOLD-4).
+
+    The entry is read and validated as check reads it (Store.entry, Store.outputs); every string
+    that came from the file is printable (GOLD-19)."""
+    c = _stored_case(case_id, golden_dir)
     st = open_store(store.resolve_dir(golden_dir, c.large))
-    if c.id not in st.ids():
-        raise KeyError(f"golden case {case_id!r} is not in the store at {st.dir} (deformer-ref golden regenerate)")
     e = st.entry(c)
     args, kwargs = st.inputs(c, e)
+    outputs = st.outputs(c, e)
     lines = [f"{c.id}: {c.function}  ({st.dir / store.file_of(c.component)})"]
     if c.note:
         lines.append(f"  note: {c.note}")
     if c.erratum:
         lines.append(f"  erratum: {c.erratum}: {ERRATA.get(c.erratum, '')}")
     lines.append("  inputs:")
-    for label, v in [(f"args[{i}]", a) for i, a in enumerate(args)] + [(k, v) for k, v in kwargs.items()]:
+    for label, v in _labelled(registry.oracle_function(c), args, kwargs):
         lines += [f"    {label}: {t}" if j == 0 else f"      {t}" for j, t in enumerate(_describe(v))]
     lines.append("  outputs:")
-    for o in e["outputs"]:
-        sts = ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in o.get("stats", {}).items())
-        lines.append(f"    {o['name']}: shape {tuple(o['shape'])} {o['dtype']}  [{sts}]")
+    for name, _, a in outputs:
+        sts = ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in store.stats(a).items())
+        lines.append(f"    {name}: shape {a.shape} {a.dtype.str}  [{sts}]")
     lines.append("  tolerance (atol, rtol):")
     for prof in TOLERANCES:
         a, r, why = tolerance(c.id, c.component, prof)
         lines.append(f"    {prof}: {a:.3g}, {r:.3g}  ({why})")
     lines.append(f"  repro: deformer-ref check BACKEND --profile float32 --only {c.id}")
-    return "\n".join(lines)
+    return "\n".join(printable(t) for t in lines)
+
+
+def _stored_case(case_id, golden_dir):
+    """The registry case `case_id`, KeyError (one line: what to run) when unknown or not stored."""
+    try:
+        c = registry.get(case_id)
+    except KeyError:
+        raise KeyError(f"no golden case {printable(case_id)!r} (deformer-ref golden cases lists them)") from None
+    st = open_store(store.resolve_dir(golden_dir, c.large))
+    if c.id not in st.ids():
+        how = f" --include-large --only {c.id}" if c.large else f" --only {c.id}"
+        raise KeyError(f"golden case {c.id!r} is not in the store at {st.dir} (deformer-ref golden regenerate{how})")
+    return c
+
+
+def _labelled(fn, args, kwargs):
+    """[(label, value)]: each argument named by the oracle function's parameter name (GOLD-4)."""
+    import inspect
+
+    try:
+        params = [
+            p.name
+            for p in inspect.signature(fn).parameters.values()
+            if p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD)
+        ]
+    except (TypeError, ValueError):
+        params = []
+    pos = [(params[i] if i < len(params) else f"args[{i}]", a) for i, a in enumerate(args)]
+    return pos + list(kwargs.items())
 
 
 def _describe(v):
@@ -286,13 +327,13 @@ def _describe(v):
         if len(v) > 12 and all(isinstance(x, np.ndarray) for x in v.values()):
             return [
                 f"dict of {len(v)} arrays ({sum(x.size for x in v.values())} values): "
-                + ", ".join(list(v)[:4])
+                + ", ".join(printable(k) for k in list(v)[:4])
                 + ", ..."
             ]
         out = ["{"]
         for k, x in v.items():
             sub = _describe(x)
-            out += [f"  {k}: {sub[0]}"] + [f"  {s}" for s in sub[1:]]
+            out += [f"  {printable(k)}: {sub[0]}"] + [f"  {s}" for s in sub[1:]]
         return out + ["}"]
     if isinstance(v, list) and any(isinstance(x, (np.ndarray, dict)) for x in v):
         return [f"[{', '.join(_describe(x)[0] for x in v)}]"]
@@ -301,7 +342,7 @@ def _describe(v):
 
 def stored_inputs(case_id, golden_dir=None):
     """(args, kwargs) of a stored case exactly as check() passes them to a backend (read-only arrays)."""
-    c = registry.get(case_id)
+    c = _stored_case(case_id, golden_dir)
     st = open_store(store.resolve_dir(golden_dir, c.large))
     e = st.entry(c)
     return st.inputs(c, e)

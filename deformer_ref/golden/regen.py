@@ -13,7 +13,7 @@ import numpy as np
 
 from . import codec, registry, store
 from .store import StoreDamaged
-from .storeview import _OPEN, Store
+from .storeview import _OPEN, Store, structure
 from .tolerances import TOLERANCES, tolerance
 
 
@@ -171,7 +171,34 @@ def regenerate(only=None, include_large=False, golden_dir=None, progress=None):
             if p.is_file() and not p.is_symlink():
                 p.unlink()
         _OPEN.pop(str(d), None)
+        if golden_dir is None and store.default_dir().parent.joinpath("pyproject.toml").exists():
+            declare({cid: entries[cid] for cid in written if cid in entries})  # a source checkout: the code's own store
     return written
+
+
+DECLARED_FILE = os.path.join(os.path.dirname(os.path.abspath(__file__)), "declared.py")
+_DECLARED_HEAD = '''"""The structure every golden case declares (spec/golden-format.md GOLD-15), keyed by case id:
+(inputs digest, outputs digest) as storeview.structure computes them from a manifest entry.
+
+Generated: `deformer-ref golden regenerate` in a source checkout (the default store) rewrites the
+lines of the cases it builds; do not edit by hand. verify, check, show and the pytest plugin
+refuse a stored case whose structure differs ("tampered manifest").
+"""
+
+DECLARED = {
+'''
+
+
+def declare(entries, path=DECLARED_FILE):
+    """Record the structure of manifest `entries` ({case id: entry}) as the cases' declaration
+    (the file `path`, normally deformer_ref/golden/declared.py; other registry cases kept)."""
+    from . import declared
+
+    table = {cid: v for cid, v in declared.DECLARED.items() if cid in {c.id for c in registry.CASES}}
+    table.update({cid: structure(e) for cid, e in entries.items()})
+    body = "".join(f'    "{cid}": ("{a}", "{b}"),\n' for cid, (a, b) in sorted(table.items()))
+    store.write_atomic(path, (_DECLARED_HEAD + body + "}\n").encode())
+    declared.DECLARED = table
 
 
 def _walk_models(value):

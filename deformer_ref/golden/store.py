@@ -26,8 +26,8 @@ from .. import _io
 SCHEMA_VERSION = 2
 MANIFEST = "manifest.json"
 MODELS = "models"  # models.npz: the MANO models the cases share
-MAX_FILE_BYTES = 64 << 20  # any store file (the whole store is <= 12 MB)
-MAX_MEMBER_BYTES = 16 << 20  # any single array
+MAX_FILE_BYTES = 64 << 20  # the manifest, and any file of the committed store (<= 12 MB in all)
+LARGE_CAP = 4 << 30  # any file of large/ or of a user store (GOLD-18): the paper-scale model.npz is 428 MB
 ARRAY_KINDS = "biuf"  # bool, int, uint, float: nothing else is stored
 _EPOCH = (1980, 1, 1, 0, 0, 0)
 
@@ -144,17 +144,18 @@ def read_manifest(directory) -> dict | None:
 class Archive:
     """The members of one .npz store file, read on demand with the declared shape and dtype checked.
 
-    The file is read whole (it is bounded by MAX_FILE_BYTES); a member is parsed only when asked
-    for, after its zip entry (uncompressed, sizes consistent, <= MAX_MEMBER_BYTES) and its .npy
+    The file is read whole (it is bounded by `limit`); a member is parsed only when asked
+    for, after its zip entry (uncompressed, sizes consistent, <= `limit`) and its .npy
     header (C order, declared dtype and shape) have been checked, so nothing allocates more than
     the manifest declares.
     """
 
-    def __init__(self, path):
+    def __init__(self, path, limit=MAX_FILE_BYTES):
         self.path = pathlib.Path(path)
         self.name = self.path.name
+        self.limit = limit  # the file's bytes and any one member's (GOLD-18)
         try:
-            self._zip = zipfile.ZipFile(io.BytesIO(read_bounded(self.path)))
+            self._zip = zipfile.ZipFile(io.BytesIO(read_bounded(self.path, limit)))
         except zipfile.BadZipFile as exc:
             raise StoreDamaged(self.name, f"not a zip archive ({exc})") from None
         self._infos = {i.filename: i for i in self._zip.infolist()}
@@ -171,7 +172,7 @@ class Archive:
             raise StoreDamaged(self.name, f"array {member!r} is compressed (the store is uncompressed)")
         dt = np.dtype(dtype)
         want = int(np.prod(shape, dtype=np.int64)) * dt.itemsize
-        if want > MAX_MEMBER_BYTES or info.file_size > want + 65536:
+        if want > self.limit or info.file_size > want + 65536:
             raise StoreDamaged(
                 self.name, f"array {member!r}: {info.file_size} bytes for a declared {tuple(shape)} {dt.str}"
             )

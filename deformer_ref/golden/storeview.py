@@ -7,12 +7,14 @@ file is unchanged. check / verify / show (commands) and regenerate (regen) read 
 
 from __future__ import annotations
 
+import hashlib
+import json
 import os
 import re
 
 import numpy as np
 
-from . import codec, store
+from . import codec, declared, store
 from .store import StoreDamaged
 
 _HEX = re.compile(r"^[0-9a-f]{32,64}$")
@@ -43,6 +45,79 @@ def _meta(m, where):
     return tuple(shape), dt, digest
 
 
+# ----------------------------------------------------------------------------- declared structure
+def _blank_models(spec, depth=0):
+    """The input spec with MANO model digests left out (a model's bytes are checked by its digest)."""
+    if depth > 64:
+        raise RecursionError
+    if isinstance(spec, dict):
+        if spec.get("kind") == "mano_model":
+            return {"kind": "mano_model"}
+        return {k: _blank_models(v, depth + 1) for k, v in spec.items()}
+    if isinstance(spec, list):
+        return [_blank_models(v, depth + 1) for v in spec]
+    return spec
+
+
+def _digest(value):
+    text = json.dumps(value, sort_keys=True, separators=(",", ":"), allow_nan=False)
+    return hashlib.sha256(text.encode()).hexdigest()[:24]
+
+
+def structure(e):
+    """(inputs digest, outputs digest) of a manifest entry (GOLD-15).
+
+    The inputs digest covers the function, every JSON input value, every config field and the
+    name, shape and dtype of every stored input array; the outputs digest the name, path, shape
+    and dtype of every output, in order. Neither covers array bytes (their sha256 does) nor
+    MANO model digests. None when the entry is too malformed to describe.
+    """
+    try:
+        arrays = {k: [m.get("shape"), m.get("dtype")] if isinstance(m, dict) else m for k, m in e["arrays"].items()}
+        ins = {"function": e.get("function"), "inputs": _blank_models(e["inputs"]), "arrays": arrays}
+        outs = [
+            [o.get("name"), o.get("path"), o.get("shape"), o.get("dtype")] if isinstance(o, dict) else o
+            for o in e["outputs"]
+        ]
+        return _digest(ins), _digest(outs)
+    except (TypeError, ValueError, KeyError, AttributeError, RecursionError):
+        return None
+
+
+def check_declared(case, e):
+    """StoreDamaged ("tampered manifest") unless entry `e` has the structure the package declares
+    for `case` (GOLD-15): the outputs a case checks and the inputs it runs on come from the code."""
+    want = declared.DECLARED.get(case.id)
+    if want is None:
+        raise StoreDamaged(
+            store.MANIFEST,
+            f"case {case.id}: this deformer-ref declares no structure for it (regenerate it in a source "
+            "checkout: deformer-ref golden regenerate --only <case> writes deformer_ref/golden/declared.py)",
+        )
+    got = structure(e)
+    if got is None or got[1] != want[1]:
+        n = len(e["outputs"]) if isinstance(e.get("outputs"), list) else "?"
+        raise StoreDamaged(
+            store.MANIFEST,
+            f"case {case.id}: its {n} outputs are not the outputs the case declares (names, paths, shapes "
+            "or dtypes differ; tampered manifest)",
+        )
+    if got[0] != want[0]:
+        raise StoreDamaged(
+            store.MANIFEST,
+            f"case {case.id}: its inputs are not the inputs the case declares (a JSON value, a config field "
+            "or an array's name, shape or dtype differs; tampered manifest)",
+        )
+
+
+def _nbytes(m):
+    try:
+        shape, dt, _ = _meta(m, "")
+    except StoreDamaged:
+        return 0
+    return int(np.prod(shape, dtype=object)) * dt.itemsize
+
+
 class Store:
     """One store directory opened for reading; arrays are read lazily and checked once."""
 
@@ -50,7 +125,29 @@ class Store:
         self.dir = directory
         self.manifest = store.read_manifest(directory)
         self._ids = frozenset(self.manifest["cases"]) if self.manifest else frozenset()
-        self._archives, self._arrays, self._models = {}, {}, {}
+        self._archives, self._arrays, self._models, self._limits = {}, {}, {}, None
+        large = directory.name == "large" or bool(self.manifest and self.manifest.get("user") is True)
+        self.cap = store.LARGE_CAP if large else store.MAX_FILE_BYTES
+
+    def limit(self, fname):
+        """The most bytes file `fname` may hold (GOLD-18): what the manifest declares for it (every
+        array's bytes plus 4 KiB per member) plus MAX_FILE_BYTES of slack, never more than the cap."""
+        if self._limits is None:
+            sizes = {}
+            for cid, e in self.manifest["cases"].items() if self.manifest else ():
+                comp = cid.split("/", 1)[0] if isinstance(cid, str) else ""
+                if not comp.isidentifier() or not isinstance(e, dict):
+                    continue
+                metas = list((e.get("arrays") or {}).values()) if isinstance(e.get("arrays"), dict) else []
+                metas += e.get("outputs") if isinstance(e.get("outputs"), list) else []
+                f = store.file_of(comp)
+                sizes[f] = sizes.get(f, 0) + sum(_nbytes(m) + 4096 for m in metas)
+            for spec in (self.manifest or {}).get("models", {}).values():
+                arrays = spec.get("arrays") if isinstance(spec, dict) else None
+                f = store.file_of(store.MODELS)
+                sizes[f] = sizes.get(f, 0) + sum(_nbytes(m) + 4096 for m in (arrays or {}).values())
+            self._limits = sizes
+        return min(self.cap, self._limits.get(fname, 0) + store.MAX_FILE_BYTES)
 
     @property
     def exists(self):
@@ -67,7 +164,7 @@ class Store:
         if hit is None or hit[0] != key:
             if st is None:
                 raise StoreDamaged(name, "missing file")
-            hit = self._archives[name] = (key, store.Archive(path))
+            hit = self._archives[name] = (key, store.Archive(path, self.limit(name)))
         return hit[1]
 
     def unknown_members(self):
@@ -127,7 +224,20 @@ class Store:
         for key, kind in (("arrays", dict), ("outputs", list), ("inputs", dict)):
             if not isinstance(e.get(key), kind):
                 raise StoreDamaged(store.MANIFEST, f"case {case.id}: '{key}' must be a {kind.__name__}")
+        check_declared(case, e)
+        self._check_members(case, e)
         return e
+
+    def _check_members(self, case, e):
+        """Every member of the case's file under `<case>/` is one the entry names (GOLD-11, GOLD-16)."""
+        fname = store.file_of(case.component)
+        if not os.path.lexists(self.dir / fname):
+            return  # reported as a missing file when an array is read
+        names = {f"{case.local}/{k}" for k in e["arrays"]}
+        names.update(f"{case.local}/out/{o.get('name')}" for o in e["outputs"] if isinstance(o, dict))
+        extra = sorted(m for m in self._archive(fname).names() if m.startswith(f"{case.local}/") and m not in names)
+        if extra:
+            raise StoreDamaged(fname, f"case {case.id}: array {extra[0]!r} is in no manifest entry")
 
     def model(self, digest):
         if digest not in self._models:
