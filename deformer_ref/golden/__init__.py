@@ -7,6 +7,7 @@ from .commands import RefusedWrite, check, regenerate, show, verify
 from .registry import CASES, Case
 from .report import NOT_PROVIDED, CaseResult, OutputResult, Report
 from .store import StoreDamaged
+from .userstore import write_store
 
 __all__ = [
     "CASES",
@@ -23,4 +24,5 @@ __all__ = [
     "BackendLoadError",
     "StoreDamaged",
     "RefusedWrite",
+    "write_store",
 ]

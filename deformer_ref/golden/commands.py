@@ -11,18 +11,19 @@ both are re-exported here, so `commands.regenerate`, `commands.Store` etc. keep 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import os
 import shlex
 
 import numpy as np
 
-from . import backends, codec, registry, store
+from . import backends, codec, registry, store, userstore
 from ._text import printable
 from .errata import ERRATA, applies
 from .regen import RefusedWrite, regenerate  # noqa: F401 (re-exported: golden.commands is the CLI's entry)
 from .report import NOT_PROVIDED, CaseResult, Report, compare, first_failure
 from .store import StoreDamaged
-from .storeview import _OPEN, Store, open_store  # noqa: F401 (re-exported: the tests clear _OPEN)
+from .storeview import _OPEN, Store, open_store, user_cases  # noqa: F401 (re-exported: the tests clear _OPEN)
 from .tolerances import TOLERANCES, VERIFY, tolerance
 
 OPTIONAL = {"mano.forward": {"transforms"}}  # outputs a backend may leave out (GOLD-12), besides intermediates
@@ -113,7 +114,16 @@ def _checked_case(be, st, c, profile, repro, timeout) -> CaseResult:
         fn = backends.lookup(be, c.function)
         if fn is None:
             return CaseResult(c.id, c.function, "skip", repro=repro, message=f"the backend has no {c.function}")
-        atol, rtol, _ = tolerance(c.id, c.component, profile)
+        atol, rtol, _ = tolerance(c.tolerance_key, c.component, profile)
+        if c.user:  # its outputs are fixed by the oracle's result, run before the backend (GOLD-22)
+            try:
+                bad = userstore.structure_error(st, c)
+            except (StoreDamaged, codec.CaseDamaged) as exc:
+                bad = str(exc) if isinstance(exc, StoreDamaged) else f"store damaged: {exc}"
+            except Exception as exc:
+                bad = f"the oracle raised {backends.describe(exc)} on the stored inputs"
+            if bad:
+                return CaseResult(c.id, c.function, "error", repro=repro, message=bad)
         return run_case(fn, st, c, atol, rtol, repro, timeout, profile)
     except _Interrupted:
         raise
@@ -146,12 +156,30 @@ def _open_stores(golden_dir, include_large, rep, opener):
         if not st.exists:
             rep.results.append(CaseResult("(store)", "", "error", message=f"store damaged: {d}: no {store.MANIFEST}"))
             continue
+        if st.user and (golden_dir is None or large):
+            rep.results.append(
+                CaseResult(
+                    "(store)", "", "error", message=f"store damaged: {d}: a user store where the shipped one belongs"
+                )
+            )
+            continue
         yield st, large
 
 
-def _cases_in(large, only):
-    """The registry's cases of the normal (large=False) or the large store that match `only`."""
-    return [c for c in registry.select(only, include_large=True) if c.large == large]
+def _cases_in(st, large, only, rep):
+    """The cases of store `st` that match `only`: the registry's of the normal (large=False) or the
+    large store, or a user store's own (GOLD-20; its refused entries become errors of rep)."""
+    if not st.user:
+        return [c for c in registry.select(only, include_large=True) if c.large == large]
+    cases, bad = user_cases(st)
+    chosen = {c.id for c in registry.select_from([registry.Case(cid, "", None) for cid, _ in bad], only)}
+    rep.results += [CaseResult(printable(cid), "", "error", message=why) for cid, why in bad if cid in chosen]
+    return registry.select_from(cases, only)
+
+
+def _recorded(fn, seen, *args, **kwargs):
+    seen.append(fn(*args, **kwargs))
+    return seen[-1]
 
 
 # ------------------------------------------------------------------------------------------ verify
@@ -161,8 +189,8 @@ def verify(golden_dir=None, include_large=None, progress=None) -> Report:
     rep = Report("deformer_ref (verify)", "verify")
     atol, rtol = VERIFY
     for st, large in _open_stores(golden_dir, include_large, rep, Store):
-        cases = _cases_in(large, None)
-        known = {c.id for c in registry.CASES}
+        cases = _cases_in(st, large, None, rep)
+        known = {c.id for c in registry.CASES} if not st.user else set(st.ids())
         for cid in sorted(st.ids() - known):
             rep.results.append(
                 CaseResult(printable(cid), "", "error", message="orphan: in the store but not in the registry")
@@ -183,10 +211,14 @@ def verify(golden_dir=None, include_large=None, progress=None) -> Report:
                     )
                 )
                 continue
+            fn, seen = registry.oracle_function(c), []
+            if c.user:  # keep the oracle's result: its structure fixes the case's outputs (GOLD-22)
+                fn = functools.partial(_recorded, fn, seen)
             try:
-                res = run_case(
-                    registry.oracle_function(c), st, c, atol, rtol, f"deformer-ref golden show {c.id}", who="the oracle"
-                )
+                res = run_case(fn, st, c, atol, rtol, f"deformer-ref golden show {c.id}", who="the oracle")
+                bad = userstore.structure_error(st, c, seen[0]) if seen and res.status != "error" else ""
+                if bad:
+                    res.status, res.message = "error", bad
             except _Interrupted:
                 raise KeyboardInterrupt from None
             except BaseException as exc:  # the oracle's own comparison failing is the oracle's, never the backend's
@@ -228,7 +260,7 @@ def check(
     extra = f" --golden-dir {shlex.quote(str(golden_dir))}" if golden_dir is not None else ""
     try:
         for st, large in _open_stores(golden_dir, include_large, rep, open_store):
-            cases = _cases_in(large, only)
+            cases = _cases_in(st, large, only, rep)
             for i, c in enumerate(cases):
                 if progress:
                     progress(f"[{i + 1}/{len(cases)}] {c.id}")
@@ -248,7 +280,22 @@ def check(
     except _Interrupted as stop:
         rep.results.append(stop.args[0])
         rep.notes.append("interrupted (KeyboardInterrupt): the remaining cases were not run")
+    if only and include_large is None and not os.path.lexists(store.resolve_dir(golden_dir, True) / store.MANIFEST):
+        for c in _cases_in(_NO_STORE, True, only, rep):  # asked for by name but never generated (GOLD-18)
+            how = f"deformer-ref golden regenerate --include-large --only {c.id}{extra}"
+            rep.results.append(
+                CaseResult(
+                    c.id, c.function, "error", message=f"not generated: paper-scale cases are made on demand: {how}"
+                )
+            )
     return rep
+
+
+class _NoStore:
+    user = False
+
+
+_NO_STORE = _NoStore()
 
 
 # -------------------------------------------------------------------------------------------- show
@@ -277,7 +324,7 @@ def show(case_id, golden_dir=None) -> str:
         lines.append(f"    {name}: shape {a.shape} {a.dtype.str}  [{sts}]")
     lines.append("  tolerance (atol, rtol):")
     for prof in TOLERANCES:
-        a, r, why = tolerance(c.id, c.component, prof)
+        a, r, why = tolerance(c.tolerance_key, c.component, prof)
         lines.append(f"    {prof}: {a:.3g}, {r:.3g}  ({why})")
     lines.append(f"  repro: deformer-ref check BACKEND --profile float32 --only {c.id}")
     return "\n".join(printable(t) for t in lines)
@@ -288,7 +335,10 @@ def _stored_case(case_id, golden_dir):
     try:
         c = registry.get(case_id)
     except KeyError:
-        raise KeyError(f"no golden case {printable(case_id)!r} (deformer-ref golden cases lists them)") from None
+        st = open_store(store.resolve_dir(golden_dir)) if golden_dir is not None else None
+        c = next((u for u in user_cases(st)[0] if u.id == case_id), None) if st is not None and st.user else None
+        if c is None:
+            raise KeyError(f"no golden case {printable(case_id)!r} (deformer-ref golden cases lists them)") from None
     st = open_store(store.resolve_dir(golden_dir, c.large))
     if c.id not in st.ids():
         how = f" --include-large --only {c.id}" if c.large else f" --only {c.id}"

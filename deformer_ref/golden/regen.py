@@ -22,9 +22,10 @@ class RefusedWrite(Exception):
 
 
 # -------------------------------------------------------------------------------------- regenerate
-def _built(c):
-    """(input spec, input arrays, models, outputs) of case c, computed by the oracle."""
-    args, kwargs = c.build(np.random.default_rng(c.seed))
+def _built(c, inputs=None):
+    """(input spec, input arrays, models, outputs) of case c, computed by the oracle from its
+    builder's inputs (or from `inputs` = (args, kwargs), a user case's)."""
+    args, kwargs = c.build(np.random.default_rng(c.seed)) if inputs is None else inputs
     arrays, models = {}, {}
     spec = {
         "args": [codec.encode(a, f"in/args/{i}", arrays, models) for i, a in enumerate(args)],
@@ -64,7 +65,8 @@ def _entry(c, spec, arrays, outs):
             for n, p, a in outs
         ],
         "tolerance": {
-            prof: dict(zip(("atol", "rtol", "reason"), tolerance(c.id, c.component, prof))) for prof in TOLERANCES
+            prof: dict(zip(("atol", "rtol", "reason"), tolerance(c.tolerance_key, c.component, prof)))
+            for prof in TOLERANCES
         },
     }
 
@@ -80,6 +82,42 @@ def _owned_files(manifest):
     if manifest.get("models"):
         files.add(store.file_of(store.MODELS))
     return files
+
+
+def write_files(d, entries, files, models, old_manifest, user=False):
+    """Write a store into directory `d`: `files` ({file name: {member: array}}), the models and the
+    manifest of `entries`, atomically, the manifest last; then delete the files `old_manifest`
+    owned that are no longer used. RefusedWrite if `d` is not a store and a file would be replaced."""
+    if models:
+        files[store.file_of(store.MODELS)] = {f"{dg}/{k}": v for dg, (_, a) in models.items() for k, v in a.items()}
+    is_store = os.path.lexists(d / store.MANIFEST)
+    owned = _owned_files(old_manifest) if is_store else set()
+    clash = [f for f in sorted(files) if not is_store and os.path.lexists(d / f)]
+    if clash:
+        raise RefusedWrite(f"refusing to overwrite {d / clash[0]}: {d} has no {store.MANIFEST}, so it is not a store")
+    manifest = {
+        "schema_version": store.SCHEMA_VERSION,
+        "provenance": store.provenance(),
+        "cases": entries,
+        "models": {
+            dg: {
+                "side": side,
+                "arrays": {
+                    k: {"shape": list(v.shape), "dtype": v.dtype.str, "sha256": store.sha256(v)} for k, v in a.items()
+                },
+            }
+            for dg, (side, a) in models.items()
+        },
+    }
+    if user:
+        manifest["user"] = True
+    for fname, arrs in sorted(files.items()):
+        store.write_atomic(d / fname, store.npz_bytes(arrs))
+    store.write_atomic(d / store.MANIFEST, store.manifest_bytes(manifest))
+    for stale in sorted(owned - set(files)):
+        p = d / stale
+        if p.is_file() and not p.is_symlink():
+            p.unlink()
 
 
 def regenerate(only=None, include_large=False, golden_dir=None, progress=None):
@@ -139,37 +177,7 @@ def regenerate(only=None, include_large=False, golden_dir=None, progress=None):
             f.update({f"{c.local}/out/{n}": a for n, _, a in outs})
             if c in group:
                 written.append(c.id)
-        if models:
-            files[store.file_of(store.MODELS)] = {f"{dg}/{k}": v for dg, (_, a) in models.items() for k, v in a.items()}
-        is_store = os.path.lexists(d / store.MANIFEST)
-        owned = _owned_files(old_manifest) if is_store else set()
-        clash = [f for f in sorted(files) if not is_store and os.path.lexists(d / f)]
-        if clash:
-            raise RefusedWrite(
-                f"refusing to overwrite {d / clash[0]}: {d} has no {store.MANIFEST}, so it is not a store"
-            )
-        manifest = {
-            "schema_version": store.SCHEMA_VERSION,
-            "provenance": store.provenance(),
-            "cases": entries,
-            "models": {
-                dg: {
-                    "side": side,
-                    "arrays": {
-                        k: {"shape": list(v.shape), "dtype": v.dtype.str, "sha256": store.sha256(v)}
-                        for k, v in a.items()
-                    },
-                }
-                for dg, (side, a) in models.items()
-            },
-        }
-        for fname, arrs in sorted(files.items()):
-            store.write_atomic(d / fname, store.npz_bytes(arrs))
-        store.write_atomic(d / store.MANIFEST, store.manifest_bytes(manifest))
-        for stale in sorted(owned - set(files)):
-            p = d / stale
-            if p.is_file() and not p.is_symlink():
-                p.unlink()
+        write_files(d, entries, files, models, old_manifest)
         _OPEN.pop(str(d), None)
         if golden_dir is None and store.default_dir().parent.joinpath("pyproject.toml").exists():
             declare({cid: entries[cid] for cid in written if cid in entries})  # a source checkout: the code's own store

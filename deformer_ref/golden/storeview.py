@@ -118,6 +118,40 @@ def _nbytes(m):
     return int(np.prod(shape, dtype=object)) * dt.itemsize
 
 
+MAX_USER_INT = 4096  # GOLD-21: the largest JSON integer a user case may hold
+
+
+def _check_json_sizes(case, spec, depth=0):
+    """StoreDamaged if a JSON value of a user case's inputs holds an integer beyond MAX_USER_INT."""
+    if depth > 64:
+        raise StoreDamaged(store.MANIFEST, f"case {case.id}: inputs nested too deeply")
+    if isinstance(spec, dict):
+        for v in spec.values():
+            _check_json_sizes(case, v, depth + 1)
+    elif isinstance(spec, list):
+        for v in spec:
+            _check_json_sizes(case, v, depth + 1)
+    elif isinstance(spec, int) and not isinstance(spec, bool) and abs(spec) > MAX_USER_INT:
+        raise StoreDamaged(
+            store.MANIFEST, f"case {case.id}: input value {spec} is beyond the user-store bound of {MAX_USER_INT}"
+        )
+
+
+def user_cases(st):
+    """([Case], [(case id, reason)]) of a user store: every entry with a valid id and an allowed
+    function, and the reasons the others are refused (GOLD-21)."""
+    from . import registry
+
+    ok, bad = [], []
+    for cid in sorted(st.ids()):
+        e = st.manifest["cases"][cid]
+        try:
+            ok.append(registry.user_case(cid, e.get("function") if isinstance(e, dict) else None))
+        except ValueError as exc:
+            bad.append((cid, f"store damaged: {store.MANIFEST}: not a user case: {exc}"))
+    return ok, bad
+
+
 class Store:
     """One store directory opened for reading; arrays are read lazily and checked once."""
 
@@ -126,7 +160,9 @@ class Store:
         self.manifest = store.read_manifest(directory)
         self._ids = frozenset(self.manifest["cases"]) if self.manifest else frozenset()
         self._archives, self._arrays, self._models, self._limits = {}, {}, {}, None
-        large = directory.name == "large" or bool(self.manifest and self.manifest.get("user") is True)
+        self.user_checked = set()  # user cases whose outputs were found to be the oracle's (GOLD-22)
+        self.user = bool(self.manifest and self.manifest.get("user") is True)  # a user store (GOLD-20)
+        large = directory.name == "large" or self.user
         self.cap = store.LARGE_CAP if large else store.MAX_FILE_BYTES
 
     def limit(self, fname):
@@ -224,7 +260,10 @@ class Store:
         for key, kind in (("arrays", dict), ("outputs", list), ("inputs", dict)):
             if not isinstance(e.get(key), kind):
                 raise StoreDamaged(store.MANIFEST, f"case {case.id}: '{key}' must be a {kind.__name__}")
-        check_declared(case, e)
+        if case.user:
+            _check_json_sizes(case, e["inputs"])
+        else:
+            check_declared(case, e)
         self._check_members(case, e)
         return e
 
