@@ -291,6 +291,15 @@ def check(
     return rep
 
 
+def case_ids(golden_dir=None, only=None) -> list:
+    """The ids check(only=only, golden_dir=golden_dir) runs: the registry's (the large ones when
+    large/ has been generated) or a user store's own (for the pytest plugin: one item per id)."""
+    rep, ids = Report("", "float32"), []
+    for st, large in _open_stores(golden_dir, None, rep, open_store):
+        ids += [c.id for c in _cases_in(st, large, only, rep)]
+    return ids + [r.id for r in rep.results if r.id != "(store)"]
+
+
 class _NoStore:
     user = False
 
