@@ -106,8 +106,10 @@ def _cmd_show(args) -> int:
 def _cmd_cases(args) -> int:
     from .golden import registry
 
+    from .golden._text import printable
+
     for c in registry.select(args.only, include_large=True):
-        print(f"{c.id:<48} {c.function}{'  [large]' if c.large else ''}")
+        print(printable(f"{c.id:<48} {c.function}{'  [large]' if c.large else ''}"))
     return 0
 
 

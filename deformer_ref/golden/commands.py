@@ -50,7 +50,8 @@ def run_case(fn, st, case, atol, rtol, repro, timeout=None, profile=None, who="t
         args, kwargs = st.inputs(case, e)
         expected = st.outputs(case, e)
     except (StoreDamaged, codec.CaseDamaged) as exc:
-        res.status, res.message = "error", str(exc) if isinstance(exc, StoreDamaged) else f"store damaged: {exc}"
+        res.status = "error"
+        res.message = printable(str(exc) if isinstance(exc, StoreDamaged) else f"store damaged: {exc}")
         return res
     args, kwargs = backends.fresh_copies(args), backends.fresh_copies(kwargs)
     named = dict({f"in/args/{i}": a for i, a in enumerate(args)}, **{f"in/kwargs/{k}": v for k, v in kwargs.items()})
@@ -317,7 +318,10 @@ def show(case_id, golden_dir=None) -> str:
     c = _stored_case(case_id, golden_dir)
     st = open_store(store.resolve_dir(golden_dir, c.large))
     e = st.entry(c)
-    args, kwargs = st.inputs(c, e)
+    try:
+        args, kwargs = st.inputs(c, e)
+    except codec.CaseDamaged as exc:  # one line, exit 2, as any other damaged entry
+        raise StoreDamaged(store.MANIFEST, printable(f"case {c.id}: {exc}")) from None
     outputs = st.outputs(c, e)
     lines = [f"{c.id}: {c.function}  ({st.dir / store.file_of(c.component)})"]
     if c.note:
