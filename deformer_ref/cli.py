@@ -105,7 +105,6 @@ def _cmd_show(args) -> int:
 
 def _cmd_cases(args) -> int:
     from .golden import registry
-
     from .golden._text import printable
 
     for c in registry.select(args.only, include_large=True):

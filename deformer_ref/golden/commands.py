@@ -282,7 +282,8 @@ def check(
         rep.results.append(stop.args[0])
         rep.notes.append("interrupted (KeyboardInterrupt): the remaining cases were not run")
     if only and include_large is None and not os.path.lexists(store.resolve_dir(golden_dir, True) / store.MANIFEST):
-        for c in _cases_in(_NO_STORE, True, only, rep):  # asked for by name but never generated (GOLD-18)
+        named = {p.strip() for p in only.split(",")}
+        for c in [c for c in _cases_in(_NO_STORE, True, only, rep) if c.id in named]:  # by id, never generated
             how = f"deformer-ref golden regenerate --include-large --only {c.id}{extra}"
             rep.results.append(
                 CaseResult(
