@@ -112,6 +112,27 @@ def _cmd_cases(args) -> int:
     return 0
 
 
+def _cmd_write_store(args) -> int:
+    from .golden import backends, userstore
+
+    try:  # the user's own module, imported as a backend is (GOLD-20)
+        cases = backends.load_backend(args.cases)
+    except backends.BackendLoadError as exc:
+        print(str(exc).replace("backend", "cases", 1), file=sys.stderr)
+        return 2
+    t = time.perf_counter()
+    prog = _progress(args.quiet)
+    try:
+        ids = userstore.write_store(args.directory, cases() if callable(cases) else cases, progress=prog)
+    except (TypeError, ValueError) as exc:  # a bad case or input: the oracle's named error
+        _done(prog)
+        print(f"deformer-ref: {exc}", file=sys.stderr)
+        return 2
+    _done(prog)
+    print(f"wrote {len(ids)} user cases in {time.perf_counter() - t:.1f} s into {args.directory}: {', '.join(ids)}")
+    return 0
+
+
 def _cmd_calibrate(args) -> int:
     from .golden import backends
     from .golden.calibrate import calibrate
@@ -246,7 +267,9 @@ def build_parser() -> argparse.ArgumentParser:
         sp.add_argument("--golden-dir", default=None, help="the golden store (default: the one next to the package)")
         sp.add_argument("-q", "--quiet", action="store_true", help="no progress output")
 
-    g = sub.add_parser("golden", help="the golden store: regenerate, verify, show, cases, calibrate, mutants")
+    g = sub.add_parser(
+        "golden", help="the golden store: regenerate, verify, show, cases, write-store, calibrate, mutants"
+    )
     gs = g.add_subparsers(dest="golden_command")
     r = gs.add_parser("regenerate", help="rebuild cases from the registry with the oracle")
     r.add_argument("--only", help="case ids (exact), fnmatch pattern(s) or substrings of case ids, comma-separated")
@@ -265,6 +288,15 @@ def build_parser() -> argparse.ArgumentParser:
     c = gs.add_parser("cases", help="list the registry's cases")
     c.add_argument("--only")
     c.set_defaults(func=_cmd_cases)
+    w = gs.add_parser("write-store", help="write a store of your own weights and inputs (GOLD-20)")
+    w.add_argument("directory", help="the store to write (a new directory or a user store to replace)")
+    w.add_argument(
+        "--cases",
+        required=True,
+        help="pkg.module:attr of a dict {name: (function, args, kwargs)} or a function returning one",
+    )
+    w.add_argument("-q", "--quiet", action="store_true", help="no progress output")
+    w.set_defaults(func=_cmd_write_store)
     cal = gs.add_parser("calibrate", help="observed float32 errors next to the chosen tolerances")
     cal.add_argument(
         "--backend",

@@ -378,3 +378,14 @@ def test_user_store_rules(tmp_path):
     assert not rep.ok and "beyond the user-store bound" in rep.results[0].message
     _edit(d, lambda c: c["roi/p2_paper"].__setitem__("function", "posenc.sine_2d"))
     assert "not a user case" in golden.verify(golden_dir=d).results[0].message
+
+
+def test_cli_write_store(tmp_path, cli_run):
+    (tmp_path / "mycases.py").write_text(
+        "from tests.test_store_integrity import _user_cases\n\nCASES = _user_cases\nBAD = {'x': ('os.system', [], {})}\n"
+    )
+    p = cli_run("golden", "write-store", str(tmp_path / "s"), "--cases", "mycases:CASES", "-q", cwd=tmp_path)
+    assert p.returncode == 0 and "model/my_clip, roi/p2_paper" in p.stdout, p.stderr
+    assert cli_run("golden", "verify", "--golden-dir", str(tmp_path / "s")).returncode == 0
+    p = cli_run("golden", "write-store", str(tmp_path / "t"), "--cases", "mycases:BAD", cwd=tmp_path)
+    assert p.returncode == 2 and "os.system" in p.stderr and not (tmp_path / "t" / "manifest.json").exists()
