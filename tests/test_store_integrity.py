@@ -389,3 +389,17 @@ def test_cli_write_store(tmp_path, cli_run):
     assert cli_run("golden", "verify", "--golden-dir", str(tmp_path / "s")).returncode == 0
     p = cli_run("golden", "write-store", str(tmp_path / "t"), "--cases", "mycases:BAD", cwd=tmp_path)
     assert p.returncode == 2 and "os.system" in p.stderr and not (tmp_path / "t" / "manifest.json").exists()
+
+
+def test_a_user_store_is_refused_where_the_shipped_one_belongs(copy, monkeypatch):
+    _edit(copy, lambda cases: None)
+    m = json.loads((copy / "manifest.json").read_text())
+    m["user"] = True  # the shipped store turned into a "user store" to skip its declarations
+    (copy / "manifest.json").write_text(json.dumps(m))
+    monkeypatch.setattr(store, "default_dir", lambda: copy)
+    commands._OPEN.clear()
+    rep = golden.check(deformer_ref, profile="float64", only="attention/mha_self")
+    assert not rep.ok and "a user store where the shipped one belongs" in rep.results[0].message
+    rep = golden.verify(golden_dir=copy)  # and elsewhere its registry ids are not user cases
+    assert not rep.ok and all(r.status == "error" for r in rep.results)
+    assert "is a registry case" in rep.results[0].message
