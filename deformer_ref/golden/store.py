@@ -159,9 +159,18 @@ class Archive:
         except zipfile.BadZipFile as exc:
             raise StoreDamaged(self.name, f"not a zip archive ({exc})") from None
         self._infos = {i.filename: i for i in self._zip.infolist()}
+        self._by_case = None
 
     def names(self):
         return [n[:-4] for n in self._infos if n.endswith(".npy")]
+
+    def members_of(self, local):
+        """The member names under `<local>/` (one case's arrays), grouped once per file."""
+        if self._by_case is None:
+            self._by_case = {}
+            for n in self.names():
+                self._by_case.setdefault(n.split("/", 1)[0], []).append(n)
+        return self._by_case.get(local, [])
 
     def read(self, member: str, shape, dtype) -> np.ndarray:
         """Member `member` (without .npy) as a read-only array of exactly `shape` and `dtype`."""

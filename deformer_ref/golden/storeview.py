@@ -110,12 +110,19 @@ def check_declared(case, e):
         )
 
 
+_DTYPE = re.compile(r"^[<>|=][biuf]([1248])$")
+
+
 def _nbytes(m):
-    try:
-        shape, dt, _ = _meta(m, "")
-    except StoreDamaged:
+    """Bytes an array description declares (0 for a malformed one: it is refused when read)."""
+    shape, dtype = (m.get("shape"), m.get("dtype")) if isinstance(m, dict) else (None, None)
+    size = _DTYPE.match(dtype) if isinstance(dtype, str) else None
+    if not size or not isinstance(shape, list) or len(shape) > 8 or not all(type(s) is int for s in shape):
         return 0
-    return int(np.prod(shape, dtype=object)) * dt.itemsize
+    n = int(size.group(1))
+    for s in shape:
+        n *= max(s, 0)
+    return n
 
 
 MAX_USER_INT = 4096  # GOLD-21: the largest JSON integer a user case may hold
@@ -274,7 +281,7 @@ class Store:
             return  # reported as a missing file when an array is read
         names = {f"{case.local}/{k}" for k in e["arrays"]}
         names.update(f"{case.local}/out/{o.get('name')}" for o in e["outputs"] if isinstance(o, dict))
-        extra = sorted(m for m in self._archive(fname).names() if m.startswith(f"{case.local}/") and m not in names)
+        extra = sorted(set(self._archive(fname).members_of(case.local)) - names)
         if extra:
             raise StoreDamaged(fname, f"case {case.id}: array {extra[0]!r} is in no manifest entry")
 
