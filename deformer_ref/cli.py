@@ -52,7 +52,9 @@ def _cmd_regenerate(args) -> int:
     ids = runner.regenerate(only=args.only, include_large=args.include_large, golden_dir=args.golden_dir, progress=prog)
     _done(prog)
     if not ids:
-        print(f"no case matches {args.only!r}", file=sys.stderr)
+        large = "" if args.include_large else ", ".join(c.id for c in runner.registry.select(args.only, True))
+        hint = f" ({large}: paper-scale, add --include-large)" if large else ""
+        print(f"no case matches {args.only!r}{hint}", file=sys.stderr)
         return 2
     print(
         f"regenerated {len(ids)} cases in {time.perf_counter() - t:.1f} s into {runner.store.resolve_dir(args.golden_dir)}"
@@ -113,22 +115,13 @@ def _cmd_cases(args) -> int:
 
 
 def _cmd_write_store(args) -> int:
-    from .golden import backends, userstore
+    from .golden import userstore
 
-    try:  # the user's own module, imported as a backend is (GOLD-20)
-        cases = backends.load_backend(args.cases)
-    except backends.BackendLoadError as exc:
-        print(str(exc).replace("backend", "cases", 1), file=sys.stderr)
-        return 2
-    t = time.perf_counter()
-    prog = _progress(args.quiet)
+    t, prog = time.perf_counter(), _progress(args.quiet)
     try:
-        ids = userstore.write_store(args.directory, cases() if callable(cases) else cases, progress=prog)
-    except (TypeError, ValueError) as exc:  # a bad case or input: the oracle's named error
+        ids = userstore.write_store_from(args.cases, args.directory, progress=prog)
+    finally:
         _done(prog)
-        print(f"deformer-ref: {exc}", file=sys.stderr)
-        return 2
-    _done(prog)
     print(f"wrote {len(ids)} user cases in {time.perf_counter() - t:.1f} s into {args.directory}: {', '.join(ids)}")
     return 0
 

@@ -403,3 +403,21 @@ def test_a_user_store_is_refused_where_the_shipped_one_belongs(copy, monkeypatch
     rep = golden.verify(golden_dir=copy)  # and elsewhere its registry ids are not user cases
     assert not rep.ok and all(r.status == "error" for r in rep.results)
     assert "is a registry case" in rep.results[0].message
+
+
+def test_declare_writes_the_structure_regenerate_built(tmp_path, monkeypatch):
+    from deformer_ref.golden import regen
+
+    monkeypatch.setattr(declared, "DECLARED", dict(declared.DECLARED))
+    d = tmp_path / "s"
+    regen.regenerate(only="nn/relu", golden_dir=d)
+    entry = store.read_manifest(d)["cases"]["nn/relu"]
+    assert storeview.structure(entry) == declared.DECLARED["nn/relu"]  # the code's build is the declaration
+    out = tmp_path / "declared.py"
+    changed = json.loads(json.dumps(entry))
+    changed["outputs"][0]["shape"] = [1]
+    regen.declare({"nn/relu": changed}, path=out)
+    ns = {}
+    exec(out.read_text(), ns)  # the generated module is plain data
+    assert ns["DECLARED"]["nn/relu"] == storeview.structure(changed) != storeview.structure(entry)
+    assert set(ns["DECLARED"]) == {c.id for c in registry.CASES if c.id in ns["DECLARED"]}

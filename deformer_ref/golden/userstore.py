@@ -89,6 +89,21 @@ def write_store(directory, cases, *, progress=None) -> list:
     return ids
 
 
+def write_store_from(spec, directory, progress=None) -> list:
+    """`deformer-ref golden write-store DIR --cases SPEC`: write_store(directory, cases) with the
+    cases of `spec` ("pkg.module:attr", a dict or a function returning one; the user's own
+    module, imported as a backend is). Every refusal is a ValueError (one line, exit 2)."""
+    from . import backends
+
+    try:
+        cases = backends.load_backend(spec)
+        return write_store(directory, cases() if callable(cases) else cases, progress=progress)
+    except backends.BackendLoadError as exc:
+        raise ValueError(str(exc).replace("backend", "cases", 1)) from None
+    except TypeError as exc:  # a bad case or input: the oracle's named error
+        raise ValueError(str(exc)) from None
+
+
 def structure_error(st, c, result=None) -> str:
     """'' when the oracle's result for user case `c` has exactly the outputs (names, paths, shapes,
     dtypes, in order) its store entry lists, else the reason (GOLD-22). A user case has no
