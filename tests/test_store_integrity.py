@@ -293,13 +293,14 @@ def test_asking_for_an_ungenerated_large_case_says_how_to_make_it(tmp_path, cli_
 def test_regenerate_verify_check_past_the_old_64_mib_limit(tmp_path, monkeypatch):
     c = registry.Case("nn/big_relu_test", "nn.relu", lambda rng: ([rng.normal(size=(5, 1024, 1024))], {}), large=True)
     monkeypatch.setattr(registry, "CASES", [k for k in registry.CASES if not k.large] + [c])  # the one large case
+    monkeypatch.setattr(declared, "DECLARED", dict(declared.DECLARED))
     shutil.copytree(store.default_dir(), tmp_path / "s", ignore=shutil.ignore_patterns("large"))
     d = tmp_path / "s"
     assert golden.regenerate(only=c.id, include_large=True, golden_dir=d) == [c.id]
     size = (d / "large" / "nn.npz").stat().st_size
     assert size > 64 << 20  # crosses the old fixed limit
     entry = store.read_manifest(d / "large")["cases"][c.id]
-    monkeypatch.setitem(declared.DECLARED, c.id, storeview.structure(entry))
+    assert declared.DECLARED[c.id] == storeview.structure(entry)  # regenerate built it: the process's declaration
     commands._OPEN.clear()
     rep = golden.verify(golden_dir=d)
     assert rep.ok and c.id in rep.passed, [r.message for r in rep.results if r.status != "pass"][:3]

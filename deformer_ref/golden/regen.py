@@ -179,8 +179,13 @@ def regenerate(only=None, include_large=False, golden_dir=None, progress=None):
                 written.append(c.id)
         write_files(d, entries, files, models, old_manifest)
         _OPEN.pop(str(d), None)
+        built = {c.id: entries[c.id] for c in rebuild}
         if golden_dir is None and store.default_dir().parent.joinpath("pyproject.toml").exists():
-            declare({cid: entries[cid] for cid in written if cid in entries})  # a source checkout: the code's own store
+            declare(built)  # a source checkout's own store: declared.py follows the code
+        else:  # built from the code, so the declaration for this process (GOLD-15)
+            from . import declared
+
+            declared.DECLARED = dict(declared.DECLARED, **{cid: structure(e) for cid, e in built.items()})
     return written
 
 
