@@ -52,7 +52,9 @@ def _cmd_regenerate(args) -> int:
     ids = runner.regenerate(only=args.only, include_large=args.include_large, golden_dir=args.golden_dir, progress=prog)
     _done(prog)
     if not ids:
-        print(f"no case matches {args.only!r}", file=sys.stderr)
+        large = "" if args.include_large else ", ".join(c.id for c in runner.registry.select(args.only, True))
+        hint = f" ({large}: paper-scale, add --include-large)" if large else ""
+        print(f"no case matches {args.only!r}{hint}", file=sys.stderr)
         return 2
     print(
         f"regenerated {len(ids)} cases in {time.perf_counter() - t:.1f} s into {runner.store.resolve_dir(args.golden_dir)}"
@@ -105,9 +107,22 @@ def _cmd_show(args) -> int:
 
 def _cmd_cases(args) -> int:
     from .golden import registry
+    from .golden._text import printable
 
     for c in registry.select(args.only, include_large=True):
-        print(f"{c.id:<48} {c.function}{'  [large]' if c.large else ''}")
+        print(printable(f"{c.id:<48} {c.function}{'  [large]' if c.large else ''}"))
+    return 0
+
+
+def _cmd_write_store(args) -> int:
+    from .golden import userstore
+
+    t, prog = time.perf_counter(), _progress(args.quiet)
+    try:
+        ids = userstore.write_store_from(args.cases, args.directory, progress=prog)
+    finally:
+        _done(prog)
+    print(f"wrote {len(ids)} user cases in {time.perf_counter() - t:.1f} s into {args.directory}: {', '.join(ids)}")
     return 0
 
 
@@ -245,7 +260,9 @@ def build_parser() -> argparse.ArgumentParser:
         sp.add_argument("--golden-dir", default=None, help="the golden store (default: the one next to the package)")
         sp.add_argument("-q", "--quiet", action="store_true", help="no progress output")
 
-    g = sub.add_parser("golden", help="the golden store: regenerate, verify, show, cases, calibrate, mutants")
+    g = sub.add_parser(
+        "golden", help="the golden store: regenerate, verify, show, cases, write-store, calibrate, mutants"
+    )
     gs = g.add_subparsers(dest="golden_command")
     r = gs.add_parser("regenerate", help="rebuild cases from the registry with the oracle")
     r.add_argument("--only", help="case ids (exact), fnmatch pattern(s) or substrings of case ids, comma-separated")
@@ -264,6 +281,15 @@ def build_parser() -> argparse.ArgumentParser:
     c = gs.add_parser("cases", help="list the registry's cases")
     c.add_argument("--only")
     c.set_defaults(func=_cmd_cases)
+    w = gs.add_parser("write-store", help="write a store of your own weights and inputs (GOLD-20)")
+    w.add_argument("directory", help="the store to write (a new directory or a user store to replace)")
+    w.add_argument(
+        "--cases",
+        required=True,
+        help="pkg.module:attr of a dict {name: (function, args, kwargs)} or a function returning one",
+    )
+    w.add_argument("-q", "--quiet", action="store_true", help="no progress output")
+    w.set_defaults(func=_cmd_write_store)
     cal = gs.add_parser("calibrate", help="observed float32 errors next to the chosen tolerances")
     cal.add_argument(
         "--backend",

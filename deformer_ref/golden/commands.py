@@ -10,18 +10,18 @@ both are re-exported here, so `commands.regenerate`, `commands.Store` etc. keep 
 
 from __future__ import annotations
 
-import dataclasses
+import functools
 import os
 import shlex
 
-import numpy as np
-
-from . import backends, codec, registry, store
+from . import backends, codec, registry, store, userstore
+from ._text import printable
 from .errata import ERRATA, applies
 from .regen import RefusedWrite, regenerate  # noqa: F401 (re-exported: golden.commands is the CLI's entry)
 from .report import NOT_PROVIDED, CaseResult, Report, compare, first_failure
+from .showcase import show, stored_inputs  # noqa: F401 (re-exported: golden.commands.show)
 from .store import StoreDamaged
-from .storeview import _OPEN, Store, open_store  # noqa: F401 (re-exported: the tests clear _OPEN)
+from .storeview import _OPEN, Store, open_store, user_cases  # noqa: F401 (re-exported: the tests clear _OPEN)
 from .tolerances import TOLERANCES, VERIFY, tolerance
 
 OPTIONAL = {"mano.forward": {"transforms"}}  # outputs a backend may leave out (GOLD-12), besides intermediates
@@ -36,10 +36,11 @@ def _optional(case, path):
     return path[:1] == ["intermediates"] or (bool(path) and path[-1] in OPTIONAL.get(case.function, ()))
 
 
-def run_case(fn, st, case, atol, rtol, repro, timeout=None, profile=None) -> CaseResult:
+def run_case(fn, st, case, atol, rtol, repro, timeout=None, profile=None, who="the backend") -> CaseResult:
     """Run `fn` on the stored inputs of `case` and compare every stored output.
 
     A failure is "known" when the case pins an erratum that can explain a failure under `profile`.
+    `who` names the caller in messages ("the oracle" in verify: its failure is never the backend's).
     """
     res = CaseResult(case.id, case.function, "pass", repro=repro, atol=atol, rtol=rtol, erratum=case.erratum)
     try:
@@ -47,7 +48,8 @@ def run_case(fn, st, case, atol, rtol, repro, timeout=None, profile=None) -> Cas
         args, kwargs = st.inputs(case, e)
         expected = st.outputs(case, e)
     except (StoreDamaged, codec.CaseDamaged) as exc:
-        res.status, res.message = "error", str(exc) if isinstance(exc, StoreDamaged) else f"store damaged: {exc}"
+        res.status = "error"
+        res.message = printable(str(exc) if isinstance(exc, StoreDamaged) else f"store damaged: {exc}")
         return res
     args, kwargs = backends.fresh_copies(args), backends.fresh_copies(kwargs)
     named = dict({f"in/args/{i}": a for i, a in enumerate(args)}, **{f"in/kwargs/{k}": v for k, v in kwargs.items()})
@@ -60,13 +62,13 @@ def run_case(fn, st, case, atol, rtol, repro, timeout=None, profile=None) -> Cas
         if outcome["kind"] == "NotImplementedError":
             res.status, res.message = "skip", outcome["error"]
             return res
-        res.status, res.message = "error", f"the backend raised {outcome['error']}"
+        res.status, res.message = "error", f"{who} raised {outcome['error']}"
         if outcome["kind"] == "KeyboardInterrupt":
             raise _Interrupted(res)
         return res
     changed = [k for k, v in named.items() if backends.fingerprint(v) != before[k]]
     if changed:
-        res.status, res.message = "error", f"the backend modified its input {changed[0]} in place"
+        res.status, res.message = "error", f"{who} modified its input {changed[0]} in place"
         return res
     result = outcome["value"]
     for name, path, exp in expected:
@@ -89,7 +91,7 @@ def run_case(fn, st, case, atol, rtol, repro, timeout=None, profile=None) -> Cas
             o.passed, o.message, o.headroom = False, missing, float("inf")
         res.outputs.append(o)
     if not res.outputs:
-        res.status, res.message = "fail", "the backend provided none of the outputs"
+        res.status, res.message = "fail", f"{who} provided none of the outputs"
         return res
     bad = [o for o in res.outputs if not o.passed]
     if bad:
@@ -111,7 +113,16 @@ def _checked_case(be, st, c, profile, repro, timeout) -> CaseResult:
         fn = backends.lookup(be, c.function)
         if fn is None:
             return CaseResult(c.id, c.function, "skip", repro=repro, message=f"the backend has no {c.function}")
-        atol, rtol, _ = tolerance(c.id, c.component, profile)
+        atol, rtol, _ = tolerance(c.tolerance_key, c.component, profile)
+        if c.user:  # its outputs are fixed by the oracle's result, run before the backend (GOLD-22)
+            try:
+                bad = userstore.structure_error(st, c)
+            except (StoreDamaged, codec.CaseDamaged) as exc:
+                bad = str(exc) if isinstance(exc, StoreDamaged) else f"store damaged: {exc}"
+            except Exception as exc:
+                bad = f"the oracle raised {backends.describe(exc)} on the stored inputs"
+            if bad:
+                return CaseResult(c.id, c.function, "error", repro=repro, message=bad)
         return run_case(fn, st, c, atol, rtol, repro, timeout, profile)
     except _Interrupted:
         raise
@@ -144,12 +155,30 @@ def _open_stores(golden_dir, include_large, rep, opener):
         if not st.exists:
             rep.results.append(CaseResult("(store)", "", "error", message=f"store damaged: {d}: no {store.MANIFEST}"))
             continue
+        if st.user and (golden_dir is None or large):
+            rep.results.append(
+                CaseResult(
+                    "(store)", "", "error", message=f"store damaged: {d}: a user store where the shipped one belongs"
+                )
+            )
+            continue
         yield st, large
 
 
-def _cases_in(large, only):
-    """The registry's cases of the normal (large=False) or the large store that match `only`."""
-    return [c for c in registry.select(only, include_large=True) if c.large == large]
+def _cases_in(st, large, only, rep):
+    """The cases of store `st` that match `only`: the registry's of the normal (large=False) or the
+    large store, or a user store's own (GOLD-20; its refused entries become errors of rep)."""
+    if not st.user:
+        return [c for c in registry.select(only, include_large=True) if c.large == large]
+    cases, bad = user_cases(st)
+    chosen = {c.id for c in registry.select_from([registry.Case(cid, "", None) for cid, _ in bad], only)}
+    rep.results += [CaseResult(printable(cid), "", "error", message=why) for cid, why in bad if cid in chosen]
+    return registry.select_from(cases, only)
+
+
+def _recorded(fn, seen, *args, **kwargs):
+    seen.append(fn(*args, **kwargs))
+    return seen[-1]
 
 
 # ------------------------------------------------------------------------------------------ verify
@@ -159,10 +188,12 @@ def verify(golden_dir=None, include_large=None, progress=None) -> Report:
     rep = Report("deformer_ref (verify)", "verify")
     atol, rtol = VERIFY
     for st, large in _open_stores(golden_dir, include_large, rep, Store):
-        cases = _cases_in(large, None)
-        known = {c.id for c in registry.CASES}
+        cases = _cases_in(st, large, None, rep)
+        known = {c.id for c in registry.CASES} if not st.user else set(st.ids())
         for cid in sorted(st.ids() - known):
-            rep.results.append(CaseResult(cid, "", "error", message="orphan: in the store but not in the registry"))
+            rep.results.append(
+                CaseResult(printable(cid), "", "error", message="orphan: in the store but not in the registry")
+            )
         for fname, member in st.unknown_members():
             rep.results.append(
                 CaseResult(
@@ -179,9 +210,21 @@ def verify(golden_dir=None, include_large=None, progress=None) -> Report:
                     )
                 )
                 continue
-            rep.results.append(
-                run_case(registry.oracle_function(c), st, c, atol, rtol, f"deformer-ref golden show {c.id}")
-            )
+            fn, seen = registry.oracle_function(c), []
+            if c.user:  # keep the oracle's result: its structure fixes the case's outputs (GOLD-22)
+                fn = functools.partial(_recorded, fn, seen)
+            try:
+                res = run_case(fn, st, c, atol, rtol, f"deformer-ref golden show {c.id}", who="the oracle")
+                bad = userstore.structure_error(st, c, seen[0]) if seen and res.status != "error" else ""
+                if bad:
+                    res.status, res.message = "error", bad
+            except _Interrupted:
+                raise KeyboardInterrupt from None
+            except BaseException as exc:  # the oracle's own comparison failing is the oracle's, never the backend's
+                if isinstance(exc, KeyboardInterrupt):
+                    raise
+                res = CaseResult(c.id, c.function, "error", message=f"the oracle raised {backends.describe(exc)}")
+            rep.results.append(res)
     return rep
 
 
@@ -216,7 +259,7 @@ def check(
     extra = f" --golden-dir {shlex.quote(str(golden_dir))}" if golden_dir is not None else ""
     try:
         for st, large in _open_stores(golden_dir, include_large, rep, open_store):
-            cases = _cases_in(large, only)
+            cases = _cases_in(st, large, only, rep)
             for i, c in enumerate(cases):
                 if progress:
                     progress(f"[{i + 1}/{len(cases)}] {c.id}")
@@ -236,72 +279,29 @@ def check(
     except _Interrupted as stop:
         rep.results.append(stop.args[0])
         rep.notes.append("interrupted (KeyboardInterrupt): the remaining cases were not run")
+    if only and include_large is None and not os.path.lexists(store.resolve_dir(golden_dir, True) / store.MANIFEST):
+        named = {p.strip() for p in only.split(",")}
+        for c in [c for c in _cases_in(_NO_STORE, True, only, rep) if c.id in named]:  # by id, never generated
+            how = f"deformer-ref golden regenerate --include-large --only {c.id}{extra}"
+            rep.results.append(
+                CaseResult(
+                    c.id, c.function, "error", message=f"not generated: paper-scale cases are made on demand: {how}"
+                )
+            )
     return rep
 
 
-# -------------------------------------------------------------------------------------------- show
-def show(case_id, golden_dir=None) -> str:
-    """Everything about one stored case: function, every input (arrays, configs, values), outputs, tolerances."""
-    try:
-        c = registry.get(case_id)
-    except KeyError:
-        raise KeyError(f"no golden case {case_id!r} (deformer-ref golden cases lists them)") from None
-    st = open_store(store.resolve_dir(golden_dir, c.large))
-    if c.id not in st.ids():
-        raise KeyError(f"golden case {case_id!r} is not in the store at {st.dir} (deformer-ref golden regenerate)")
-    e = st.entry(c)
-    args, kwargs = st.inputs(c, e)
-    lines = [f"{c.id}: {c.function}  ({st.dir / store.file_of(c.component)})"]
-    if c.note:
-        lines.append(f"  note: {c.note}")
-    if c.erratum:
-        lines.append(f"  erratum: {c.erratum}: {ERRATA.get(c.erratum, '')}")
-    lines.append("  inputs:")
-    for label, v in [(f"args[{i}]", a) for i, a in enumerate(args)] + [(k, v) for k, v in kwargs.items()]:
-        lines += [f"    {label}: {t}" if j == 0 else f"      {t}" for j, t in enumerate(_describe(v))]
-    lines.append("  outputs:")
-    for o in e["outputs"]:
-        sts = ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in o.get("stats", {}).items())
-        lines.append(f"    {o['name']}: shape {tuple(o['shape'])} {o['dtype']}  [{sts}]")
-    lines.append("  tolerance (atol, rtol):")
-    for prof in TOLERANCES:
-        a, r, why = tolerance(c.id, c.component, prof)
-        lines.append(f"    {prof}: {a:.3g}, {r:.3g}  ({why})")
-    lines.append(f"  repro: deformer-ref check BACKEND --profile float32 --only {c.id}")
-    return "\n".join(lines)
+def case_ids(golden_dir=None, only=None) -> list:
+    """The ids check(only=only, golden_dir=golden_dir) runs: the registry's (the large ones when
+    large/ has been generated) or a user store's own (for the pytest plugin: one item per id)."""
+    rep, ids = Report("", "float32"), []
+    for st, large in _open_stores(golden_dir, None, rep, open_store):
+        ids += [c.id for c in _cases_in(st, large, only, rep)]
+    return ids + [r.id for r in rep.results if r.id != "(store)"]
 
 
-def _describe(v):
-    if isinstance(v, np.ndarray):
-        return [
-            f"array {v.shape} {v.dtype}" + (f" = {np.array2string(v, threshold=8, precision=4)}" if v.size <= 8 else "")
-        ]
-    if isinstance(v, codec.MANOModel):
-        return [f"MANOModel(side={v.side!r}, stored in {store.file_of(store.MODELS)})"]
-    if dataclasses.is_dataclass(v):
-        return [
-            f"{type(v).__name__}(" + ", ".join(f"{f.name}={getattr(v, f.name)!r}" for f in dataclasses.fields(v)) + ")"
-        ]
-    if isinstance(v, dict):
-        if len(v) > 12 and all(isinstance(x, np.ndarray) for x in v.values()):
-            return [
-                f"dict of {len(v)} arrays ({sum(x.size for x in v.values())} values): "
-                + ", ".join(list(v)[:4])
-                + ", ..."
-            ]
-        out = ["{"]
-        for k, x in v.items():
-            sub = _describe(x)
-            out += [f"  {k}: {sub[0]}"] + [f"  {s}" for s in sub[1:]]
-        return out + ["}"]
-    if isinstance(v, list) and any(isinstance(x, (np.ndarray, dict)) for x in v):
-        return [f"[{', '.join(_describe(x)[0] for x in v)}]"]
-    return [repr(v)]
+class _NoStore:
+    user = False
 
 
-def stored_inputs(case_id, golden_dir=None):
-    """(args, kwargs) of a stored case exactly as check() passes them to a backend (read-only arrays)."""
-    c = registry.get(case_id)
-    st = open_store(store.resolve_dir(golden_dir, c.large))
-    e = st.entry(c)
-    return st.inputs(c, e)
+_NO_STORE = _NoStore()

@@ -7,12 +7,14 @@ file is unchanged. check / verify / show (commands) and regenerate (regen) read 
 
 from __future__ import annotations
 
+import hashlib
+import json
 import os
 import re
 
 import numpy as np
 
-from . import codec, store
+from . import codec, declared, store
 from .store import StoreDamaged
 
 _HEX = re.compile(r"^[0-9a-f]{32,64}$")
@@ -43,6 +45,120 @@ def _meta(m, where):
     return tuple(shape), dt, digest
 
 
+# ----------------------------------------------------------------------------- declared structure
+def _blank_models(spec, depth=0):
+    """The input spec with MANO model digests left out (a model's bytes are checked by its digest)."""
+    if depth > 64:
+        raise RecursionError
+    if isinstance(spec, dict):
+        if spec.get("kind") == "mano_model":
+            return {"kind": "mano_model"}
+        return {k: _blank_models(v, depth + 1) for k, v in spec.items()}
+    if isinstance(spec, list):
+        return [_blank_models(v, depth + 1) for v in spec]
+    return spec
+
+
+def _digest(value):
+    text = json.dumps(value, sort_keys=True, separators=(",", ":"), allow_nan=False)
+    return hashlib.sha256(text.encode()).hexdigest()[:24]
+
+
+def structure(e):
+    """(inputs digest, outputs digest) of a manifest entry (GOLD-15).
+
+    The inputs digest covers the function, every JSON input value, every config field and the
+    name, shape and dtype of every stored input array; the outputs digest the name, path, shape
+    and dtype of every output, in order. Neither covers array bytes (their sha256 does) nor
+    MANO model digests. None when the entry is too malformed to describe.
+    """
+    try:
+        arrays = {k: [m.get("shape"), m.get("dtype")] if isinstance(m, dict) else m for k, m in e["arrays"].items()}
+        ins = {"function": e.get("function"), "inputs": _blank_models(e["inputs"]), "arrays": arrays}
+        outs = [
+            [o.get("name"), o.get("path"), o.get("shape"), o.get("dtype")] if isinstance(o, dict) else o
+            for o in e["outputs"]
+        ]
+        return _digest(ins), _digest(outs)
+    except (TypeError, ValueError, KeyError, AttributeError, RecursionError):
+        return None
+
+
+def check_declared(case, e):
+    """StoreDamaged ("tampered manifest") unless entry `e` has the structure the package declares
+    for `case` (GOLD-15): the outputs a case checks and the inputs it runs on come from the code."""
+    want = declared.DECLARED.get(case.id)
+    if want is None:
+        raise StoreDamaged(
+            store.MANIFEST,
+            f"case {case.id}: this deformer-ref declares no structure for it (regenerate it in a source "
+            "checkout: deformer-ref golden regenerate --only <case> writes deformer_ref/golden/declared.py)",
+        )
+    got = structure(e)
+    if got is None or got[1] != want[1]:
+        n = len(e["outputs"]) if isinstance(e.get("outputs"), list) else "?"
+        raise StoreDamaged(
+            store.MANIFEST,
+            f"case {case.id}: its {n} outputs are not the outputs the case declares (names, paths, shapes "
+            "or dtypes differ; tampered manifest)",
+        )
+    if got[0] != want[0]:
+        raise StoreDamaged(
+            store.MANIFEST,
+            f"case {case.id}: its inputs are not the inputs the case declares (a JSON value, a config field "
+            "or an array's name, shape or dtype differs; tampered manifest)",
+        )
+
+
+_DTYPE = re.compile(r"^[<>|=][biuf]([1248])$")
+
+
+def _nbytes(m):
+    """Bytes an array description declares (0 for a malformed one: it is refused when read)."""
+    shape, dtype = (m.get("shape"), m.get("dtype")) if isinstance(m, dict) else (None, None)
+    size = _DTYPE.match(dtype) if isinstance(dtype, str) else None
+    if not size or not isinstance(shape, list) or len(shape) > 8 or not all(type(s) is int for s in shape):
+        return 0
+    n = int(size.group(1))
+    for s in shape:
+        n *= max(s, 0)
+    return n
+
+
+MAX_USER_INT = 4096  # GOLD-21: the largest JSON integer a user case may hold
+
+
+def _check_json_sizes(case, spec, depth=0):
+    """StoreDamaged if a JSON value of a user case's inputs holds an integer beyond MAX_USER_INT."""
+    if depth > 64:
+        raise StoreDamaged(store.MANIFEST, f"case {case.id}: inputs nested too deeply")
+    if isinstance(spec, dict):
+        for v in spec.values():
+            _check_json_sizes(case, v, depth + 1)
+    elif isinstance(spec, list):
+        for v in spec:
+            _check_json_sizes(case, v, depth + 1)
+    elif isinstance(spec, int) and not isinstance(spec, bool) and abs(spec) > MAX_USER_INT:
+        raise StoreDamaged(
+            store.MANIFEST, f"case {case.id}: input value {spec} is beyond the user-store bound of {MAX_USER_INT}"
+        )
+
+
+def user_cases(st):
+    """([Case], [(case id, reason)]) of a user store: every entry with a valid id and an allowed
+    function, and the reasons the others are refused (GOLD-21)."""
+    from . import registry
+
+    ok, bad = [], []
+    for cid in sorted(st.ids()):
+        e = st.manifest["cases"][cid]
+        try:
+            ok.append(registry.user_case(cid, e.get("function") if isinstance(e, dict) else None))
+        except ValueError as exc:
+            bad.append((cid, f"store damaged: {store.MANIFEST}: not a user case: {exc}"))
+    return ok, bad
+
+
 class Store:
     """One store directory opened for reading; arrays are read lazily and checked once."""
 
@@ -50,7 +166,31 @@ class Store:
         self.dir = directory
         self.manifest = store.read_manifest(directory)
         self._ids = frozenset(self.manifest["cases"]) if self.manifest else frozenset()
-        self._archives, self._arrays, self._models = {}, {}, {}
+        self._archives, self._arrays, self._models, self._limits = {}, {}, {}, None
+        self.user_checked = set()  # user cases whose outputs were found to be the oracle's (GOLD-22)
+        self.user = bool(self.manifest and self.manifest.get("user") is True)  # a user store (GOLD-20)
+        large = directory.name == "large" or self.user
+        self.cap = store.LARGE_CAP if large else store.MAX_FILE_BYTES
+
+    def limit(self, fname):
+        """The most bytes file `fname` may hold (GOLD-18): what the manifest declares for it (every
+        array's bytes plus 4 KiB per member) plus MAX_FILE_BYTES of slack, never more than the cap."""
+        if self._limits is None:
+            sizes = {}
+            for cid, e in self.manifest["cases"].items() if self.manifest else ():
+                comp = cid.split("/", 1)[0] if isinstance(cid, str) else ""
+                if not comp.isidentifier() or not isinstance(e, dict):
+                    continue
+                metas = list((e.get("arrays") or {}).values()) if isinstance(e.get("arrays"), dict) else []
+                metas += e.get("outputs") if isinstance(e.get("outputs"), list) else []
+                f = store.file_of(comp)
+                sizes[f] = sizes.get(f, 0) + sum(_nbytes(m) + 4096 for m in metas)
+            for spec in (self.manifest or {}).get("models", {}).values():
+                arrays = spec.get("arrays") if isinstance(spec, dict) else None
+                f = store.file_of(store.MODELS)
+                sizes[f] = sizes.get(f, 0) + sum(_nbytes(m) + 4096 for m in (arrays or {}).values())
+            self._limits = sizes
+        return min(self.cap, self._limits.get(fname, 0) + store.MAX_FILE_BYTES)
 
     @property
     def exists(self):
@@ -67,7 +207,7 @@ class Store:
         if hit is None or hit[0] != key:
             if st is None:
                 raise StoreDamaged(name, "missing file")
-            hit = self._archives[name] = (key, store.Archive(path))
+            hit = self._archives[name] = (key, store.Archive(path, self.limit(name)))
         return hit[1]
 
     def unknown_members(self):
@@ -127,7 +267,23 @@ class Store:
         for key, kind in (("arrays", dict), ("outputs", list), ("inputs", dict)):
             if not isinstance(e.get(key), kind):
                 raise StoreDamaged(store.MANIFEST, f"case {case.id}: '{key}' must be a {kind.__name__}")
+        if case.user:
+            _check_json_sizes(case, e["inputs"])
+        else:
+            check_declared(case, e)
+        self._check_members(case, e)
         return e
+
+    def _check_members(self, case, e):
+        """Every member of the case's file under `<case>/` is one the entry names (GOLD-11, GOLD-16)."""
+        fname = store.file_of(case.component)
+        if not os.path.lexists(self.dir / fname):
+            return  # reported as a missing file when an array is read
+        names = {f"{case.local}/{k}" for k in e["arrays"]}
+        names.update(f"{case.local}/out/{o.get('name')}" for o in e["outputs"] if isinstance(o, dict))
+        extra = sorted(set(self._archive(fname).members_of(case.local)) - names)
+        if extra:
+            raise StoreDamaged(fname, f"case {case.id}: array {extra[0]!r} is in no manifest entry")
 
     def model(self, digest):
         if digest not in self._models:
