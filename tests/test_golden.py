@@ -147,8 +147,14 @@ def test_mutant_catalogue_is_a_package_and_extra_dirs_load(tmp_path):
     import deformer_ref.golden.mutants as pkg
 
     assert len(MUTANT_NAMES) >= 40
-    mod = importlib.import_module("deformer_ref.golden.mutants.mutant_layer_norm_unbiased")
-    assert mod.BACKEND.nn.layer_norm is not pkg._base.F32.nn.layer_norm  # the one replaced function
+    mod = importlib.import_module("deformer_ref.golden.mutants.nn")  # one module per component
+    assert mod.layer_norm_unbiased.nn.layer_norm is not pkg._base.F32.nn.layer_norm  # the one replaced function
+    assert mod.layer_norm_unbiased.nn.relu is pkg._base.F32.nn.relu
+    for name, (be, what) in pkg.MUTANTS.items():  # each in the module of the component it mutates
+        comps = {path.split(".")[0] for path in be._mutated}
+        assert len(comps) == 1 and getattr(importlib.import_module(f"{pkg.__name__}.{comps.pop()}"), name) is be
+        assert what and name in MUTANT_NAMES
+    assert pkg.FILES == tuple(c for c in deformer_ref.COMPONENTS if c != "params")
     assert runner.load_mutants(pathlib.Path(pkg.__file__).parent) == runner.load_mutants()
     (tmp_path / "mutant_relu_shifted.py").write_text(
         '"""relu shifted by 1e-3."""\nimport numpy as np\n'
@@ -214,7 +220,7 @@ def test_report_contents_and_skips():
 def test_model_case_names_first_failing_intermediate():
     import types
 
-    from deformer_ref.golden.mutants.mutant_leaky_slope_02 import BACKEND as leaky
+    from deformer_ref.golden.mutants.nn import leaky_slope_02 as leaky
 
     def fwd(*a, **k):  # a model whose pose features go wrong: LeakyReLU 0.2 inside the MANO head
         import deformer_ref.model as M
@@ -254,10 +260,7 @@ def test_cli_exit_codes(tmp_path, capsys):
     )
     assert json.loads((tmp_path / "r.json").read_text())["failed"] == []
     assert (
-        cli.main(
-            ["check", "deformer_ref.golden.mutants.mutant_layer_norm_unbiased:BACKEND", "--only", "nn/layer_norm", "-q"]
-        )
-        == 1
+        cli.main(["check", "deformer_ref.golden.mutants.nn:layer_norm_unbiased", "--only", "nn/layer_norm", "-q"]) == 1
     )
     assert cli.main(["check", "no_such_module"]) == 2
     assert cli.main(["check", "deformer_ref", "--only", "zzz_no_case"]) == 2
@@ -279,7 +282,7 @@ def test_python_m_and_plugin(tmp_path):
             "-p",
             "no:cacheprovider",
             str(tmp_path / "test_empty.py"),
-            "--deformer-backend=deformer_ref.golden.mutants.mutant_quaternion_xyzw:BACKEND",
+            "--deformer-backend=deformer_ref.golden.mutants.rotation:quaternion_xyzw",
             "-k",
             "quaternion",
             "--rootdir",

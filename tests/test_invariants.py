@@ -100,11 +100,37 @@ def test_registry_size_ids_and_docs():
     assert set(CATCHES) == {i.id for i in invs}, "every invariant needs a mutant it catches"
 
 
+def _cited(doc):
+    """The spec IDs a docstring's lead cites: "MANO-5/7/8: ..." -> MANO-5, MANO-7, MANO-8; "HM-1..3" -> HM-1..HM-3."""
+    lead = re.match(r"[A-Z]+-\d+(?:(?:/|\.\.)(?:[A-Z]+-)?\d+)*", doc).group(0)
+    out, prefix, prev = set(), None, None
+    for sep, pre, num in re.findall(r"(^|/|\.\.)([A-Z]+-)?(\d+)", lead):
+        prefix, n = pre or prefix, int(num)
+        out |= {f"{prefix}{k}" for k in (range(prev + 1, n + 1) if sep == ".." else [n])}
+        prev = n
+    return out
+
+
+def test_each_invariant_lives_in_its_component_module_named_by_a_spec_id():
+    comps = [c for c in deformer_ref.COMPONENTS if c != "params"]
+    assert invariants.FILES == tuple(comps)
+    for inv in invariants.select():
+        assert inv.component in comps and inv.body.__module__ == f"deformer_ref.golden.invariants.{inv.component}"
+        doc = "model" if inv.spec.startswith(("MODEL-", "PARAM-")) else inv.component
+        assert f"**{inv.spec}**" in (ROOT / "spec" / f"{doc}.md").read_text() or re.search(
+            rf"(^|\n)(\| {inv.spec} \||## {inv.spec} )", (ROOT / "spec" / f"{doc}.md").read_text()
+        ), f"{inv.id}: {inv.spec} is not an ID of spec/{doc}.md"
+        assert inv.spec in _cited(inv.doc), f"{inv.id} docstring must cite {inv.spec} first"
+    assert {c for i in invariants.select() for c in [i.component]} == set(comps)
+
+
 def test_spec_lists_every_invariant():
     text = (ROOT / "spec" / "invariants.md").read_text()
     for inv in invariants.select():
-        assert re.search(rf"\*\*{inv.id}\*\* `{inv.name}`", text), f"spec/invariants.md lacks {inv.id} {inv.name}"
-        assert f"mutant_{CATCHES[inv.id]}" in text
+        assert re.search(rf"\*\*{inv.id}\*\* `{inv.name}` \({inv.spec}[;)]", text), (
+            f"spec/invariants.md lacks {inv.id} {inv.name}"
+        )
+        assert f"`{CATCHES[inv.id]}`" in text
 
 
 @pytest.mark.parametrize("backend", ["deformer_ref", "deformer_ref.golden.float32_backend"])
@@ -197,6 +223,8 @@ def test_only_patterns():
     assert set(ids("rotation")) == {"INV-17", "INV-18", "INV-19", "INV-20"}
     assert ids("fusion.fuse") == ["INV-27", "INV-29"]
     assert ids("softmax_distribution_shift,INV-2") == ["INV-1", "INV-2"]
+    assert ids("ATTN-6") == ["INV-6"] and ids("NN-2") == ["INV-2", "INV-3"]  # by the spec ID they check
+    assert ids("MET-*") == ["INV-36", "INV-37", "INV-38", "INV-39", "INV-40"] and ids("ROT-1") == ["INV-17"]
 
 
 def test_cli(tmp_path, capsys):
@@ -204,7 +232,7 @@ def test_cli(tmp_path, capsys):
     assert cli.main(["invariants", "deformer_ref", "--only", "nn", "-q", "--report", str(out)]) == 0
     assert json.loads(out.read_text())["passed"] == ["INV-1", "INV-2", "INV-3", "INV-4"]
     assert "4 passed, 0 failed, 0 skipped" in capsys.readouterr().out
-    spec = "deformer_ref.golden.mutants.mutant_leaky_slope_02:BACKEND"
+    spec = "deformer_ref.golden.mutants.nn:leaky_slope_02"
     assert cli.main(["invariants", spec, "--only", "INV-4", "-q", "--report", str(tmp_path / "r.md")]) == 1
     text = capsys.readouterr().out
     assert "FAIL INV-4" in text and _shown(text) and "0 passed, 1 failed, 0 skipped" in text
@@ -246,7 +274,7 @@ def test_plugin_items_selection_and_failures(tmp_path):
     assert "INV-1:" not in run.stdout and "golden[nn/relu]" not in run.stdout
     run = _pytest(
         tmp_path,
-        "--deformer-backend=deformer_ref.golden.mutants.mutant_quaternion_xyzw:BACKEND",
+        "--deformer-backend=deformer_ref.golden.mutants.rotation:quaternion_xyzw",
         "--deformer-invariants",
         "--deformer-only-invariants",
         "INV-20,INV-4",

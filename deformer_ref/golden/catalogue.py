@@ -36,19 +36,17 @@ def _package_name(directory):
 def load_mutants(directory=None):
     """The one-bug backends -> [(name, BACKEND, what)]; `what` is the first docstring line.
 
-    directory=None: the packaged catalogue (deformer_ref.golden.mutants, imported normally, so it
-    works from an installed wheel). A directory that is a package (has __init__.py): its mutant_*.py
+    directory=None: the packaged catalogue (deformer_ref.golden.mutants.MUTANTS, the @mutant
+    declarations of its per-component modules, imported normally, so it works from an installed
+    wheel), sorted by name. A directory that is a package (has __init__.py): its mutant_*.py
     modules imported normally by their dotted name (relative imports such as `from ._base import
     mutate` work). A plain folder: each mutant_*.py loaded as a standalone module, not entered in
     sys.modules (use absolute imports: `from deformer_ref.golden.mutants._base import mutate`).
     """
-    import pkgutil
-
     pkg = importlib.import_module(MUTANTS_PACKAGE)
     pkg_dir = pathlib.Path(pkg.__file__).resolve().parent
     if directory is None or pathlib.Path(directory).resolve() == pkg_dir:
-        names = sorted(m.name for m in pkgutil.iter_modules([str(pkg_dir)]) if m.name.startswith("mutant_"))
-        return [_mutant_row(importlib.import_module(f"{MUTANTS_PACKAGE}.{n}"), n[len("mutant_") :]) for n in names]
+        return [(name, be, what) for name, (be, what) in pkg.MUTANTS.items()]
     directory = pathlib.Path(directory)
     dotted = _package_name(directory)
     out = []

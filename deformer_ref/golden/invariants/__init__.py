@@ -5,12 +5,15 @@
     rep.passed, rep.failed, rep.skipped, rep.to_markdown(), rep.to_json()
 
 Also `deformer-ref invariants BACKEND` and `pytest --deformer-backend=BACKEND --deformer-invariants`.
-Needs hypothesis (the `test` extra).
+Needs hypothesis (the `test` extra). One module per component, as golden/cases/ (FILES): importing
+them registers INV-1..49; each invariant is named by the spec ID it checks (`--only ATTN-6`).
 """
 
 from __future__ import annotations
 
-from . import evaluation, frontend, geometry, hand, layers, sequence, temporal  # noqa: F401  (importing registers INV-1..49)
+import importlib
+
+from ... import COMPONENTS
 from ._core import (
     HYPOTHESIS_PROFILES,
     INVARIANTS,
@@ -25,6 +28,10 @@ from ._core import (
     run_one,
     select,
 )
+
+FILES = tuple(c for c in COMPONENTS if c != "params")  # params has no invariants of its own
+for _name in FILES:
+    importlib.import_module(f"{__name__}.{_name}")
 
 __all__ = [
     "HYPOTHESIS_PROFILES",

@@ -1,7 +1,9 @@
 """The invariant registry, the backend proxy, the tolerance context, hypothesis profiles and run().
 
-An invariant (spec/invariants.md, INV-n) is a hypothesis test `body(be, ctx, **drawn)`: `be` is a
-proxy of the backend (attribute or dict layout), `ctx` the tolerance context of the profile.
+An invariant (spec/invariants.md) is a hypothesis test `body(be, ctx, **drawn)`: `be` is a
+proxy of the backend (attribute or dict layout), `ctx` the tolerance context of the profile. It is
+defined in the module of its component (invariants/<component>.py), named by the spec ID it checks
+(`ATTN-6`) and keeps its INV-n as the alias that reports, pytest items and repro lines use.
 """
 
 from __future__ import annotations
@@ -120,29 +122,34 @@ class Proxy:
 # ------------------------------------------------------------------------------------ registry
 @dataclass(frozen=True)
 class Invariant:
-    id: str  # "INV-7"
-    name: str  # "attention_key_padding"
-    component: str  # "attention"
+    id: str  # "INV-7": the alias in reports, pytest items and repro lines
+    name: str  # "mha_key_padding_mask"
+    component: str  # "attention": the module that defines it
     calls: tuple  # backend functions it needs, e.g. ("attention.multi_head_attention",)
     strategies: dict  # name -> hypothesis strategy
     body: object  # body(be, ctx, **drawn)
     examples: float = 1.0  # max_examples factor (expensive invariants run fewer)
     doc: str = ""
+    spec: str = ""  # "ATTN-4": the component's spec ID it checks (several invariants may check one)
 
     @property
     def item_name(self):
         return f"{self.id}:{self.name}"
 
     def matches(self, pattern):
-        """One pattern or comma-separated ones: with wildcards fnmatch on the id, name, component, "INV-n:name"
-        and the called functions; without, the id and component match exactly (INV-1 is not INV-12), the name
-        by substring, and a dotted pattern (fusion.fuse) by substring of the called functions."""
-        keys = (self.id, self.name, self.component, self.item_name) + self.calls
+        """One pattern or comma-separated ones: with wildcards fnmatch on the id, spec ID, name, component,
+        "INV-n:name" and the called functions; without, the id, spec ID and component match exactly (INV-1 is
+        not INV-12), the name by substring, and a dotted pattern (fusion.fuse) by substring of the called functions."""
+        keys = (self.id, self.spec, self.name, self.component, self.item_name) + self.calls
         for p in filter(None, (x.strip() for x in pattern.split(","))):
             if any(ch in p for ch in "*?["):
                 if any(fnmatch.fnmatchcase(k, p) for k in keys):
                     return True
-            elif p in (self.id, self.component) or p in self.name or ("." in p and any(p in c for c in self.calls)):
+            elif (
+                p in (self.id, self.spec, self.component)
+                or p in self.name
+                or ("." in p and any(p in c for c in self.calls))
+            ):
                 return True
         return False
 
@@ -150,15 +157,16 @@ class Invariant:
 INVARIANTS: dict = {}  # id -> Invariant, in INV order
 
 
-def invariant(inv_id, name, component, calls, *, examples=1.0, **strategies):
-    """Register body(be, ctx, **drawn) as invariant `inv_id`; strategies are keyword hypothesis strategies."""
+def invariant(spec, name, calls, *, alias, examples=1.0, **strategies):
+    """Register body(be, ctx, **drawn) as the invariant checking spec ID `spec` ("ATTN-6"), alias `alias`
+    ("INV-6"); its component is the module that defines it; strategies are keyword hypothesis strategies."""
 
     def deco(body):
-        if inv_id in INVARIANTS:
-            raise ValueError(f"duplicate invariant id {inv_id}")
-        INVARIANTS[inv_id] = Invariant(
-            inv_id, name, component, tuple(calls), strategies, body, examples, (body.__doc__ or "").strip()
-        )
+        if alias in INVARIANTS:
+            raise ValueError(f"duplicate invariant id {alias}")
+        component = body.__module__.rsplit(".", 1)[-1]
+        doc = (body.__doc__ or "").strip()
+        INVARIANTS[alias] = Invariant(alias, name, component, tuple(calls), strategies, body, examples, doc, spec)
         return body
 
     return deco

@@ -6,9 +6,11 @@ import numpy as np
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-__all__ = ["floats", "arrays", "seeds", "a64", "close", "dyadic"]
+__all__ = ["floats", "arrays", "seeds", "batch", "heads_e", "affine_map", "a64", "close", "dyadic"]
 
 seeds = st.integers(0, 2**32 - 1)  # seeds of numpy RNGs that fill big parameter dicts only
+batch = st.sampled_from([(), (2,)])  # leading batch dims: none or one of size 2
+_coef = st.tuples(st.sampled_from([-1.0, 1.0]), st.integers(1, 16)).map(lambda t: t[0] * t[1] / 8)  # |c| >= 1/8
 
 
 def floats(lo, hi):
@@ -30,6 +32,23 @@ def arrays(shape, lo=-1.0, hi=1.0):
 def dyadic(shape, k=1024, denom=64):
     """Arrays of multiples of 1/denom in [-k/denom, k/denom]: sums with dyadic offsets stay exact in float32."""
     return hnp.arrays(np.int64, shape, elements=st.integers(-k, k)).map(lambda a: a / denom)
+
+
+def heads_e(data):
+    """(num_heads, E) with E a multiple of num_heads (attention and transformer layers)."""
+    h = data.draw(st.integers(1, 3), label="num_heads")
+    return h, h * data.draw(st.integers(1, 3), label="head_dim")
+
+
+def affine_map(data, c, h, w):
+    """(1, C, h, w) with channel k = a_k + b_k x + c_k y (x the column, y the row), dyadic coefficients
+    with |b_k|, |c_k| >= 1/8 (roi and backbone: bilinear interpolation is exact on it)."""
+    a = data.draw(dyadic((c,), k=256, denom=16), label="a (constant)")
+    b = np.array([data.draw(_coef, label=f"b[{k}] (x slope)") for k in range(c)])
+    cy = np.array([data.draw(_coef, label=f"c[{k}] (y slope)") for k in range(c)])
+    y, x = np.mgrid[0:h, 0:w].astype(np.float64)
+    f = a[:, None, None] + b[:, None, None] * x + cy[:, None, None] * y
+    return f[None], a, b, cy
 
 
 def a64(x):

@@ -1,4 +1,4 @@
-"""INV-21..26: the MANO layer on the synthetic model pair (spec/invariants.md)."""
+"""Invariants of mano (spec/mano.md) on the synthetic model pair, INV-21..26 and INV-43..44 in spec/invariants.md."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from ...mano import MANOConfig
 from ..builders import synthetic_model
 from ._core import invariant
 from ._draw import a64, arrays, close
-from .geometry import rodrigues
+from ._ref import rodrigues
 
 _PARENTS = (-1, 0, 1, 2, 0, 4, 5, 0, 7, 8, 0, 10, 11, 0, 13, 14)  # MANO-1 kintree
 # MANO-11 fingertip vertices (thumb, index, middle, ring, pinky), written out from the spec table
@@ -36,10 +36,10 @@ def _fwd(be, model, pose, betas, trans=None, config=MANOConfig()):
 
 
 @invariant(
-    "INV-21",
+    "MANO-8",
     "mano_rigid_global_motion",
-    "mano",
     ["mano.forward"],
+    alias="INV-21",
     examples=0.7,
     side=_sides,
     fingers=_fingers,
@@ -60,10 +60,10 @@ def _(be, ctx, side, fingers, betas, g, trans):
 
 
 @invariant(
-    "INV-22",
+    "MANO-8",
     "mano_bone_lengths_pose_invariant",
-    "mano",
     ["mano.forward"],
+    alias="INV-22",
     examples=0.7,
     side=_sides,
     fingers=_fingers,
@@ -99,10 +99,10 @@ def _(be, ctx, side, fingers, betas, g):
 
 
 @invariant(
-    "INV-23",
+    "MANO-7",
     "mano_rest_pose_and_linear_shape",
-    "mano",
     ["mano.forward"],
+    alias="INV-23",
     examples=0.7,
     side=_sides,
     fingers=_fingers,
@@ -143,10 +143,10 @@ _MIRROR = np.array([-1.0, 1.0, 1.0])
 
 
 @invariant(
-    "INV-24",
+    "MANO-16",
     "mano_left_right_mirror",
-    "mano",
     ["mano.forward"],
+    alias="INV-24",
     examples=0.7,
     fingers=_fingers,
     betas=_betas,
@@ -174,10 +174,10 @@ def _(be, ctx, fingers, betas, g, trans, flat):
 
 
 @invariant(
-    "INV-25",
+    "MANO-6",
     "mano_pca_is_a_linear_finger_basis",
-    "mano",
     ["mano.forward"],
+    alias="INV-25",
     examples=0.7,
     side=_sides,
     g=_orient,
@@ -206,10 +206,10 @@ def _(be, ctx, side, g, data, flat, betas):
 
 
 @invariant(
-    "INV-26",
+    "MANO-11",
     "mano_fingertips_are_documented_vertices",
-    "mano",
     ["mano.forward"],
+    alias="INV-26",
     examples=0.7,
     side=_sides,
     fingers=_fingers,
@@ -232,10 +232,10 @@ def _(be, ctx, side, fingers, betas, g, trans, tips, order):
 
 
 @invariant(
-    "INV-43",
+    "MANO-7",
     "mano_pose_blend_shapes_row_major_r_minus_i",
-    "mano",
     ["mano.forward"],
+    alias="INV-43",
     examples=0.7,
     side=_sides,
     fingers=_fingers,
@@ -256,10 +256,10 @@ def _(be, ctx, side, fingers, betas):
 
 
 @invariant(
-    "INV-44",
+    "MANO-10",
     "mano_centring_units_and_coord_change",
-    "mano",
     ["mano.forward"],
+    alias="INV-44",
     examples=0.7,
     side=_sides,
     fingers=_fingers,

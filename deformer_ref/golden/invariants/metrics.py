@@ -1,4 +1,4 @@
-"""INV-36..42: metrics and the model (spec/invariants.md)."""
+"""Invariants of metrics (spec/metrics.md), INV-36..40 in spec/invariants.md."""
 
 from __future__ import annotations
 
@@ -7,15 +7,11 @@ from hypothesis import assume
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from ..builders import synthetic_model
 from ._core import invariant
-from ._draw import a64, arrays, close, dyadic, floats, seeds
-from .geometry import rodrigues
-
-_DIAG = np.array([1.0, -1.0, -1.0])
+from ._draw import a64, arrays, close, dyadic, floats
+from ._ref import rodrigues
 
 
-# ------------------------------------------------------------------------------------- metrics
 def _points(data, n_max=21):
     gt = data.draw(arrays((data.draw(st.integers(4, n_max), label="N"), 3), -1, 1), label="gt")
     sv = np.linalg.svd(gt - gt.mean(0), compute_uv=False)
@@ -32,10 +28,10 @@ def _similarity(data):
 
 
 @invariant(
-    "INV-36",
+    "MET-1",
     "procrustes_undoes_similarity_transforms",
-    "metrics",
     ["metrics.procrustes_align", "metrics.pa_mpjpe"],
+    alias="INV-36",
     data=st.data(),
 )
 def _(be, ctx, data):
@@ -76,10 +72,10 @@ def _(be, ctx, data):
 
 
 @invariant(
-    "INV-37",
+    "MET-2",
     "mpjpe_mean_distance_and_invariances",
-    "metrics",
     ["metrics.mpjpe", "metrics.root_aligned_mpjpe"],
+    alias="INV-37",
     data=st.data(),
     k=floats(0.1, 10),
 )
@@ -112,7 +108,7 @@ def _(be, ctx, data, k):
     )
 
 
-@invariant("INV-38", "pck_curve_and_auc", "metrics", ["metrics.pck_auc"], data=st.data())
+@invariant("MET-3", "pck_curve_and_auc", ["metrics.pck_auc"], alias="INV-38", data=st.data())
 def _(be, ctx, data):
     """MET-3: on exactly representable distances the curve is mean_j mean_s [d <= th] (non-strict; with
     visible: over each keypoint's visible samples, keypoints without any left out), monotone, in [0, 1];
@@ -154,7 +150,7 @@ def _(be, ctx, data):
     close(curve1, np.ones(nth), ctx.tol(1e-7), what="curve of a perfect prediction (threshold 0 included)")
 
 
-@invariant("INV-39", "f_score_strict_threshold", "metrics", ["metrics.f_score"], data=st.data())
+@invariant("MET-4", "f_score_strict_threshold", ["metrics.f_score"], alias="INV-39", data=st.data())
 def _(be, ctx, data):
     """MET-4: precision/recall count d < th strictly; F = 2PR/(P+R) in [0, 1]; f(X, X, th > 0) = 1. On points
     of a unit grid shifted by exactly th (<= 1/4) for a subset, plus far extra predictions, precision =
@@ -178,7 +174,9 @@ def _(be, ctx, data):
     close(list(map(float, be.metrics.f_score(gt, gt, th))), [1.0, 1.0, 1.0], ctx.tol(1e-7), what="f(X, X)")
 
 
-@invariant("INV-40", "accel_error_constant_velocity_and_visibility", "metrics", ["metrics.accel_error"], data=st.data())
+@invariant(
+    "MET-5", "accel_error_constant_velocity_and_visibility", ["metrics.accel_error"], alias="INV-40", data=st.data()
+)
 def _(be, ctx, data):
     """MET-5: acceleration error is 0 for pred = gt + a + b t (constant velocity offset), (d, 2d, d) / J
     around a one-frame impulse d on one of J joints (mean over joints of |a_pred - a_gt|); with visible, an
@@ -205,54 +203,3 @@ def _(be, ctx, data):
     close(got, full[keep], ctx.tol(1e-6), what="accel error with visibility vs kept indices")
     moved = np.where(vis[:, None, None], pred, pred + 5.0)
     close(be.metrics.accel_error(moved, gt, visible=vis), got, ctx.tol(1e-6), what="after changing invisible frames")
-
-
-# --------------------------------------------------------------------------------------- model
-def _model_setup(data):
-    from ...model import DeformerConfig
-    from ...params import init_params
-
-    cfg = DeformerConfig.tiny()
-    B, T = 2, data.draw(st.integers(1, 3), label="T")
-    feats = data.draw(arrays((B, T, cfg.channels, cfg.roi_res, cfg.roi_res), -2, 2), label="features")
-    params = init_params(cfg, seed=data.draw(seeds, label="params seed"))
-    mano = {"right": synthetic_model("right"), "left": synthetic_model("left")}
-    side = np.repeat(
-        np.array(data.draw(st.lists(st.integers(0, 1), min_size=B, max_size=B), label="side"))[:, None], T, axis=1
-    )
-    roots = data.draw(arrays((B, T, 3), -0.5, 0.5), label="roots3d")
-    return cfg, feats, params, mano, side, roots
-
-
-_MODEL_KEYS = ("joints2d", "verts3d", "joints3d", "mano_shape", "mano_pose", "confidences")
-
-
-@invariant("INV-41", "model_batch_is_one_sequence_at_a_time", "model", ["model.forward"], examples=0.4, data=st.data())
-def _(be, ctx, data):
-    """MODEL-2..12: sequences of a batch do not interact: forward on (B, T) equals forward on each sequence
-    (its side and roots3d included) for every eval output."""
-    cfg, f, p, mano, side, roots = _model_setup(data)
-    out = {
-        k: a64(v) for k, v in be.model.forward(f, p, cfg, mano, side=side, roots3d=roots).items() if k in _MODEL_KEYS
-    }
-    for b in range(f.shape[0]):
-        one = be.model.forward(f[b : b + 1], p, cfg, mano, side=side[b : b + 1], roots3d=roots[b : b + 1])
-        for k, v in out.items():
-            # 2e-4: batched and single float32 matmuls sum in different orders and the 6D Gram-Schmidt
-            # amplifies that for near-parallel columns; a side or batch-mixing bug moves things by > 1e-2
-            close(one[k], v[b : b + 1], ctx.tol(2e-4), what=f"sequence {b}: {k}")
-
-
-@invariant("INV-42", "model_roots3d_translate_the_mesh", "model", ["model.forward"], examples=0.4, data=st.data())
-def _(be, ctx, data):
-    """MODEL-12 (eval path): verts3d and joints3d get roots3d[:, T//2] added before the coordinate change
-    diag(1, -1, -1): shifting roots3d by r shifts them by r[:, T//2] * (1, -1, -1); nothing else moves."""
-    cfg, f, p, mano, side, roots = _model_setup(data)
-    r = data.draw(arrays(roots.shape, -0.5, 0.5), label="shift")
-    a = be.model.forward(f, p, cfg, mano, side=side, roots3d=roots)
-    b = be.model.forward(f, p, cfg, mano, side=side, roots3d=roots + r)
-    c = f.shape[1] // 2
-    for k in ("verts3d", "joints3d"):
-        close(b[k], a64(a[k]) + (r[:, c] * _DIAG)[:, None, :], ctx.tol(2e-5), what=f"{k} after shifting roots3d")
-    for k in ("joints2d", "mano_shape", "mano_pose", "confidences"):
-        close(b[k], a[k], ctx.tol(1e-6), what=f"{k} after shifting roots3d")

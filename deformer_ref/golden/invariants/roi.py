@@ -1,8 +1,7 @@
-"""INV-46..49: the image front end, roi and backbone (spec/invariants.md).
+"""Invariants of roi (spec/roi.md), INV-46..47 in spec/invariants.md.
 
-The expectations are written here from spec/roi.md and spec/backbone.md: bilinear interpolation is
-exact on affine maps, the mean of a bin's samples of an affine map is its value at the bin centre,
-and the sampling grid and residual activation are computed directly in float64.
+Bilinear interpolation is exact on affine maps, the mean of a bin's samples of an affine map is its
+value at the bin centre, and the sampling grid is computed directly in float64.
 """
 
 from __future__ import annotations
@@ -13,20 +12,9 @@ import numpy as np
 from hypothesis import strategies as st
 
 from ._core import invariant
-from ._draw import a64, close, dyadic, seeds
+from ._draw import a64, affine_map, close, dyadic
 
 _H = _W = 12  # feature maps (1, C, 12, 12): fast, and room for boxes of several pixels per bin
-_coef = st.tuples(st.sampled_from([-1.0, 1.0]), st.integers(1, 16)).map(lambda t: t[0] * t[1] / 8)  # |c| >= 1/8
-
-
-def _affine_map(data, c, h, w):
-    """(1, C, h, w) with channel k = a_k + b_k x + c_k y (x the column, y the row), dyadic coefficients."""
-    a = data.draw(dyadic((c,), k=256, denom=16), label="a (constant)")
-    b = np.array([data.draw(_coef, label=f"b[{k}] (x slope)") for k in range(c)])
-    cy = np.array([data.draw(_coef, label=f"c[{k}] (y slope)") for k in range(c)])
-    y, x = np.mgrid[0:h, 0:w].astype(np.float64)
-    f = a[:, None, None] + b[:, None, None] * x + cy[:, None, None] * y
-    return f[None], a, b, cy
 
 
 def _box(data, aligned, scale, min_size=1 / 16):
@@ -68,12 +56,11 @@ _roi_args = dict(
 )
 
 
-# ----------------------------------------------------------------------------------------- roi
 @invariant(
-    "INV-46",
+    "ROI-2",
     "roi_align_affine_map_bin_centres",
-    "roi",
     ["roi.roi_align"],
+    alias="INV-46",
     sampling_ratio=st.sampled_from([-1, 0, 1, 2, 3]),
     **_roi_args,
 )
@@ -81,7 +68,7 @@ def _(be, ctx, data, aligned, scale, out, sampling_ratio):
     """ROI-2/3/5: on an affine map each bin is the map at the bin centre, x_s + (q + 0.5) roi_w / ow
     (y likewise), with x_s = x1 scale - 0.5 only when aligned, whatever the sampling grid."""
     c = data.draw(st.integers(1, 2), label="C")
-    f, a, b, cy = _affine_map(data, c, _H, _W)
+    f, a, b, cy = affine_map(data, c, _H, _W)
     box, (xs, ys, rw, rh) = _box(data, aligned, scale)
     oh, ow = out
     got = a64(be.roi.roi_align(f, box[None], (oh, ow), scale, sampling_ratio, aligned))
@@ -92,10 +79,10 @@ def _(be, ctx, data, aligned, scale, out, sampling_ratio):
 
 
 @invariant(
-    "INV-47",
+    "ROI-3",
     "roi_align_mean_of_the_sampling_grid",
-    "roi",
     ["roi.roi_align"],
+    alias="INV-47",
     sampling_ratio=st.sampled_from([-1, -1, 0, 1, 3]),
     **_roi_args,
 )
@@ -121,82 +108,3 @@ def _(be, ctx, data, aligned, scale, out, sampling_ratio):
     close(
         got, want[None], ctx.tol(1e-4), what=f"bins vs the mean of a {gh} x {gw} grid (sampling_ratio={sampling_ratio})"
     )
-
-
-# ------------------------------------------------------------------------------------ backbone
-@invariant(
-    "INV-48",
-    "resize_bilinear_half_pixel_on_affine_maps",
-    "backbone",
-    ["backbone.resize_bilinear"],
-    data=st.data(),
-    size_in=st.tuples(st.integers(1, 8), st.integers(1, 8)),
-    size_out=st.tuples(st.integers(1, 12), st.integers(1, 12)),
-)
-def _(be, ctx, data, size_in, size_out):
-    """BB-4: bilinear resize is exact on an affine map, so output pixel (i, j) is the map at
-    src = clamp((dst + 0.5) in / out - 0.5, 0, in - 1) per axis (align_corners=False); equal sizes give x."""
-    (h, w), (oh, ow) = size_in, size_out
-    f, a, b, cy = _affine_map(data, 2, h, w)
-    got = a64(be.backbone.resize_bilinear(f, (oh, ow)))
-    sy = np.clip((np.arange(oh) + 0.5) * h / oh - 0.5, 0, h - 1)
-    sx = np.clip((np.arange(ow) + 0.5) * w / ow - 0.5, 0, w - 1)
-    want = a[:, None, None] + b[:, None, None] * sx[None, None, :] + cy[:, None, None] * sy[None, :, None]
-    close(got, want[None], ctx.tol(2e-5), what=f"resize {size_in} -> {size_out} of an affine map")
-    x = data.draw(dyadic((1, 2, h, w)), label="x (any map)")
-    close(be.backbone.resize_bilinear(x, (h, w)), x, ctx.tol(1e-6), what="resize to the same size")
-
-
-def _bn(rng, n):  # eval BatchNorm buffers and affine -> dict, (scale, shift) of BB-2
-    p = {
-        "running_mean": rng.normal(0, 0.5, n),
-        "running_var": rng.uniform(0.5, 2.0, n),
-        "weight": rng.uniform(0.5, 1.5, n),
-        "bias": rng.normal(0, 0.5, n),
-    }
-    p = {k: v.astype(np.float32).astype(np.float64) for k, v in p.items()}  # a float32 backend sees the same
-    s = p["weight"] / np.sqrt(p["running_var"] + 1e-5)
-    return p, s, p["bias"] - p["running_mean"] * s
-
-
-@invariant(
-    "INV-49",
-    "bottleneck_zero_branch_is_leaky_residual",
-    "backbone",
-    ["backbone.bottleneck"],
-    data=st.data(),
-    seed=seeds,
-    planes=st.integers(1, 2),
-    stride=st.integers(1, 2),
-    slope=st.sampled_from([None, 0.0, 0.1, 0.5]),
-)
-def _(be, ctx, data, seed, planes, stride, slope):
-    """BB-5/12: with conv3 = 0 the branch is bn3's shift t3 whatever conv1, conv2, bn1, bn2 are, so
-    out = LeakyReLU(t3 + r), r = x or the downsample (a strided 1x1 conv + BN); default slope 0.01."""
-    rng = np.random.default_rng(seed)
-    down = stride == 2 or data.draw(st.booleans(), label="downsample")
-    cin = data.draw(st.integers(1, 5), label="Cin") if down else 4 * planes
-    x = data.draw(dyadic((1, cin, 6, 6), k=512, denom=64), label="x")
-    P, E = planes, 4 * planes
-    p = {"conv1.weight": rng.normal(0, 0.5, (P, cin, 1, 1)), "conv2.weight": rng.normal(0, 0.3, (P, P, 3, 3))}
-    p["conv3.weight"] = np.zeros((E, P, 1, 1))
-    for name, n in (("bn1", P), ("bn2", P), ("bn3", E)):
-        p.update({f"{name}.{k}": v for k, v in _bn(rng, n)[0].items()})
-    bn3 = {k: p[f"bn3.{k}"] for k in ("running_mean", "running_var", "weight", "bias")}
-    t3 = bn3["bias"] - bn3["running_mean"] * bn3["weight"] / np.sqrt(bn3["running_var"] + 1e-5)
-    xs = x[:, :, ::stride, ::stride]
-    if down:
-        wd = rng.normal(0, 0.5, (E, cin)).astype(np.float32).astype(np.float64)
-        bnd, sd, td = _bn(rng, E)
-        p["downsample.0.weight"] = wd[:, :, None, None]
-        p.update({f"downsample.1.{k}": v for k, v in bnd.items()})
-        r = np.einsum("oc,nchw->nohw", wd, xs) * sd[None, :, None, None] + td[None, :, None, None]
-    else:
-        r = xs
-    p = {k: v.astype(np.float32).astype(np.float64) for k, v in p.items()}
-    v = r + t3[None, :, None, None]
-    s = 0.01 if slope is None else slope
-    want = np.where(v >= 0, v, s * v)
-    kw = {} if slope is None else {"negative_slope": slope}
-    got = a64(be.backbone.bottleneck(x, p, stride, **kw))
-    close(got, want, ctx.tol(2e-5), rtol=ctx.tol(1e-5), what=f"bottleneck with conv3 = 0 (slope {s})")

@@ -1,4 +1,7 @@
-"""INV-15..20: heatmap and rotation (spec/invariants.md)."""
+"""Invariants of rotation (spec/rotation.md), INV-17..20 in spec/invariants.md.
+
+Reference matrices come from float64 Rodrigues (_ref.rodrigues) with a Taylor branch below 1e-3.
+"""
 
 from __future__ import annotations
 
@@ -9,91 +12,7 @@ from hypothesis.extra import numpy as hnp
 
 from ._core import invariant
 from ._draw import a64, arrays, close, floats
-
-
-# ------------------------------------------------------------------------------------- heatmap
-def _grid(data):
-    lead = data.draw(st.sampled_from([(), (2,)]), label="batch")
-    J, H, W = (data.draw(st.integers(1, n), label=s) for n, s in ((3, "J"), (8, "H"), (8, "W")))
-    return lead, J, H, W
-
-
-@invariant("INV-15", "soft_argmax_one_hot_peak_and_roi", "heatmap", ["heatmap.spatial_soft_argmax"], data=st.data())
-def _(be, ctx, data):
-    """HM-3/4: a one-hot logit times a large beta lands on its pixel centre ((c + 0.5)/W, (r + 0.5)/H);
-    beta = 0 gives (0.5, 0.5); any coordinates lie in [0.5/W, 1 - 0.5/W] x [0.5/H, 1 - 0.5/H]."""
-    lead, J, H, W = _grid(data)
-    r = data.draw(hnp.arrays(np.int64, lead + (J,), elements=st.integers(0, H - 1)), label="peak row")
-    c = data.draw(hnp.arrays(np.int64, lead + (J,), elements=st.integers(0, W - 1)), label="peak column")
-    logits = np.zeros(lead + (J, H, W))
-    idx = np.indices(lead + (J,))
-    logits[(*idx, r, c)] = 1.0
-    coords = a64(be.heatmap.spatial_soft_argmax(logits, np.full(J, 80.0))[0])
-    close(coords, np.stack([(c + 0.5) / W, (r + 0.5) / H], -1), ctx.tol(1e-6), what="coords of a one-hot peak")
-    close(
-        be.heatmap.spatial_soft_argmax(logits, np.zeros(J))[0],
-        np.full(lead + (J, 2), 0.5),
-        ctx.tol(1e-6),
-        what="coords with beta = 0",
-    )
-    x = data.draw(arrays(lead + (J, H, W), -30, 30), label="logits")
-    u = a64(be.heatmap.spatial_soft_argmax(x, data.draw(arrays((J,), 0, 4), label="betas"))[0])
-    lo, hi = np.array([0.5 / W, 0.5 / H]), np.array([1 - 0.5 / W, 1 - 0.5 / H])
-    assert np.all(u >= lo - ctx.tol(1e-6)) and np.all(u <= hi + ctx.tol(1e-6)), f"coords outside the ROI: {u}"
-
-
-@invariant(
-    "INV-16",
-    "soft_argmax_expectation_and_beta",
-    "heatmap",
-    ["heatmap.spatial_soft_argmax"],
-    data=st.data(),
-    a=floats(0.25, 4.0),
-)
-def _(be, ctx, data, a):
-    """HM-1..3: heatmaps are distributions over H x W; coords are the expected pixel centres under them;
-    beta multiplies the logits before the softmax: f(a x, beta) = f(x, a beta); betas (J,) == (J, 1)."""
-    lead, J, H, W = _grid(data)
-    x = data.draw(arrays(lead + (J, H, W), -5, 5), label="logits")
-    beta = data.draw(arrays((J,), 0.1, 3), label="betas")
-    coords, heat = map(a64, be.heatmap.spatial_soft_argmax(x, beta))
-    assert np.all(heat >= 0), "negative heatmap value"
-    close(heat.sum((-1, -2)), np.ones(lead + (J,)), ctx.tol(1e-5), what="heatmap sums")
-    u = np.sum(heat * ((np.arange(W) + 0.5) / W), (-1, -2))
-    v = np.sum(heat * ((np.arange(H)[:, None] + 0.5) / H), (-1, -2))
-    close(coords, np.stack([u, v], -1), ctx.tol(1e-6), what="coords vs expectation of pixel centres")
-    c2, h2 = map(a64, be.heatmap.spatial_soft_argmax(a * x, beta))
-    c3, h3 = map(a64, be.heatmap.spatial_soft_argmax(x, (a * beta)[:, None]))
-    close(c2, c3, ctx.tol(1e-6), what="f(a x, beta) vs f(x, a beta[:, None])")
-    close(h2, h3, ctx.tol(1e-6), what="heatmaps of f(a x, beta) vs f(x, a beta[:, None])")
-
-
-# ------------------------------------------------------------------------------------ rotation
-def _skew(v):
-    z = np.zeros(v.shape[:-1])
-    return np.stack(
-        [
-            np.stack([z, -v[..., 2], v[..., 1]], -1),
-            np.stack([v[..., 2], z, -v[..., 0]], -1),
-            np.stack([-v[..., 1], v[..., 0], z], -1),
-        ],
-        -2,
-    )
-
-
-def _sinc_terms(t):  # A = sin t / t, B = (1 - cos t) / t^2, Taylor below 1e-3 (float64 reference)
-    small = t < 1e-3
-    ts = np.where(small, 1.0, t)
-    A = np.where(small, 1 - t**2 / 6 + t**4 / 120, np.sin(ts) / ts)
-    B = np.where(small, 0.5 - t**2 / 24 + t**4 / 720, (1 - np.cos(ts)) / ts**2)
-    return A, B
-
-
-def rodrigues(aa):  # (..., 3) -> (..., 3, 3), float64 reference for the invariants
-    aa = a64(aa)
-    A, B = _sinc_terms(np.linalg.norm(aa, axis=-1))
-    K = _skew(aa)
-    return np.eye(3) + A[..., None, None] * K + B[..., None, None] * (K @ K)
+from ._ref import rodrigues, sinc_terms, skew
 
 
 def _axes_angles(data):  # (n, 3) unit axes and (n,) angles; one array draw shrinks fast
@@ -129,27 +48,28 @@ def _orthonormal(R, ctx, what):
 
 
 @invariant(
-    "INV-17",
+    "ROT-1",
     "axis_angle_to_matrix_rotation_about_the_axis",
-    "rotation",
     ["rotation.axis_angle_to_matrix"],
+    alias="INV-17",
     data=st.data(),
 )
 def _(be, ctx, data):
     """ROT-1: R(aa) is finite and orthonormal with det +1, fixes the axis (R aa = aa), has
-    (R - R^T)/2 = sin(t) [k]x and trace 1 + 2 cos t, including near 0, at smplx's NaN point and at pi."""
-    aa = _axis_angle(data)
+    (R - R^T)/2 = sin(t) [k]x and trace 1 + 2 cos t, including near 0, at smplx's NaN point and at pi
+    (the corners are checked in every example, not left to the draw)."""
+    aa = np.concatenate([_axis_angle(data), _CORNERS])
     R = a64(be.rotation.axis_angle_to_matrix(aa))
     assert np.all(np.isfinite(R)), f"non-finite matrix for aa = {aa[~np.isfinite(R).all((-1, -2))]}"
     _orthonormal(R, ctx, "axis_angle_to_matrix")
     close(np.einsum("...ij,...j->...i", R, aa), aa, ctx.tol(1e-5), what="R aa = aa")
     t = np.linalg.norm(aa, axis=-1)
-    A, _ = _sinc_terms(t)
-    close((R - np.swapaxes(R, -1, -2)) / 2, _skew(aa * A[:, None]), ctx.tol(2e-6), what="skew part sin(t) [k]x")
+    A, _ = sinc_terms(t)
+    close((R - np.swapaxes(R, -1, -2)) / 2, skew(aa * A[:, None]), ctx.tol(2e-6), what="skew part sin(t) [k]x")
     close(np.trace(R, axis1=-2, axis2=-1), 1 + 2 * np.cos(t), ctx.tol(1e-5), what="trace")
 
 
-@invariant("INV-18", "matrix_axis_angle_round_trips", "rotation", ["rotation.matrix_to_axis_angle"], data=st.data())
+@invariant("ROT-8", "matrix_axis_angle_round_trips", ["rotation.matrix_to_axis_angle"], alias="INV-18", data=st.data())
 def _(be, ctx, data):
     """ROT-8: matrix_to_axis_angle inverts ROT-1 on rotations: R(aa(R)) = R for every angle in [0, pi]
     (0 and pi included), |aa| <= pi, and aa(R(aa)) = aa for angles below 3 rad (unique there)."""
@@ -165,10 +85,10 @@ def _(be, ctx, data):
 
 
 @invariant(
-    "INV-19",
+    "ROT-7",
     "rot6d_gram_schmidt_columns",
-    "rotation",
     ["rotation.rot6d_to_matrix", "rotation.matrix_to_rot6d"],
+    alias="INV-19",
     x=hnp.arrays(np.float64, (4, 6), elements=floats(-2, 2)),
 )
 def _(be, ctx, x):
@@ -188,10 +108,10 @@ def _(be, ctx, x):
 
 
 @invariant(
-    "INV-20",
+    "ROT-6",
     "quaternion_consistency",
-    "rotation",
     ["rotation.matrix_to_quaternion", "rotation.quaternion_to_matrix", "rotation.axis_angle_to_quaternion"],
+    alias="INV-20",
     data=st.data(),
     scale=floats(0.1, 10),
 )

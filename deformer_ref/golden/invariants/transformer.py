@@ -1,7 +1,4 @@
-"""INV-9..14, INV-45: transformer layers and stacks, posenc (spec/invariants.md). Split out of
-layers.py (nn, attention: INV-1..8), whose `_heads_e` it uses; invariants/__init__.py imports it
-after layers, so the INV ids register in the same order as before.
-"""
+"""Invariants of transformer (spec/transformer.md), INV-9..12 and INV-45 in spec/invariants.md."""
 
 from __future__ import annotations
 
@@ -12,23 +9,21 @@ from hypothesis.extra import numpy as hnp
 
 from ..builders import layer_params, stack_params
 from ._core import invariant
-from ._draw import a64, arrays, close, floats, seeds
-from .layers import _heads_e
+from ._draw import a64, arrays, close, floats, heads_e, seeds
 
 
-# --------------------------------------------------------------------------------- transformer
 def _layer_setup(data, decoder):
-    h, e = _heads_e(data)
+    h, e = heads_e(data)
     ff = data.draw(st.integers(1, 12), label="dim_feedforward")
     p = layer_params(np.random.default_rng(data.draw(seeds, label="params seed")), e, ff, decoder)
     return h, e, p
 
 
 @invariant(
-    "INV-9",
+    "TF-1",
     "layers_on_constant_sequences_ignore_pos",
-    "transformer",
     ["transformer.encoder_layer", "transformer.decoder_layer"],
+    alias="INV-9",
     examples=0.7,
     data=st.data(),
 )
@@ -71,10 +66,10 @@ def _unit_norm_image(y, w, b, what, ctx):
 
 
 @invariant(
-    "INV-10",
+    "TF-3",
     "post_norm_output_normalised_pre_norm_shift_equivariant",
-    "transformer",
     ["transformer.encoder_layer", "transformer.decoder_layer"],
+    alias="INV-10",
     examples=0.7,
     data=st.data(),
     c=floats(-5, 5),
@@ -106,16 +101,16 @@ def _(be, ctx, data, c):
 
 
 @invariant(
-    "INV-11",
+    "TF-6",
     "decoder_intermediates_are_prefix_decoders",
-    "transformer",
     ["transformer.decoder"],
+    alias="INV-11",
     examples=0.7,
     data=st.data(),
 )
 def _(be, ctx, data):
     """TF-6: return_intermediate stacks norm(output of layer i), which is the decoder cut after layer i."""
-    h, e = _heads_e(data)
+    h, e = heads_e(data)
     n = data.draw(st.integers(1, 3), label="num_layers")
     pre = data.draw(st.booleans(), label="normalize_before")
     p = stack_params(np.random.default_rng(data.draw(seeds, label="params seed")), e, 6, n, decoder=True)
@@ -131,12 +126,12 @@ def _(be, ctx, data):
 
 
 @invariant(
-    "INV-12", "encoder_permutation_and_padding", "transformer", ["transformer.encoder"], examples=0.7, data=st.data()
+    "TF-5", "encoder_permutation_and_padding", ["transformer.encoder"], alias="INV-12", examples=0.7, data=st.data()
 )
 def _(be, ctx, data):
     """TF-5/ATTN-4: the encoder is permutation-equivariant over tokens (src, pos, mask permuted together),
     and padded tokens do not influence the others."""
-    h, e = _heads_e(data)
+    h, e = heads_e(data)
     n = data.draw(st.integers(1, 2), label="num_layers")
     p = stack_params(
         np.random.default_rng(data.draw(seeds, label="params seed")),
@@ -168,76 +163,13 @@ def _(be, ctx, data):
     )
 
 
-# -------------------------------------------------------------------------------------- posenc
-def _pairs_unit(pe, ctx, what):
-    close(
-        pe[..., 0::2] ** 2 + pe[..., 1::2] ** 2,
-        np.ones(pe[..., 0::2].shape),
-        ctx.tol(1e-5),
-        what=f"{what}: sin^2 + cos^2 of channel pairs (2i, 2i+1)",
-    )
-
-
-_pos_kw = st.fixed_dictionaries(
-    {
-        "num_pos_feats": st.integers(1, 8).map(lambda f: 2 * f),
-        "normalize": st.booleans(),
-        "temperature": st.sampled_from([10.0, 1e4]),
-    }
-)
-
-
-@invariant(
-    "INV-13",
-    "sine_2d_row_column_blocks",
-    "posenc",
-    ["posenc.sine_2d"],
-    hgt=st.integers(1, 8),
-    wid=st.integers(1, 8),
-    kw=_pos_kw,
-)
-def _(be, ctx, hgt, wid, kw):
-    """POS-3: channels [0, F) depend on the row only, [F, 2F) on the column only; sine_2d(W, H) is the
-    transpose with the blocks swapped; channel pairs are (sin, cos) of one angle."""
-    pe = a64(be.posenc.sine_2d(hgt, wid, **kw))
-    f = kw["num_pos_feats"]
-    if pe.shape != (hgt, wid, 2 * f):
-        raise AssertionError(f"shape {pe.shape}, expected {(hgt, wid, 2 * f)}")
-    close(pe[:, :, :f], np.broadcast_to(pe[:, :1, :f], pe[:, :, :f].shape), ctx.tol(1e-6), what="y block along columns")
-    close(pe[:, :, f:], np.broadcast_to(pe[:1, :, f:], pe[:, :, f:].shape), ctx.tol(1e-6), what="x block along rows")
-    tr = a64(be.posenc.sine_2d(wid, hgt, **kw)).transpose(1, 0, 2)
-    close(np.concatenate([tr[..., f:], tr[..., :f]], -1), pe, ctx.tol(1e-6), what="sine_2d(W, H) transposed, swapped")
-    _pairs_unit(pe, ctx, "sine_2d")
-
-
-@invariant(
-    "INV-14", "sine_1d_pairs_and_first_frequency", "posenc", ["posenc.sine_1d"], length=st.integers(1, 12), kw=_pos_kw
-)
-def _(be, ctx, length, kw):
-    """POS-1/2/4: channel pairs (2i, 2i+1) are (sin, cos) of p / T^(2i/F); the first pair is (sin p, cos p)
-    with p = k (or k / (L + 1e-6) * 2 pi normalised), k = 1..L, the second of p / T^(2/F); values in [-1, 1]."""
-    pe = a64(be.posenc.sine_1d(length, **kw))
-    if pe.shape != (length, kw["num_pos_feats"]):
-        raise AssertionError(f"shape {pe.shape}, expected {(length, kw['num_pos_feats'])}")
-    _pairs_unit(pe, ctx, "sine_1d")
-    k = np.arange(1, length + 1.0)
-    p = k / (length + 1e-6) * 2 * np.pi if kw["normalize"] else k
-    close(pe[:, :2], np.stack([np.sin(p), np.cos(p)], -1), ctx.tol(2e-6), what="first channel pair")
-    f = kw["num_pos_feats"]
-    if f >= 4:
-        a = p / kw["temperature"] ** (2 / f)
-        close(pe[:, 2:4], np.stack([np.sin(a), np.cos(a)], -1), ctx.tol(2e-6), what="second pair: p / T^(2/F)")
-    assert np.all(np.abs(pe) <= 1 + ctx.tol(1e-6)), "a value outside [-1, 1]"
-
-
 def _sub(params, prefix):
     return {k[len(prefix) :]: v for k, v in params.items() if k.startswith(prefix)}
 
 
 @invariant(
-    "INV-45",
+    "TF-4",
     "layers_are_their_tf3_tf4_compositions",
-    "transformer",
     [
         "transformer.encoder_layer",
         "transformer.decoder_layer",
@@ -246,6 +178,7 @@ def _sub(params, prefix):
         "nn.linear",
         "nn.relu",
     ],
+    alias="INV-45",
     examples=0.7,
     data=st.data(),
 )

@@ -1,11 +1,27 @@
-"""Backward warping by the paper's literal Eq. 2: sum of d_bw over k = j .. i-1 (off by one)."""
+"""The mutants of fusion (spec/fusion.md): each a one-bug backend, the float32 self-backend with the
+function named in @mutant replaced (the docstring says the bug)."""
 
 import numpy as np
 
-from ._base import mutate
+from deformer_ref import fusion
+
+from ._base import mutant
 
 
-def warp_poses(theta, d_fw, d_bw):
+def _mean_fuse_center(theta, d_fw, d_bw, confidences):
+    w = fusion.warp_poses(theta, d_fw, d_bw)
+    return w.mean(axis=-3)[..., w.shape[-3] // 2, :]
+
+
+@mutant("fusion.fuse", also={"fusion.fuse_center": _mean_fuse_center})
+def fusion_mean_not_softmax(warped, confidences):
+    """Fusion with the plain mean of the candidates instead of the softmax-confidence weights."""
+    return np.asarray(warped).mean(axis=-3)
+
+
+@mutant("fusion.warp_poses")
+def paper_eq2_backward(theta, d_fw, d_bw):
+    """Backward warping by the paper's literal Eq. 2: sum of d_bw over k = j .. i-1 (off by one)."""
     theta, d_fw, d_bw = map(np.asarray, (theta, d_fw, d_bw))
     T = theta.shape[-2]
     out = np.empty(theta.shape[:-2] + (T, T, theta.shape[-1]), theta.dtype)
@@ -21,4 +37,9 @@ def warp_poses(theta, d_fw, d_bw):
     return out
 
 
-BACKEND = mutate(**{"fusion.warp_poses": warp_poses})
+@mutant("fusion.fusion_weights")
+def softmax_no_max_subtraction(confidences):
+    """Confidence softmax without max subtraction: exp overflows for confidences near 1e3."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        e = np.exp(np.asarray(confidences))
+        return e / e.sum(-1, keepdims=True)
