@@ -14,3 +14,22 @@ settings.load_profile("ci" if os.environ.get("CI") else os.environ.get("HYPOTHES
 @pytest.fixture
 def rng():
     return np.random.default_rng(12345)
+
+
+@pytest.fixture
+def oracle_holds():
+    """oracle_holds("ATTN-6", "INV-8", ...): run those invariants (by the spec ID they check or by INV-n) on
+    the oracle under the float64 profile. A unit test whose property an invariant states reuses the
+    invariant instead of restating it (spec/invariants.md INV-R6); tests of special cases and of
+    independent routes stay tests."""
+    import deformer_ref
+    from deformer_ref.golden import invariants
+
+    def run(*ids):
+        rep = invariants.run(deformer_ref, only=",".join(ids), profile="float64", hypothesis_profile="ci")
+        assert rep.passed and not rep.failed and not rep.skipped, rep.to_markdown()
+        ran = {inv.spec for inv in invariants.select(",".join(ids))} | set(rep.passed)
+        assert set(ids) <= ran, f"no invariant checks {set(ids) - ran}"
+        return rep.passed
+
+    return run

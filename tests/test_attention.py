@@ -10,31 +10,8 @@ from deformer_ref.golden.builders import mha_params
 from deformer_ref.nn import softmax
 
 
-def _loop_mha(q, k, v, p, h):
-    """Independent route: one head at a time, plain loops over heads and batch."""
-    e = q.shape[-1]
-    d = e // h
-    W, b = p["in_proj_weight"], p["in_proj_bias"]
-    Q, K, V = (x @ W[i * e : (i + 1) * e].T + b[i * e : (i + 1) * e] for i, x in enumerate((q, k, v)))
-    outs, ws = [], []
-    for j in range(h):
-        s = Q[:, j * d : (j + 1) * d] @ K[:, j * d : (j + 1) * d].T / np.sqrt(d)
-        w = np.exp(s - s.max(-1, keepdims=True))
-        w /= w.sum(-1, keepdims=True)
-        outs.append(w @ V[:, j * d : (j + 1) * d])
-        ws.append(w)
-    return np.concatenate(outs, -1) @ p["out_proj.weight"].T + p["out_proj.bias"], np.mean(ws, 0)
-
-
-def test_mha_matches_per_head_loop(rng):  # ATTN-2
-    e, h = 12, 3
-    p = mha_params(rng, e)
-    q, k = rng.normal(size=(2, 4, e)), rng.normal(size=(2, 6, e))
-    out, w = A.multi_head_attention(q, k, k, p, h)
-    for i in range(2):
-        ro, rw = _loop_mha(q[i], k[i], k[i], p, h)
-        np.testing.assert_allclose(out[i], ro, rtol=1e-12, atol=1e-12)
-        np.testing.assert_allclose(w[i], rw, rtol=1e-12, atol=1e-14)
+def test_mha_factorises_into_per_head_attention(oracle_holds):  # ATTN-2: stated once, by INV-8
+    assert oracle_holds("ATTN-2") == ["INV-8"]
 
 
 @given(st.integers(0, 10_000), st.integers(1, 6), st.integers(1, 6))
@@ -48,15 +25,8 @@ def test_weights_row_stochastic(seed, lq, lk):  # ATTN-3
     np.testing.assert_allclose(w.sum(-1), 1, rtol=1e-12)
 
 
-@given(st.integers(0, 10_000))
-def test_self_attention_permutation_equivariant(seed):  # ATTN-6
-    rng = np.random.default_rng(seed)
-    x, p = rng.normal(size=(5, 8)), mha_params(rng, 8)
-    perm = rng.permutation(5)
-    out, w = A.multi_head_attention(x, x, x, p, 4)
-    out_p, w_p = A.multi_head_attention(x[perm], x[perm], x[perm], p, 4)
-    np.testing.assert_allclose(out_p, out[perm], rtol=1e-11, atol=1e-12)
-    np.testing.assert_allclose(w_p, w[perm][:, perm], rtol=1e-11, atol=1e-14)
+def test_self_attention_permutation_equivariant(oracle_holds):  # ATTN-6: stated once, by INV-6
+    assert oracle_holds("ATTN-6") == ["INV-6"]
 
 
 @given(st.integers(0, 10_000), st.integers(0, 4))

@@ -24,12 +24,8 @@ def _paper_eq2(theta, d_fw, d_bw, i, j):
     return theta[i]
 
 
-@given(st.integers(0, 10_000), st.integers(1, 9), st.integers(1, 5))
-def test_exact_motions_recover_every_target(seed, T, D):  # FUSION-2
-    theta = np.random.default_rng(seed).normal(size=(2, T, D))
-    w = fusion.warp_poses(theta, *_exact_motions(theta))
-    assert w.shape == (2, T, T, D)
-    np.testing.assert_allclose(w, np.broadcast_to(theta[:, None], w.shape), atol=1e-12)
+def test_exact_motions_recover_every_target(oracle_holds):  # FUSION-2: stated once, by INV-27
+    assert oracle_holds("FUSION-2") == ["INV-27"]
 
 
 def test_warp_matches_loop_definition(rng):  # FUSION-1
@@ -52,16 +48,8 @@ def test_paper_eq2_is_off_by_one(rng):  # errata E-1
     np.testing.assert_allclose(fusion.warp_poses(theta, d_fw, d_bw)[i, j], theta[j], atol=1e-14)
 
 
-@given(st.integers(0, 10_000), st.integers(1, 8), st.floats(-1e3, 1e3))
-def test_fusion_convex_and_shift_invariant(seed, T, shift):  # FUSION-3/4
-    rng = np.random.default_rng(seed)
-    warped, c = rng.normal(size=(2, T, T, 3)), rng.normal(scale=3, size=(2, T))
-    w = fusion.fusion_weights(c)
-    assert np.all(w > 0)
-    np.testing.assert_allclose(w.sum(-1), 1, rtol=1e-12)
-    f = fusion.fuse(warped, c)
-    assert np.all(f >= warped.min(axis=-3) - 1e-12) and np.all(f <= warped.max(axis=-3) + 1e-12)
-    np.testing.assert_allclose(fusion.fuse(warped, c + shift), f, atol=1e-9)
+def test_fusion_weights_and_fuse(oracle_holds):  # FUSION-3/4: stated once, by INV-28 and INV-29
+    assert oracle_holds("FUSION-3", "FUSION-4") == ["INV-28", "INV-29"]
 
 
 def test_huge_and_equal_confidences(rng):  # FUSION-3 special cases

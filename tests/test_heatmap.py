@@ -22,12 +22,8 @@ def test_matches_loop(rng):  # HM-1/2
     np.testing.assert_array_equal(spatial_soft_argmax(lg, b[:, 0])[0], coords)
 
 
-@given(st.integers(0, 31), st.integers(0, 31), st.floats(-5, 5))
-def test_one_hot_converges_to_pixel_centre(r, c, base):  # HM-3
-    lg = np.full((1, 32, 32), base)
-    lg[0, r, c] += 1.0
-    coords, _ = spatial_soft_argmax(lg, np.array([1e4]))
-    np.testing.assert_allclose(coords[0], [(c + 0.5) / 32, (r + 0.5) / 32], atol=1e-12)
+def test_one_hot_converges_to_pixel_centre(oracle_holds):  # HM-3: stated once, by INV-15
+    assert oracle_holds("HM-3") == ["INV-15"]
 
 
 @given(st.integers(0, 1000), st.floats(-1e3, 1e3))

@@ -12,29 +12,19 @@ def _e(p, t):
     return np.sum((p - t) ** 2, -1)
 
 
-@given(st.integers(0, 10_000), st.integers(1, 30))
-def test_max_mse_bounds(seed, N):  # LOSS-1
-    rng = np.random.default_rng(seed)
-    p, t = rng.normal(size=(3, N, 3)), rng.normal(size=(3, N, 3))
-    e = _e(p, t)
-    m = losses.max_mse(p, t, reduction="none")
-    assert np.all(m >= e.mean(-1) * (1 - 1e-12)) and np.all(m <= e.max(-1) * (1 + 1e-12))
-    sse_over_n = np.sum((p - t) ** 2, (-1, -2)) / N
-    assert np.all(m >= sse_over_n * (1 - 1e-12))
-    np.testing.assert_allclose(m, (e**2).sum(-1) / e.sum(-1), rtol=1e-12)
-    np.testing.assert_allclose(losses.max_mse(p, t), m.mean(), rtol=1e-12)
+def test_max_mse_bounds_scaling_and_weights(oracle_holds):  # LOSS-1/2: stated once, by INV-30 and INV-31
+    assert oracle_holds("LOSS-1", "LOSS-2") == ["INV-30", "INV-31"]
 
 
-@given(st.integers(0, 10_000), st.floats(1e-3, 1e3))
-def test_max_mse_scaling_permutation_weights(seed, k):  # LOSS-1/2
+@given(st.integers(0, 10_000))
+def test_max_mse_permutation_and_sse_bound(seed):  # LOSS-1: what INV-30 does not state
     rng = np.random.default_rng(seed)
-    p, t = rng.normal(size=(10, 3)), rng.normal(size=(10, 3))
-    np.testing.assert_allclose(losses.max_mse(k * p, k * t), k**2 * losses.max_mse(p, t), rtol=1e-11)
+    p, t = rng.normal(size=(3, 10, 3)), rng.normal(size=(3, 10, 3))
     perm = rng.permutation(10)
-    np.testing.assert_allclose(losses.max_mse(p[perm], t[perm]), losses.max_mse(p, t), rtol=1e-13)
-    w = losses.max_mse_weights(p, t)
-    np.testing.assert_allclose(w.sum(), 1, rtol=1e-13)
-    np.testing.assert_allclose(np.sum(w * _e(p, t)), losses.max_mse(p, t), rtol=1e-12)
+    m = losses.max_mse(p, t, reduction="none")
+    np.testing.assert_allclose(losses.max_mse(p[:, perm], t[:, perm], reduction="none"), m, rtol=1e-13)
+    assert np.all(m >= np.sum((p - t) ** 2, (-1, -2)) / 10 * (1 - 1e-12))
+    np.testing.assert_allclose(m, (_e(p, t) ** 2).sum(-1) / _e(p, t).sum(-1), rtol=1e-12)
 
 
 def test_max_mse_equality_and_zero_error(rng):  # LOSS-1 special cases

@@ -102,17 +102,8 @@ def test_zero_pose_zero_shape_gives_template():  # MANO-7 special case
     np.testing.assert_allclose(out.joints16, MODEL.J_regressor @ MODEL.v_template, atol=1e-15)
 
 
-@given(st.integers(0, 10_000))
-def test_global_rigid_motion(seed):  # MANO-8: rigid equivariance
-    rng = np.random.default_rng(seed)
-    pose, b = rng.normal(scale=0.5, size=48), rng.normal(size=10)
-    base = mano.forward(MODEL, np.concatenate([np.zeros(3), pose[3:]]), b)
-    out = mano.forward(MODEL, pose, b, trans=rng.normal(size=3))
-    Rg = Rotation.from_rotvec(pose[:3]).as_matrix()
-    j0 = base.joints16[0]
-    t = out.vertices[0] - (Rg @ (base.vertices[0] - j0) + j0)
-    for got, ref in ((out.vertices, base.vertices), (out.joints, base.joints)):
-        np.testing.assert_allclose(got, (ref - j0) @ Rg.T + j0 + t, atol=1e-12)
+def test_global_rigid_motion(oracle_holds):  # MANO-8: rigid equivariance, stated once, by INV-21 (and INV-22)
+    assert oracle_holds("MANO-8") == ["INV-21", "INV-22"]
 
 
 @given(st.integers(0, 10_000))

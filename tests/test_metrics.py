@@ -5,7 +5,6 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 from scipy.linalg import orthogonal_procrustes
-from scipy.spatial.transform import Rotation
 
 from deformer_ref import metrics as M
 
@@ -53,15 +52,8 @@ def test_batched_align(rng):
     assert M.pa_mpjpe(pred, gt).shape == (3, 2)
 
 
-@given(st.integers(0, 10_000), st.floats(0.1, 10))
-def test_similarity_invariance(seed, s):  # MET-1
-    rng = np.random.default_rng(seed)
-    gt = rng.normal(size=(21, 3))
-    R = Rotation.random(random_state=seed).as_matrix()
-    pred = s * gt @ R.T + rng.normal(size=3)
-    assert M.pa_mpjpe(pred, gt) < 1e-7 * max(1.0, 1 / s)  # the official 1e-8 eps limits this
-    assert M.pa_mpjpe(pred, gt) < M.mpjpe(pred, gt) + 1e-12
-    assert M.mpjpe(M.procrustes_align(pred, gt, allow_reflection=False), gt) < 1e-12
+def test_similarity_invariance(oracle_holds):  # MET-1: stated once, by INV-36
+    assert oracle_holds("MET-1") == ["INV-36"]
 
 
 def test_reflection_handling(rng):  # MET-1 special case: det R = -1

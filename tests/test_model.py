@@ -66,14 +66,8 @@ def test_pose_feature_has_joints2d():  # MODEL-7, errata E-5
     np.testing.assert_array_equal(it["pose_input"][..., CFG.channels :], out["joints2d"].reshape(2, 5, 42))
 
 
-def test_roots_and_coordinate_change():  # MODEL-12
-    f = _feats()
-    roots = np.random.default_rng(2).normal(size=(2, 5, 3))
-    a = model.forward(f, PARAMS, CFG, MODELS)
-    b = model.forward(f, PARAMS, CFG, MODELS, roots3d=roots)
-    np.testing.assert_allclose(
-        b["verts3d"] - a["verts3d"], np.broadcast_to((roots[:, 2] * [1, -1, -1])[:, None], (2, 778, 3)), atol=1e-14
-    )
+def test_roots_and_coordinate_change(oracle_holds):  # MODEL-12: stated once, by INV-42
+    assert oracle_holds("MODEL-12") == ["INV-42"]
 
 
 def test_dexycb_reads_pca_slots():  # MODEL-10, errata E-10

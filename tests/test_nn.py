@@ -8,8 +8,6 @@ from hypothesis.extra.numpy import arrays
 
 from deformer_ref import nn
 
-finite = st.floats(-50, 50, allow_nan=False, width=64)
-
 
 def test_linear_matches_loop(rng):  # NN-1
     x, w, b = rng.normal(size=(2, 3, 4)), rng.normal(size=(5, 4)), rng.normal(size=5)
@@ -31,12 +29,8 @@ def test_linear_bad_shapes():
         nn.linear(np.zeros((2, 4)), np.zeros((5, 4)), np.zeros(4))
 
 
-@given(arrays(np.float64, (3, 7), elements=finite))
-def test_layer_norm_standardises(x):  # NN-2
-    x = x + np.arange(7) * 1e-3  # avoid constant rows where var = 0 and eps dominates
-    y = nn.layer_norm(x, np.ones(7), np.zeros(7), eps=0.0)
-    np.testing.assert_allclose(y.mean(-1), 0, atol=1e-9)
-    np.testing.assert_allclose(y.var(-1), 1, rtol=1e-7)
+def test_layer_norm_standardises(oracle_holds):  # NN-2: stated once, by INV-2 and INV-3
+    assert oracle_holds("NN-2") == ["INV-2", "INV-3"]
 
 
 def test_layer_norm_affine_and_eps(rng):

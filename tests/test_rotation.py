@@ -2,14 +2,9 @@
 
 import numpy as np
 import pytest
-from hypothesis import given
-from hypothesis import strategies as st
-from hypothesis.extra.numpy import arrays
 from scipy.spatial.transform import Rotation
 
 from deformer_ref import rotation as R
-
-vec3 = arrays(np.float64, 3, elements=st.floats(-10, 10, allow_nan=False))
 
 
 def _axes(rng, n):
@@ -54,14 +49,8 @@ def test_exactly_zero_and_pi():  # ROT-8 special cases
     np.testing.assert_allclose(R.axis_angle_to_matrix(got), 2 * np.outer(n, n) - np.eye(3), atol=1e-14)
 
 
-@given(vec3)
-def test_orthonormal_det1_and_round_trip(aa):  # ROT-1, ROT-8
-    M = R.axis_angle_to_matrix(aa)
-    np.testing.assert_allclose(M @ M.T, np.eye(3), atol=1e-14)
-    np.testing.assert_allclose(np.linalg.det(M), 1, atol=1e-14)
-    back = R.matrix_to_axis_angle(M)
-    assert np.linalg.norm(back) <= np.pi + 1e-15
-    np.testing.assert_allclose(R.axis_angle_to_matrix(back), M, atol=1e-13)
+def test_orthonormal_det1_and_round_trip(oracle_holds):  # ROT-1, ROT-8: stated once, by INV-17 and INV-18
+    assert oracle_holds("ROT-1", "ROT-8") == ["INV-17", "INV-18"]
 
 
 def test_compat_modes_are_biased_by_1e8_and_differ(rng):  # ROT-2, ROT-3
@@ -102,16 +91,8 @@ def test_quaternions_vs_scipy(rng):  # ROT-4..6
     np.testing.assert_allclose(R.quaternion_to_matrix(3.0 * q), mats, atol=1e-15 * 4)  # normalised first
 
 
-@given(arrays(np.float64, 6, elements=st.floats(-10, 10, allow_nan=False)))
-def test_rot6d_round_trip(x):  # ROT-7, ROT-10
-    a1, a2 = x[:3], x[3:]
-    if np.linalg.norm(a1) < 1e-3 or np.linalg.norm(np.cross(a1, a2)) < 1e-3 * np.linalg.norm(a1):
-        return
-    M = R.rot6d_to_matrix(x)
-    np.testing.assert_allclose(M @ M.T, np.eye(3), atol=1e-12)
-    np.testing.assert_allclose(np.linalg.det(M), 1, atol=1e-12)
-    np.testing.assert_allclose(M[:, 0], a1 / np.linalg.norm(a1), rtol=1e-13, atol=1e-15)  # columns layout
-    np.testing.assert_allclose(R.rot6d_to_matrix(R.matrix_to_rot6d(M)), M, atol=1e-13)
+def test_rot6d_round_trip(oracle_holds):  # ROT-7, ROT-10: stated once, by INV-19
+    assert oracle_holds("ROT-7") == ["INV-19"]
 
 
 def test_rot6d_columns_layout_and_degenerate():  # ROT-7 special cases

@@ -38,12 +38,8 @@ def test_encoder_layer_post_and_pre(rng):  # TF-3
     )
 
 
-def test_pos_is_not_added_to_values(rng):  # TF-1
-    p = layer_params(rng, 8, 16)
-    x = rng.normal(size=(5, 8))
-    pos = rng.normal(size=(5, 8))
-    # with pos, value stays x: differs from adding pos to x everywhere
-    assert not np.allclose(T.encoder_layer(x, p, 2, pos=pos), T.encoder_layer(x + pos, p, 2))
+def test_pos_is_not_added_to_values(oracle_holds):  # TF-1: stated once, by INV-9
+    assert oracle_holds("TF-1") == ["INV-9"]
 
 
 def test_decoder_layer_post(rng):  # TF-4
