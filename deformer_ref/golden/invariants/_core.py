@@ -157,7 +157,7 @@ class Invariant:
 INVARIANTS: dict = {}  # id -> Invariant, in INV order
 
 
-def invariant(spec, name, calls, *, alias, examples=1.0, **strategies):
+def invariant(spec, alias, name, calls, *, examples=1.0, **strategies):
     """Register body(be, ctx, **drawn) as the invariant checking spec ID `spec` ("ATTN-6"), alias `alias`
     ("INV-6"); its component is the module that defines it; strategies are keyword hypothesis strategies."""
 

@@ -22,9 +22,9 @@ def _qkv(data, lq_max=5, lk_max=6):
 
 @invariant(
     "ATTN-1",
+    "INV-5",
     "sdpa_rows_softmax_of_scaled_scores",
     ["attention.scaled_dot_product_attention"],
-    alias="INV-5",
     data=st.data(),
 )
 def _(be, ctx, data):
@@ -42,9 +42,9 @@ def _(be, ctx, data):
 
 @invariant(
     "ATTN-6",
+    "INV-6",
     "sdpa_permutation_and_mask",
     ["attention.scaled_dot_product_attention", "attention.multi_head_attention"],
-    alias="INV-6",
     data=st.data(),
 )
 def _(be, ctx, data):
@@ -84,7 +84,7 @@ def _mha_params(data, e, scale=0.4):
     }
 
 
-@invariant("ATTN-4", "mha_key_padding_mask", ["attention.multi_head_attention"], alias="INV-7", data=st.data())
+@invariant("ATTN-4", "INV-7", "mha_key_padding_mask", ["attention.multi_head_attention"], data=st.data())
 def _(be, ctx, data):
     """ATTN-2/4: a padded key (key_padding_mask True) gets weight 0 and attention equals attention over the kept keys."""
     h, e = heads_e(data)
@@ -125,9 +125,7 @@ def _ref_mha(q, k, v, p, h, mask):  # float64 reference of ATTN-2 for INV-8: (Lq
     return np.concatenate(outs, -1) @ p["out_proj.weight"].T + p["out_proj.bias"], np.mean(ws, 0)
 
 
-@invariant(
-    "ATTN-2", "mha_factorises_into_per_head_sdpa", ["attention.multi_head_attention"], alias="INV-8", data=st.data()
-)
+@invariant("ATTN-2", "INV-8", "mha_factorises_into_per_head_sdpa", ["attention.multi_head_attention"], data=st.data())
 def _(be, ctx, data):
     """ATTN-2/3: MHA = out_proj(concat over heads of softmax(Q_h K_h^T / sqrt(E/h) + attn_mask) V_h) with
     [Q; K; V] = in_proj rows [W_q; W_k; W_v] and their biases; the weights returned are the mean over heads."""

@@ -14,9 +14,9 @@ from ._draw import a64, affine_map, close, dyadic, seeds
 
 @invariant(
     "BB-4",
+    "INV-48",
     "resize_bilinear_half_pixel_on_affine_maps",
     ["backbone.resize_bilinear"],
-    alias="INV-48",
     data=st.data(),
     size_in=st.tuples(st.integers(1, 8), st.integers(1, 8)),
     size_out=st.tuples(st.integers(1, 12), st.integers(1, 12)),
@@ -49,9 +49,9 @@ def _bn(rng, n):  # eval BatchNorm buffers and affine -> dict, (scale, shift) of
 
 @invariant(
     "BB-5",
+    "INV-49",
     "bottleneck_zero_branch_is_leaky_residual",
     ["backbone.bottleneck"],
-    alias="INV-49",
     data=st.data(),
     seed=seeds,
     planes=st.integers(1, 2),

@@ -19,7 +19,7 @@ def _gru_setup(data, layers=(1, 2)):
     return B, T, I, H, L, p
 
 
-@invariant("DISC-1", "gru_causal_and_h_n_is_last_output", ["discriminator.gru"], alias="INV-33", data=st.data())
+@invariant("DISC-1", "INV-33", "gru_causal_and_h_n_is_last_output", ["discriminator.gru"], data=st.data())
 def _(be, ctx, data):
     """DISC-1: a unidirectional GRU's output at t depends on x_0..x_t only (and h0); h_n of the last layer is
     the output at the last step; bidirectional = [forward, the *_reverse weights run on reversed time]."""
@@ -48,7 +48,7 @@ def _(be, ctx, data):
     close(hnb, np.concatenate([hf, hr]), ctx.tol(1e-6), what="bidirectional h_n vs [forward, backward] final states")
 
 
-@invariant("DISC-1", "gru_gates_reset_and_update", ["discriminator.gru"], alias="INV-34", data=st.data())
+@invariant("DISC-1", "INV-34", "gru_gates_reset_and_update", ["discriminator.gru"], data=st.data())
 def _(be, ctx, data):
     """DISC-1 (torch gates r | z | n, n = tanh(W_in x + b_in + r (W_hn h + b_hn))): a closed reset gate
     (b_ir = -60) makes the output independent of W_hn and b_hn; an open update gate (b_iz = +60) keeps h0."""
@@ -90,9 +90,9 @@ def _tanh_chain(h, p, n):  # DISC-2 scores, float64 reference
 
 @invariant(
     "DISC-2",
+    "INV-35",
     "attention_pool_softmax_of_scores",
     ["discriminator.attention_pool", "discriminator.motion_discriminator"],
-    alias="INV-35",
     examples=0.7,
     data=st.data(),
 )

@@ -12,9 +12,9 @@ from ._ref import softmax
 
 @invariant(
     "FUSION-2",
+    "INV-27",
     "warp_telescopes_and_center_is_fuse",
     ["fusion.warp_poses", "fusion.fuse_center"],
-    alias="INV-27",
     data=st.data(),
 )
 def _(be, ctx, data):
@@ -40,9 +40,9 @@ def _(be, ctx, data):
 
 @invariant(
     "FUSION-3",
+    "INV-28",
     "fusion_weights_softmax_over_frames",
     ["fusion.fusion_weights"],
-    alias="INV-28",
     data=st.data(),
     m=st.integers(-256, 256),
 )
@@ -60,7 +60,7 @@ def _(be, ctx, data, m):
     close(be.fusion.fusion_weights(c + 256.0 * m), w, ctx.tol(2e-6), what=f"weights of c + {256 * m}")
 
 
-@invariant("FUSION-4", "fuse_is_softmax_weighted_and_linear", ["fusion.fuse"], alias="INV-29", data=st.data())
+@invariant("FUSION-4", "INV-29", "fuse_is_softmax_weighted_and_linear", ["fusion.fuse"], data=st.data())
 def _(be, ctx, data):
     """FUSION-4: fuse(X, c)[j] = sum_i softmax(c)_i X[i, j]: linear in the candidates with weights that do
     not depend on them, the identity on identical candidates, equivariant under a permutation of the frames."""

@@ -16,7 +16,7 @@ def _grid(data):
     return lead, J, H, W
 
 
-@invariant("HM-3", "soft_argmax_one_hot_peak_and_roi", ["heatmap.spatial_soft_argmax"], alias="INV-15", data=st.data())
+@invariant("HM-3", "INV-15", "soft_argmax_one_hot_peak_and_roi", ["heatmap.spatial_soft_argmax"], data=st.data())
 def _(be, ctx, data):
     """HM-3/4: a one-hot logit times a large beta lands on its pixel centre ((c + 0.5)/W, (r + 0.5)/H);
     beta = 0 gives (0.5, 0.5); any coordinates lie in [0.5/W, 1 - 0.5/W] x [0.5/H, 1 - 0.5/H]."""
@@ -42,9 +42,9 @@ def _(be, ctx, data):
 
 @invariant(
     "HM-1",
+    "INV-16",
     "soft_argmax_expectation_and_beta",
     ["heatmap.spatial_soft_argmax"],
-    alias="INV-16",
     data=st.data(),
     a=floats(0.25, 4.0),
 )

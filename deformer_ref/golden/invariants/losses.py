@@ -20,9 +20,7 @@ def _pairs(data, n_min=1):
     )
 
 
-@invariant(
-    "LOSS-1", "max_mse_between_mean_and_max", ["losses.max_mse"], alias="INV-30", data=st.data(), k=floats(0.1, 10)
-)
+@invariant("LOSS-1", "INV-30", "max_mse_between_mean_and_max", ["losses.max_mse"], data=st.data(), k=floats(0.1, 10))
 def _(be, ctx, data, k):
     """LOSS-1: maxMSE sum_i e_i = sum_i e_i^2 per sample, hence mean e <= maxMSE <= max e with equality
     iff all e_i are equal; maxMSE(kP, kP') = k^2 maxMSE; "mean" is the mean of "none"; 0 where every e_i = 0."""
@@ -50,9 +48,9 @@ def _(be, ctx, data, k):
 
 @invariant(
     "LOSS-2",
+    "INV-31",
     "max_mse_weights_proportional_to_errors",
     ["losses.max_mse_weights", "losses.max_mse"],
-    alias="INV-31",
     data=st.data(),
 )
 def _(be, ctx, data):
@@ -74,6 +72,7 @@ def _(be, ctx, data):
 
 @invariant(
     "LOSS-4",
+    "INV-32",
     "losses_masks_and_minima",
     [
         "losses.mse",
@@ -82,7 +81,6 @@ def _(be, ctx, data):
         "losses.lsgan_discriminator_loss",
         "losses.smooth_loss",
     ],
-    alias="INV-32",
     data=st.data(),
     weight=floats(0.5, 100),
 )

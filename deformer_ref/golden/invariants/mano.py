@@ -37,9 +37,9 @@ def _fwd(be, model, pose, betas, trans=None, config=MANOConfig()):
 
 @invariant(
     "MANO-8",
+    "INV-21",
     "mano_rigid_global_motion",
     ["mano.forward"],
-    alias="INV-21",
     examples=0.7,
     side=_sides,
     fingers=_fingers,
@@ -61,9 +61,9 @@ def _(be, ctx, side, fingers, betas, g, trans):
 
 @invariant(
     "MANO-8",
+    "INV-22",
     "mano_bone_lengths_pose_invariant",
     ["mano.forward"],
-    alias="INV-22",
     examples=0.7,
     side=_sides,
     fingers=_fingers,
@@ -100,9 +100,9 @@ def _(be, ctx, side, fingers, betas, g):
 
 @invariant(
     "MANO-7",
+    "INV-23",
     "mano_rest_pose_and_linear_shape",
     ["mano.forward"],
-    alias="INV-23",
     examples=0.7,
     side=_sides,
     fingers=_fingers,
@@ -144,9 +144,9 @@ _MIRROR = np.array([-1.0, 1.0, 1.0])
 
 @invariant(
     "MANO-16",
+    "INV-24",
     "mano_left_right_mirror",
     ["mano.forward"],
-    alias="INV-24",
     examples=0.7,
     fingers=_fingers,
     betas=_betas,
@@ -175,9 +175,9 @@ def _(be, ctx, fingers, betas, g, trans, flat):
 
 @invariant(
     "MANO-6",
+    "INV-25",
     "mano_pca_is_a_linear_finger_basis",
     ["mano.forward"],
-    alias="INV-25",
     examples=0.7,
     side=_sides,
     g=_orient,
@@ -207,9 +207,9 @@ def _(be, ctx, side, g, data, flat, betas):
 
 @invariant(
     "MANO-11",
+    "INV-26",
     "mano_fingertips_are_documented_vertices",
     ["mano.forward"],
-    alias="INV-26",
     examples=0.7,
     side=_sides,
     fingers=_fingers,
@@ -233,9 +233,9 @@ def _(be, ctx, side, fingers, betas, g, trans, tips, order):
 
 @invariant(
     "MANO-7",
+    "INV-43",
     "mano_pose_blend_shapes_row_major_r_minus_i",
     ["mano.forward"],
-    alias="INV-43",
     examples=0.7,
     side=_sides,
     fingers=_fingers,
@@ -257,9 +257,9 @@ def _(be, ctx, side, fingers, betas):
 
 @invariant(
     "MANO-10",
+    "INV-44",
     "mano_centring_units_and_coord_change",
     ["mano.forward"],
-    alias="INV-44",
     examples=0.7,
     side=_sides,
     fingers=_fingers,

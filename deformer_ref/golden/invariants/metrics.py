@@ -29,9 +29,9 @@ def _similarity(data):
 
 @invariant(
     "MET-1",
+    "INV-36",
     "procrustes_undoes_similarity_transforms",
     ["metrics.procrustes_align", "metrics.pa_mpjpe"],
-    alias="INV-36",
     data=st.data(),
 )
 def _(be, ctx, data):
@@ -73,9 +73,9 @@ def _(be, ctx, data):
 
 @invariant(
     "MET-2",
+    "INV-37",
     "mpjpe_mean_distance_and_invariances",
     ["metrics.mpjpe", "metrics.root_aligned_mpjpe"],
-    alias="INV-37",
     data=st.data(),
     k=floats(0.1, 10),
 )
@@ -108,7 +108,7 @@ def _(be, ctx, data, k):
     )
 
 
-@invariant("MET-3", "pck_curve_and_auc", ["metrics.pck_auc"], alias="INV-38", data=st.data())
+@invariant("MET-3", "INV-38", "pck_curve_and_auc", ["metrics.pck_auc"], data=st.data())
 def _(be, ctx, data):
     """MET-3: on exactly representable distances the curve is mean_j mean_s [d <= th] (non-strict; with
     visible: over each keypoint's visible samples, keypoints without any left out), monotone, in [0, 1];
@@ -150,7 +150,7 @@ def _(be, ctx, data):
     close(curve1, np.ones(nth), ctx.tol(1e-7), what="curve of a perfect prediction (threshold 0 included)")
 
 
-@invariant("MET-4", "f_score_strict_threshold", ["metrics.f_score"], alias="INV-39", data=st.data())
+@invariant("MET-4", "INV-39", "f_score_strict_threshold", ["metrics.f_score"], data=st.data())
 def _(be, ctx, data):
     """MET-4: precision/recall count d < th strictly; F = 2PR/(P+R) in [0, 1]; f(X, X, th > 0) = 1. On points
     of a unit grid shifted by exactly th (<= 1/4) for a subset, plus far extra predictions, precision =
@@ -174,9 +174,7 @@ def _(be, ctx, data):
     close(list(map(float, be.metrics.f_score(gt, gt, th))), [1.0, 1.0, 1.0], ctx.tol(1e-7), what="f(X, X)")
 
 
-@invariant(
-    "MET-5", "accel_error_constant_velocity_and_visibility", ["metrics.accel_error"], alias="INV-40", data=st.data()
-)
+@invariant("MET-5", "INV-40", "accel_error_constant_velocity_and_visibility", ["metrics.accel_error"], data=st.data())
 def _(be, ctx, data):
     """MET-5: acceleration error is 0 for pred = gt + a + b t (constant velocity offset), (d, 2d, d) / J
     around a one-frame impulse d on one of J joints (mean over joints of |a_pred - a_gt|); with visible, an

@@ -32,7 +32,7 @@ _MODEL_KEYS = ("joints2d", "verts3d", "joints3d", "mano_shape", "mano_pose", "co
 
 
 @invariant(
-    "MODEL-15", "model_batch_is_one_sequence_at_a_time", ["model.forward"], alias="INV-41", examples=0.4, data=st.data()
+    "MODEL-15", "INV-41", "model_batch_is_one_sequence_at_a_time", ["model.forward"], examples=0.4, data=st.data()
 )
 def _(be, ctx, data):
     """MODEL-15 (MODEL-2..12): sequences of a batch do not interact: forward on (B, T) equals forward on each sequence
@@ -49,9 +49,7 @@ def _(be, ctx, data):
             close(one[k], v[b : b + 1], ctx.tol(2e-4), what=f"sequence {b}: {k}")
 
 
-@invariant(
-    "MODEL-12", "model_roots3d_translate_the_mesh", ["model.forward"], alias="INV-42", examples=0.4, data=st.data()
-)
+@invariant("MODEL-12", "INV-42", "model_roots3d_translate_the_mesh", ["model.forward"], examples=0.4, data=st.data())
 def _(be, ctx, data):
     """MODEL-12 (eval path): verts3d and joints3d get roots3d[:, T//2] added before the coordinate change
     diag(1, -1, -1): shifting roots3d by r shifts them by r[:, T//2] * (1, -1, -1); nothing else moves."""

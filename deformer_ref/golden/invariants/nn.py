@@ -15,9 +15,9 @@ _shapes = hnp.array_shapes(min_dims=1, max_dims=3, min_side=1, max_side=6)
 
 @invariant(
     "NN-4",
+    "INV-1",
     "softmax_distribution_shift",
     ["nn.softmax"],
-    alias="INV-1",
     data=st.data(),
     shape=_shapes,
     m=st.integers(-256, 256),
@@ -44,9 +44,9 @@ def _ln_rows(data, nmin=2):
 
 @invariant(
     "NN-2",
+    "INV-2",
     "layer_norm_shift_scale",
     ["nn.layer_norm"],
-    alias="INV-2",
     data=st.data(),
     a=floats(0.25, 8.0),
     c=floats(-100, 100),
@@ -63,9 +63,9 @@ def _(be, ctx, data, a, c):
 
 @invariant(
     "NN-2",
+    "INV-3",
     "layer_norm_moments",
     ["nn.layer_norm"],
-    alias="INV-3",
     data=st.data(),
     scale=st.sampled_from([1 / 64, 1 / 8, 1.0, 8.0]),
     eps=st.sampled_from([1e-5, 1e-3, 0.1]),
@@ -85,9 +85,9 @@ def _(be, ctx, data, scale, eps):
 
 @invariant(
     "NN-3",
+    "INV-4",
     "relu_leaky_relu_parts",
     ["nn.relu", "nn.leaky_relu"],
-    alias="INV-4",
     x=arrays(_shapes, -100, 100),
     s=floats(0.0, 1.0),
 )

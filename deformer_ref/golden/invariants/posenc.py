@@ -29,9 +29,9 @@ _pos_kw = st.fixed_dictionaries(
 
 @invariant(
     "POS-3",
+    "INV-13",
     "sine_2d_row_column_blocks",
     ["posenc.sine_2d"],
-    alias="INV-13",
     hgt=st.integers(1, 8),
     wid=st.integers(1, 8),
     kw=_pos_kw,
@@ -52,9 +52,9 @@ def _(be, ctx, hgt, wid, kw):
 
 @invariant(
     "POS-4",
+    "INV-14",
     "sine_1d_pairs_and_first_frequency",
     ["posenc.sine_1d"],
-    alias="INV-14",
     length=st.integers(1, 12),
     kw=_pos_kw,
 )

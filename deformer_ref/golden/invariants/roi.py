@@ -58,9 +58,9 @@ _roi_args = dict(
 
 @invariant(
     "ROI-2",
+    "INV-46",
     "roi_align_affine_map_bin_centres",
     ["roi.roi_align"],
-    alias="INV-46",
     sampling_ratio=st.sampled_from([-1, 0, 1, 2, 3]),
     **_roi_args,
 )
@@ -80,9 +80,9 @@ def _(be, ctx, data, aligned, scale, out, sampling_ratio):
 
 @invariant(
     "ROI-3",
+    "INV-47",
     "roi_align_mean_of_the_sampling_grid",
     ["roi.roi_align"],
-    alias="INV-47",
     sampling_ratio=st.sampled_from([-1, -1, 0, 1, 3]),
     **_roi_args,
 )

@@ -49,9 +49,9 @@ def _orthonormal(R, ctx, what):
 
 @invariant(
     "ROT-1",
+    "INV-17",
     "axis_angle_to_matrix_rotation_about_the_axis",
     ["rotation.axis_angle_to_matrix"],
-    alias="INV-17",
     data=st.data(),
 )
 def _(be, ctx, data):
@@ -69,7 +69,7 @@ def _(be, ctx, data):
     close(np.trace(R, axis1=-2, axis2=-1), 1 + 2 * np.cos(t), ctx.tol(1e-5), what="trace")
 
 
-@invariant("ROT-8", "matrix_axis_angle_round_trips", ["rotation.matrix_to_axis_angle"], alias="INV-18", data=st.data())
+@invariant("ROT-8", "INV-18", "matrix_axis_angle_round_trips", ["rotation.matrix_to_axis_angle"], data=st.data())
 def _(be, ctx, data):
     """ROT-8: matrix_to_axis_angle inverts ROT-1 on rotations: R(aa(R)) = R for every angle in [0, pi]
     (0 and pi included), |aa| <= pi, and aa(R(aa)) = aa for angles below 3 rad (unique there)."""
@@ -86,9 +86,9 @@ def _(be, ctx, data):
 
 @invariant(
     "ROT-7",
+    "INV-19",
     "rot6d_gram_schmidt_columns",
     ["rotation.rot6d_to_matrix", "rotation.matrix_to_rot6d"],
-    alias="INV-19",
     x=hnp.arrays(np.float64, (4, 6), elements=floats(-2, 2)),
 )
 def _(be, ctx, x):
@@ -109,9 +109,9 @@ def _(be, ctx, x):
 
 @invariant(
     "ROT-6",
+    "INV-20",
     "quaternion_consistency",
     ["rotation.matrix_to_quaternion", "rotation.quaternion_to_matrix", "rotation.axis_angle_to_quaternion"],
-    alias="INV-20",
     data=st.data(),
     scale=floats(0.1, 10),
 )

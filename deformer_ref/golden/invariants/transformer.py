@@ -21,9 +21,9 @@ def _layer_setup(data, decoder):
 
 @invariant(
     "TF-1",
+    "INV-9",
     "layers_on_constant_sequences_ignore_pos",
     ["transformer.encoder_layer", "transformer.decoder_layer"],
-    alias="INV-9",
     examples=0.7,
     data=st.data(),
 )
@@ -67,9 +67,9 @@ def _unit_norm_image(y, w, b, what, ctx):
 
 @invariant(
     "TF-3",
+    "INV-10",
     "post_norm_output_normalised_pre_norm_shift_equivariant",
     ["transformer.encoder_layer", "transformer.decoder_layer"],
-    alias="INV-10",
     examples=0.7,
     data=st.data(),
     c=floats(-5, 5),
@@ -102,9 +102,9 @@ def _(be, ctx, data, c):
 
 @invariant(
     "TF-6",
+    "INV-11",
     "decoder_intermediates_are_prefix_decoders",
     ["transformer.decoder"],
-    alias="INV-11",
     examples=0.7,
     data=st.data(),
 )
@@ -125,9 +125,7 @@ def _(be, ctx, data):
         close(stack[i], ref[-1], ctx.tol(5e-5), what=f"intermediate {i} vs the decoder cut after layer {i}")
 
 
-@invariant(
-    "TF-5", "encoder_permutation_and_padding", ["transformer.encoder"], alias="INV-12", examples=0.7, data=st.data()
-)
+@invariant("TF-5", "INV-12", "encoder_permutation_and_padding", ["transformer.encoder"], examples=0.7, data=st.data())
 def _(be, ctx, data):
     """TF-5/ATTN-4: the encoder is permutation-equivariant over tokens (src, pos, mask permuted together),
     and padded tokens do not influence the others."""
@@ -169,6 +167,7 @@ def _sub(params, prefix):
 
 @invariant(
     "TF-4",
+    "INV-45",
     "layers_are_their_tf3_tf4_compositions",
     [
         "transformer.encoder_layer",
@@ -178,7 +177,6 @@ def _sub(params, prefix):
         "nn.linear",
         "nn.relu",
     ],
-    alias="INV-45",
     examples=0.7,
     data=st.data(),
 )
