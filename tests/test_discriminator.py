@@ -39,17 +39,8 @@ def test_bidirectional_layout(rng):  # DISC-1: [fwd | bwd], h_n [l0 f, l0 b, l1 
     np.testing.assert_allclose(l0[:, ::-1, 3:], rev, rtol=1e-13)
 
 
-def test_attention_pool_weights(rng):  # DISC-2
-    p = disc_params(rng, H=8)
-    h = rng.normal(size=(3, 6, 8))
-    pooled, w = D.attention_pool(h, {k[len("attention.") :]: v for k, v in p.items() if k.startswith("attention.")}, 3)
-    np.testing.assert_allclose(w.sum(-1), 1, rtol=1e-13)
-    np.testing.assert_allclose(pooled, np.einsum("bt,btf->bf", w, h), rtol=1e-13)
-    s = h
-    for i in range(3):
-        s = np.tanh(s @ p[f"attention.attention.{3 * i}.weight"].T + p[f"attention.attention.{3 * i}.bias"])
-    e = np.exp(s[..., 0])
-    np.testing.assert_allclose(w, e / e.sum(-1, keepdims=True), rtol=1e-13)
+def test_attention_pool_weights(oracle_holds):  # DISC-2: stated once, by INV-35
+    assert oracle_holds("DISC-2") == ["INV-35"]
 
 
 @pytest.mark.parametrize("pool", ["attention", "concat", "last"])
