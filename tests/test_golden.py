@@ -155,6 +155,10 @@ def test_mutant_catalogue_is_a_package_and_extra_dirs_load(tmp_path):
         assert len(comps) == 1 and getattr(importlib.import_module(f"{pkg.__name__}.{comps.pop()}"), name) is be
         assert what and name in MUTANT_NAMES
     assert pkg.FILES == tuple(c for c in deformer_ref.COMPONENTS if c != "params")
+    old = importlib.import_module("deformer_ref.golden.mutants.mutant_layer_norm_unbiased")  # the one-file name
+    assert old.BACKEND is mod.layer_norm_unbiased and old.__doc__ == pkg.MUTANTS["layer_norm_unbiased"][1]
+    with pytest.raises(ImportError):
+        importlib.import_module("deformer_ref.golden.mutants.mutant_no_such_bug")
     assert runner.load_mutants(pathlib.Path(pkg.__file__).parent) == runner.load_mutants()
     (tmp_path / "mutant_relu_shifted.py").write_text(
         '"""relu shifted by 1e-3."""\nimport numpy as np\n'

@@ -3,10 +3,14 @@
 Each mutant is declared with `@mutant` in mutants/<component>.py: the float32 self-backend with one
 function replaced, named by the bug (`leaky_slope_02`), its docstring's first line saying what it is.
 MUTANTS: name -> (backend, what), sorted by name; a mutant loads as the backend
-`deformer_ref.golden.mutants.<component>:<name>`. `deformer-ref golden mutants` runs them all.
+`deformer_ref.golden.mutants.<component>:<name>` (or, as when each had its own file,
+`deformer_ref.golden.mutants.mutant_<name>:BACKEND`). `deformer-ref golden mutants` runs them all.
 """
 
 import importlib
+import importlib.abc
+import importlib.util
+import sys
 
 from ... import COMPONENTS
 from ._base import CATALOGUE, mutant, mutate
@@ -18,3 +22,25 @@ for _name in FILES:
     importlib.import_module(f"{__name__}.{_name}")
 
 MUTANTS = dict(sorted(CATALOGUE.items()))
+
+
+class _OneFileNames(importlib.abc.MetaPathFinder, importlib.abc.Loader):
+    """`deformer_ref.golden.mutants.mutant_<name>` (the former one file per mutant): a module whose BACKEND
+    is that mutant. Asked only after the normal finders found no such file, and only for a catalogue name."""
+
+    prefix = f"{__name__}.mutant_"
+
+    def find_spec(self, fullname, path=None, target=None):
+        if fullname.startswith(self.prefix) and fullname[len(self.prefix) :] in MUTANTS:
+            return importlib.util.spec_from_loader(fullname, self)
+        return None
+
+    def create_module(self, spec):
+        return None  # the default module
+
+    def exec_module(self, module):
+        module.BACKEND, module.__doc__ = MUTANTS[module.__name__[len(self.prefix) :]]
+
+
+if not any(isinstance(f, _OneFileNames) for f in sys.meta_path):
+    sys.meta_path.append(_OneFileNames())
