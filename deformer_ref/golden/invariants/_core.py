@@ -154,7 +154,7 @@ class Invariant:
         return False
 
 
-INVARIANTS: dict = {}  # id -> Invariant, in INV order
+INVARIANTS: dict = {}  # id -> Invariant, in the order the component modules register them (select() sorts by n)
 
 
 def invariant(spec, alias, name, calls, *, examples=1.0, **strategies):
