@@ -60,13 +60,20 @@ def _cmd_regenerate(args) -> int:
     return 0
 
 
+def _say(text, file=None):
+    """print() of text that may come from a backend or a file: printable only (GOLD-26)."""
+    from .golden._text import printable
+
+    print("\n".join(printable(line) for line in str(text).split("\n")), file=file)
+
+
 def _print_failures(rep):
     for r in rep.results:
         if r.status in ("fail", "error", "known"):
             head = "KNOWN" if r.status == "known" else "FAIL"
-            print(f"{head} {r.id}: " + "; ".join(x for x in (r.first_failure, r.message) if x))
+            _say(f"{head} {r.id}: " + "; ".join(x for x in (r.first_failure, r.message) if x))
             if r.repro:
-                print(f"     repro: {r.repro}")
+                _say(f"     repro: {r.repro}")
 
 
 def _print_skips(rep):
@@ -77,7 +84,7 @@ def _print_skips(rep):
             by_reason.setdefault(r.message or "no reason given", []).append(r.id)
     for reason, ids in by_reason.items():
         more = f", ... (+{len(ids) - 3})" if len(ids) > 3 else ""
-        print(f"SKIP {len(ids)} case{'s' * (len(ids) > 1)} ({', '.join(ids[:3])}{more}): {reason}")
+        _say(f"SKIP {len(ids)} case{'s' * (len(ids) > 1)} ({', '.join(ids[:3])}{more}): {reason}")
 
 
 def _cmd_verify(args) -> int:
@@ -149,13 +156,33 @@ def _cmd_mutants(args) -> int:
     return 0 if rows and k == len(rows) else 1
 
 
+def _report_target(args, extensions) -> bool:
+    """Check --report before the run (GOLD-32); False (after one line on stderr) if refused."""
+    from .golden.reportfile import ReportPathError, check_target
+
+    try:
+        args.report and check_target(args.report, extensions)
+    except ReportPathError as exc:
+        print(f"deformer-ref: {exc}", file=sys.stderr)
+        return False
+    return True
+
+
+def _write_report(path, text):
+    from .golden import reportfile
+
+    reportfile.write(path, text)
+
+
 def _cmd_invariants(args) -> int:
     from .golden import backends
 
+    if not _report_target(args, (".md", ".json")):
+        return 2
     try:
         backends.load_backend(args.backend)
     except backends.BackendLoadError as exc:
-        print(exc, file=sys.stderr)
+        _say(exc, file=sys.stderr)
         return 2
     try:
         from .golden import invariants
@@ -177,16 +204,15 @@ def _cmd_invariants(args) -> int:
     _done(prog)
     for r in rep.results:
         if r.status in ("fail", "error"):
-            print(f"FAIL {r.id} {r.name}: {r.message}".rstrip())
+            _say(f"FAIL {r.id} {r.name}: {r.message}".rstrip())
             if r.example:
-                print("     " + r.example.replace("\n", "\n     "))
-            print(f"     repro: {invariants.repro_line(args.backend, args.profile, r.id)}")
+                _say("     " + r.example.replace("\n", "\n     "))
+            _say(f"     repro: {invariants.repro_line(args.backend, args.profile, r.id)}")
     if args.report:
-        with open(args.report, "w") as fh:
-            fh.write(rep.to_json() if args.report.endswith(".json") else rep.to_markdown())
-    print(f"deformer-ref invariants {args.backend} ({args.profile}, {args.hypothesis_profile}): {rep.summary()}")
+        _write_report(args.report, rep.to_json() if args.report.endswith(".json") else rep.to_markdown())
+    _say(f"deformer-ref invariants {args.backend} ({args.profile}, {args.hypothesis_profile}): {rep.summary()}")
     if not rep.results:
-        print(f"no invariant matches {args.only!r}", file=sys.stderr)
+        _say(f"no invariant matches {args.only!r}", file=sys.stderr)
         return 2
     return 0 if rep.ok else 1
 
@@ -194,43 +220,38 @@ def _cmd_invariants(args) -> int:
 def _cmd_check(args) -> int:
     from .golden import backends, commands
 
+    if not _report_target(args, (".md", ".json", ".html")):
+        return 2
     try:
         be = backends.load_backend(args.backend)
     except backends.BackendLoadError as exc:
-        print(exc, file=sys.stderr)
-        return 2
-    if args.report and not args.report.endswith((".md", ".json", ".html")):
-        print(f"--report: expected FILE.md, FILE.json or FILE.html, got {args.report!r}", file=sys.stderr)
+        _say(exc, file=sys.stderr)
         return 2
     prog = _progress(args.quiet)  # repro lines carry the spec as typed and --golden-dir
-    rep = commands.check(
-        be,
-        profile=args.profile,
-        only=args.only,
-        golden_dir=args.golden_dir,
-        progress=prog,
-        timeout=args.timeout,
-        allow_errata=args.allow_errata,
-        name=args.backend,
-    )
+    with backends.record_tracebacks() as tracebacks:
+        rep = commands.check(
+            be,
+            profile=args.profile,
+            only=args.only,
+            golden_dir=args.golden_dir,
+            progress=prog,
+            timeout=args.timeout,
+            allow_errata=args.allow_errata,
+            name=args.backend,
+        )
     _done(prog)
     _print_failures(rep)
     _print_skips(rep)
+    if args.traceback and tracebacks:
+        _say(f"traceback of the first error the backend raised:\n{tracebacks[0].rstrip()}")
     if args.report:
-        text = (
-            rep.to_json()
-            if args.report.endswith(".json")
-            else rep.to_html()
-            if args.report.endswith(".html")
-            else rep.to_markdown()
-        )
-        with open(args.report, "w", encoding="utf-8") as fh:
-            fh.write(text)
+        ext = args.report.rsplit(".", 1)[-1]
+        _write_report(args.report, {"json": rep.to_json, "html": rep.to_html}.get(ext, rep.to_markdown)())
     for n in rep.notes:
-        print(f"note: {n}")
-    print(f"deformer-ref check {args.backend} ({args.profile}): {rep.summary()}")
+        _say(f"note: {n}")
+    _say(f"deformer-ref check {args.backend} ({args.profile}): {rep.summary()}")
     if not rep.results:
-        print(f"no case matches {args.only!r} (deformer-ref golden cases lists them)", file=sys.stderr)
+        _say(f"no case matches {args.only!r} (deformer-ref golden cases lists them)", file=sys.stderr)
         return 2
     return 0 if rep.ok else 1
 
@@ -305,6 +326,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--allow-errata",
         action="store_true",
         help="failures on cases that pin a documented erratum (spec/errata.md) do not fail the run",
+    )
+    ch.add_argument(
+        "--traceback", action="store_true", help="print the whole traceback of the first exception the backend raised"
     )
     common(ch)
     ch.set_defaults(func=_cmd_check)

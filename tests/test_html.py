@@ -123,7 +123,7 @@ def test_missing_optional_fields_and_summary_counts():
             {"id": "mano/b", "status": "fail", "outputs": [{}]},
             {"id": "losses/c", "status": "known", "erratum": "E-8"},
             {"id": "mano/d", "status": "partial"},
-            {"status": "weird"},
+            {"id": "mano/e"},  # no status: counted as an error
         ]
     }
     root = _parse(html.render(rep))
@@ -133,7 +133,7 @@ def test_missing_optional_fields_and_summary_counts():
     }
     header = rows["component"]
     mano = dict(zip(header, rows["mano"]))
-    assert (mano["pass"], mano["fail"], mano["partial"], mano["total"]) == ("1", "1", "1", "3")
+    assert (mano["pass"], mano["fail"], mano["partial"], mano["error"], mano["total"]) == ("1", "1", "1", "1", "4")
     assert dict(zip(header, rows["losses"]))["known"] == "1"
     assert "E-8" in "".join(root.itertext())
 

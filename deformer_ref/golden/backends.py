@@ -8,33 +8,77 @@ tolerance profile ("float64" | "float32" | "bfloat16"), so one backend can pick 
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import hashlib
 import importlib
 import os
 import sys
+import sysconfig
 import threading
+import traceback
 
 import numpy as np
 
 from ..mano import MANOModel
+from ._text import printable
 
 
 def one_line(text, limit=500) -> str:
-    """A reason fit for one report line: printable characters only (newlines, NUL, escapes and lone
-    surrogates replaced), at most `limit` characters."""
-    text = str(text).encode("utf-8", "backslashreplace").decode("utf-8")
-    text = "".join(ch if ch.isprintable() else " " for ch in text)
+    """A reason fit for one report line: every non-printable character (newlines, NUL, ESC, bidi
+    controls, lone surrogates) shown as a visible escape (_text.printable), at most `limit` characters."""
+    text = printable(text)
     return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
-def describe(exc) -> str:
-    """'Type: message' of an exception, on one printable line."""
+def text_of(exc) -> str:
+    """str(exc), or '(unprintable)' when its __str__ raises or returns no str (GOLD-27)."""
     try:
         msg = str(exc)
     except BaseException:  # a hostile __str__
-        msg = "(unprintable)"
-    return one_line(f"{type(exc).__name__}: {msg}" if msg else type(exc).__name__)
+        return "(unprintable)"
+    return msg if isinstance(msg, str) else "(unprintable)"
+
+
+def describe(exc, where="") -> str:
+    """'Type: message' of an exception on one printable line; `where` ('file:line in fn') is
+    appended as ' (at where)' and survives the truncation of a long message."""
+    msg = text_of(exc)
+    head = f"{type(exc).__name__}: {msg}" if msg else type(exc).__name__
+    if not where:
+        return one_line(head)
+    tail = one_line(f" (at {where})", 200)
+    return one_line(head, 500 - len(tail)) + tail
+
+
+_HERE = os.path.abspath(__file__)
+_LIBRARY = tuple(
+    sorted(
+        {
+            os.path.join(os.path.abspath(p), "")
+            for p in (sysconfig.get_paths().get(k) for k in ("stdlib", "platstdlib", "purelib", "platlib"))
+            if p
+        }
+    )
+)
+
+
+def _shown_path(filename) -> str:
+    try:
+        rel = os.path.relpath(filename)
+    except ValueError:  # another drive on Windows
+        return filename
+    return filename if rel.startswith("..") else rel
+
+
+def backend_frame(tb) -> str:
+    """'file:line in function' of the innermost frame of the backend's own code in traceback `tb`:
+    frames of the standard library, of installed packages (numpy, torch, ...) and of this module
+    are passed over; if only those remain, the innermost frame outside this module (GOLD-33)."""
+    frames = [f for f in traceback.extract_tb(tb) if os.path.abspath(f.filename) != _HERE]
+    own = [f for f in frames if not f.filename.startswith("<") and not os.path.abspath(f.filename).startswith(_LIBRARY)]
+    pick = (own or frames or [None])[-1]
+    return "" if pick is None else f"{_shown_path(pick.filename)}:{pick.lineno} in {pick.name}"
 
 
 def name_of(backend) -> str:
@@ -112,22 +156,47 @@ def set_profile(backend, profile):
     return "" if "value" in outcome else f"set_profile({profile!r}) raised {outcome['error']}"
 
 
+_RECORDERS = []  # the lists of the record_tracebacks() blocks that are open
+
+
+@contextlib.contextmanager
+def record_tracebacks():
+    """Within the block, every exception a call() captures (NotImplementedError excepted) appends
+    its whole formatted traceback to the yielded list, in run order (`check --traceback`)."""
+    rec = []
+    _RECORDERS.append(rec)
+    try:
+        yield rec
+    finally:
+        _RECORDERS.remove(rec)
+
+
 def call(fn, args, kwargs, timeout):
-    """Run fn(*args, **kwargs) -> {'value': v} | {'error': text, 'kind': name} | {'timeout': s}.
+    """Run fn(*args, **kwargs) -> {'value': v} | {'error', 'kind', 'exc', 'traceback'} | {'timeout': s}.
 
     Any exception is captured, SystemExit included; KeyboardInterrupt too, reported with
-    kind 'KeyboardInterrupt' so the caller can stop the run. With a timeout the call runs in a
+    kind 'KeyboardInterrupt' so the caller can stop the run. The error text ends with the
+    innermost frame of the backend's own code (backend_frame). With a timeout the call runs in a
     daemon thread that is abandoned (still running) if it does not finish in time.
     """
     box = {}
+    recorders = list(_RECORDERS)
 
     def target():
         try:
             box["value"] = fn(*args, **kwargs)
         except BaseException as exc:
-            box["error"] = describe(exc)
+            try:
+                where = backend_frame(exc.__traceback__)
+                box["traceback"] = "".join(traceback.format_exception(exc))
+            except BaseException:  # a hostile frame: the message alone
+                where, box["traceback"] = "", ""
+            box["error"] = describe(exc, where)
             box["kind"] = type(exc).__name__
             box["exc"] = exc
+            if not isinstance(exc, NotImplementedError):
+                for rec in recorders:
+                    rec.append(box["traceback"])
 
     if timeout is None:
         target()

@@ -7,11 +7,13 @@ known differences (errata), partial and skipped cases with their reasons, and fo
 a divergence chart: the headroom (error / allowed) of every intermediate in pipeline order on a
 log scale with the tolerance line at 1, the first point over 1 marked.
 
-Input: the report's JSON form (a dict; a Report object is accepted through its to_dict() / to_json()):
+Input: the report's JSON form (a dict, validated with named errors, spec/inputs.md INPUT-20..23; a
+Report object is accepted through its to_dict() / to_json()):
 {"backend", "profile", "summary", "results": [{"id", "function", "status", "message", "repro",
 "atol", "rtol", "erratum", "not_provided", "outputs": [{"name", "passed", "max_abs", "max_rel",
 "headroom", "worst_index", "got", "expected", "message"}]}]}. Optional fields may be missing;
-non-finite numbers may be floats or the strings "NaN", "Infinity", "-Infinity".
+non-finite numbers may be floats or the strings "NaN", "Infinity", "-Infinity"; any float or int
+renders (1e308, inf, NaN, 10**400). Every string is shown through _text.printable and XML-escaped.
 """
 
 from __future__ import annotations
@@ -20,9 +22,11 @@ import json
 import math
 import re
 
+from ._html_input import STATUSES, differing, validated
+from ._text import printable
+
 __all__ = ["render", "STATUSES"]
 
-STATUSES = ("pass", "partial", "fail", "error", "known", "skip")
 _INTER = ".intermediates."
 _BAD_XML = re.compile("[^\u0009\u000a\u000d\u0020-\ud7ff\ue000-\ufffd\U00010000-\U0010ffff]")
 _CSS = """
@@ -39,25 +43,17 @@ code { background: #f4f4f4; padding: 1px 3px; }
 
 # ------------------------------------------------------------------------------------ helpers
 def _text(x) -> str:
-    """XML-escaped text: & < > " ' escaped, characters XML 1.0 forbids replaced by U+FFFD."""
-    s = _BAD_XML.sub("\ufffd", "" if x is None else str(x))
+    """XML-escaped printable text: control and bidi characters as visible escapes (printable),
+    & < > " ' escaped, anything else XML 1.0 forbids replaced by U+FFFD."""
+    s = _BAD_XML.sub("\ufffd", "" if x is None else printable(x))
     for ch, ent in (("&", "&amp;"), ("<", "&lt;"), (">", "&gt;"), ('"', "&quot;"), ("'", "&#39;")):
         s = s.replace(ch, ent)
     return s
 
 
 def _num(x) -> float:
-    """A float from a float, an int, None (NaN) or the JSON strings NaN / Infinity / -Infinity."""
-    if isinstance(x, bool):
-        return float(x)
-    if isinstance(x, (int, float)):
-        return float(x)
-    if isinstance(x, str):
-        try:
-            return float({"Infinity": "inf", "-Infinity": "-inf"}.get(x.strip(), x.strip()))
-        except ValueError:
-            return math.nan
-    return math.nan
+    """A validated number field (a float), NaN when missing."""
+    return x if isinstance(x, float) else math.nan
 
 
 def _fmt(x, digits=3) -> str:
@@ -112,9 +108,10 @@ def _summary(results) -> str:
 
 def _worst_line(o) -> str:
     idx = _get(o, "worst_index") or []
+    got, exp = differing(_num(_get(o, "got")), _num(_get(o, "expected")))
     return (
-        f"worst: <code>{_text(_get(o, 'name', '?'))}{_text(list(idx))}</code> got {_fmt(_get(o, 'got'), 8)}, "
-        f"expected {_fmt(_get(o, 'expected'), 8)}; max abs {_fmt(_get(o, 'max_abs'))}, max rel "
+        f"worst: <code>{_text(_get(o, 'name', '?'))}{_text(list(idx))}</code> got {_text(got)}, "
+        f"expected {_text(exp)}; max abs {_fmt(_get(o, 'max_abs'))}, max rel "
         f"{_fmt(_get(o, 'max_rel'))}, headroom {_fmt(_get(o, 'headroom'))}"
     )
 
@@ -137,8 +134,9 @@ def _case_block(r, errata) -> str:
     if _get(r, "message"):
         parts.append(_el("p", _text(r["message"])))
     eid = _get(r, "erratum")
-    if eid:
-        parts.append(_el("p", "known difference " + _text(eid) + ": " + _text(errata.get(eid, ""))))
+    known = f"known difference {eid}"
+    if st == "known" and eid and known not in str(_get(r, "message", "")):  # the erratum once, and only if known
+        parts.append(_el("p", _text(f"{known}: {errata.get(eid, '')}")))
     w = _worst(r)
     if w is not None:
         parts.append(_el("p", _worst_line(w)))
@@ -205,7 +203,7 @@ def _svg_chart(points) -> str:
     first = next((i for i, (_, h) in enumerate(points) if not h <= 1.0), None)  # NaN counts as over
     g = [_el("rect", x=L, y=TOP, width=W - L - R, height=H - TOP - BOT, fill="#fafafa", stroke="#999")]
     for e in range(lo, hi + 1):
-        yy = y_of(10.0**e)
+        yy = TOP + (hi - e) / span * (H - TOP - BOT)  # = y_of(10**e), without 10.0**309 overflowing
         g.append(f'<line x1="{L}" y1="{yy:.1f}" x2="{W - R}" y2="{yy:.1f}" stroke="#e0e0e0"/>')
         g.append(_el("text", _text(f"1e{e}"), x=L - 6, y=f"{yy + 4:.1f}", text_anchor="end", font_size="11"))
     yt = y_of(1.0)
@@ -339,9 +337,8 @@ def render(report) -> str:
         report = report.to_dict()
     elif not isinstance(report, dict) and hasattr(report, "to_json"):
         report = json.loads(report.to_json())
-    if not isinstance(report, dict):
-        raise TypeError(f"report: expected the report's JSON dict, got {type(report).__name__}")
-    results = [r for r in (report.get("results") or []) if isinstance(r, dict)]
+    report = validated(report)
+    results = report["results"]
     errata = _errata()
     title = f"deformer-ref check: {report.get('backend', '?')} (profile {report.get('profile', '?')})"
     body = [_el("h1", _text(title))]
@@ -375,7 +372,7 @@ def render(report) -> str:
         "<!DOCTYPE html>\n"
         '<html xmlns="http://www.w3.org/1999/xhtml" lang="en"><head><meta charset="utf-8"/>'
         + _el("title", _text(title))
-        + _el("style", _text(_CSS))
+        + _el("style", _CSS)
         + "</head><body>"
         + "".join(body)
         + "</body></html>\n"

@@ -7,11 +7,16 @@ one test per invariant of deformer_ref.golden.invariants (id "invariant[INV-n:na
 by id, name or component; --deformer-only-invariants PATTERN keeps only matching invariants,
 --deformer-hypothesis-profile ci|fast|long picks the hypothesis settings; --deformer-profile float64
 tightens the invariant tolerances, float32 and bfloat16 use the float32 ones).
+A backend that cannot be loaded is a usage error; a KeyboardInterrupt in a case stops the session;
+every failure text is printable, an exception whose __str__ raises "(unprintable)" (GOLD-31).
 """
 
 from __future__ import annotations
 
 import pytest
+
+from ._html_input import differing
+from ._text import printable
 
 
 def pytest_addoption(parser):
@@ -54,6 +59,8 @@ class GoldenItem(pytest.Item):
             golden_dir=self.golden_dir,
             name=self.config.getoption("deformer_backend"),
         )
+        if rep.interrupted:
+            raise KeyboardInterrupt(f"{self.case_id}: interrupted")
         res = [r for r in rep.results if r.id == self.case_id]
         if not res:
             raise AssertionError(f"{self.case_id}: not in the golden store")
@@ -61,21 +68,16 @@ class GoldenItem(pytest.Item):
         if res.status == "skip":
             pytest.skip(res.message)
         if res.status not in ("pass", "partial"):
+            lines = [f"{self.case_id}: " + "; ".join(x for x in (res.first_failure, res.message) if x)]
             worst = res.worst
-            detail = (
-                ""
-                if worst is None
-                else (
-                    f"\n  worst: {worst.name}{list(worst.worst_index)} got {worst.got!r} "
-                    f"expected {worst.expected!r} (max abs {worst.max_abs:.3g}, "
-                    f"headroom {worst.headroom:.3g})"
+            if worst is not None:
+                got, exp = differing(worst.got, worst.expected)
+                lines.append(
+                    f"  worst: {worst.name}{list(worst.worst_index)} got {got} expected {exp} "
+                    f"(max abs {worst.max_abs:.3g}, headroom {worst.headroom:.3g})"
                 )
-            )
-            raise AssertionError(
-                f"{self.case_id}: "
-                + "; ".join(x for x in (res.first_failure, res.message) if x)
-                + f"{detail}\n  repro: {res.repro}"
-            )
+            lines.append(f"  repro: {res.repro}")
+            raise AssertionError("\n".join(map(printable, lines)))
 
     def repr_failure(self, excinfo):
         return str(excinfo.value) if isinstance(excinfo.value, AssertionError) else super().repr_failure(excinfo)
@@ -100,14 +102,19 @@ class InvariantItem(pytest.Item):
 
     def repr_failure(self, excinfo):
         exc = excinfo.value
-        if isinstance(exc, AssertionError):
-            from .invariants import repro_line
+        from .backends import describe, text_of
+        from .invariants import _core
 
-            notes = "\n".join(getattr(exc, "__notes__", []))
-            return f"{self.inv.id} {self.inv.name}: {exc}\n{notes}\n  repro: " + repro_line(
-                self.config.getoption("deformer_backend"), self.profile, self.inv.id
-            )
-        return super().repr_failure(excinfo)
+        repro = _core.repro_line(self.config.getoption("deformer_backend"), self.profile, self.inv.id)
+        if isinstance(exc, AssertionError):
+            head, notes = f"{type(exc).__name__}: {text_of(exc)}", _core.notes_of(exc)
+        else:  # the backend crashed: pytest's traceback, or one line if even that cannot be printed
+            try:
+                return super().repr_failure(excinfo)
+            except Exception:
+                head, notes = describe(exc), _core.notes_of(exc)
+        lines = [f"{self.inv.id} {self.inv.name}: {head}", *notes.split("\n"), f"  repro: {repro}"]
+        return "\n".join(printable(ln) for ln in lines if ln)
 
     def reportinfo(self):
         return "invariants", None, self.name
@@ -118,9 +125,12 @@ def pytest_collection_modifyitems(session, config, items):
     if not spec:
         return
     from . import registry
-    from .backends import load_backend
+    from .backends import BackendLoadError, load_backend
 
-    backend = load_backend(spec)
+    try:
+        backend = load_backend(spec)
+    except BackendLoadError as exc:  # a usage error, not an INTERNALERROR (GOLD-31)
+        raise pytest.UsageError(f"--deformer-backend: {printable(exc)}") from None
     profile = config.getoption("deformer_profile")
     gdir = config.getoption("deformer_golden_dir")
     new = [

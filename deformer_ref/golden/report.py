@@ -8,10 +8,13 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from ._html_input import differing
+from ._text import md_escape, printable
 from .backends import describe
 
 
@@ -71,7 +74,23 @@ class CaseResult:
     @property
     def worst(self):
         """The output with the largest headroom (a NaN headroom counts as the worst), or None."""
-        return max(self.outputs, key=lambda o: math.inf if math.isnan(o.headroom) else o.headroom, default=None)
+        return worst_of(self.outputs)
+
+
+def _badness(o):
+    h = o.headroom
+    return (True, math.inf) if math.isnan(h) else (False, h)
+
+
+def worst_of(outputs):
+    """The output with the largest headroom, a NaN headroom first (GOLD-33), or None."""
+    return max(outputs, key=_badness, default=None)
+
+
+def failure_message(outputs) -> str:
+    """The message of the worst failing output (GOLD-33), '' when every output passed."""
+    w = worst_of([o for o in outputs if not o.passed])
+    return "" if w is None else w.message
 
 
 def _num(v):
@@ -92,6 +111,18 @@ def _num(v):
 
 def _g(v, fmt=".3g"):
     return "NaN" if isinstance(v, float) and math.isnan(v) else format(v, fmt)
+
+
+def _longest_backtick_run(text) -> int:
+    return max(map(len, re.findall("`+", text)), default=0)
+
+
+def md_block(*texts) -> list:
+    """Lines of a fenced markdown code block holding texts: each line printable, the fence longer
+    than any backtick run inside, so nothing inside can close it (GOLD-26)."""
+    lines = [printable(ln) for t in texts for ln in str(t).strip().split("\n")]
+    fence = "`" * max(3, 1 + max(map(_longest_backtick_run, lines), default=0))
+    return [fence, *lines, fence]
 
 
 @dataclass
@@ -126,6 +157,11 @@ class Report:
     @property
     def skipped(self):
         return self._ids("skip")
+
+    @property
+    def interrupted(self):
+        """True when a KeyboardInterrupt ended the run early (check() notes it)."""
+        return any(str(n).startswith("interrupted") for n in self.notes)
 
     @property
     def ok(self):
@@ -170,8 +206,10 @@ class Report:
         return json.dumps(self.to_dict(), indent=1, allow_nan=False)
 
     def to_markdown(self):
-        lines = [f"# deformer-ref check: `{self.backend}` (profile {self.profile})", "", f"**{self.summary()}**", ""]
-        lines += [f"- {n}" for n in self.notes] + ([""] if self.notes else [])
+        """The report as GitHub markdown; every string from a backend or a file is md_escape'd (GOLD-26)."""
+        title = f"# deformer-ref check: {md_escape(self.backend)} (profile {md_escape(self.profile)})"
+        lines = [title, "", f"**{self.summary()}**", ""]
+        lines += [f"- {md_escape(n)}" for n in self.notes] + ([""] if self.notes else [])
         lines += [
             "| case | status | max abs | max rel | headroom | worst index (got / expected) | message |",
             "|---|---|---|---|---|---|---|",
@@ -182,22 +220,24 @@ class Report:
             worst = r.worst
             msg = (r.first_failure + "; " if r.first_failure else "") + r.message
             if r.not_provided:
-                msg += ("; " if msg else "") + f"not provided: {', '.join(r.not_provided)}"
-            msg = msg.replace("|", "\\|")
+                msg += ("; " if msg else "") + f"not provided: {', '.join(map(str, r.not_provided))}"
+            head = f"| {md_escape(r.id)} | {md_escape(r.status)} |"
             if worst is None:
-                lines.append(f"| {r.id} | {r.status} | | | | | {msg} |")
+                lines.append(f"{head} | | | | {md_escape(msg)} |")
                 continue
+            got, exp = differing(worst.got, worst.expected)
+            where = md_escape(f"{worst.name}{list(worst.worst_index)} ({got} / {exp})")
             lines.append(
-                f"| {r.id} | {r.status} | {_g(worst.max_abs)} | {_g(worst.max_rel)} | {_g(worst.headroom)} | "
-                f"{worst.name}{list(worst.worst_index)} ({_g(worst.got, '.6g')} / {_g(worst.expected, '.6g')}) "
-                f"| {msg} |"
+                f"{head} {_g(worst.max_abs)} | {_g(worst.max_rel)} | {_g(worst.headroom)} | {where} | {md_escape(msg)} |"
             )
         bad = [r for r in self.results if r.status in FAILING + ("known",)]
         if bad:
-            lines += ["", "## Reproduce", ""] + [f"- `{r.repro}`" for r in bad if r.repro]
+            lines += ["", "## Reproduce", ""] + [f"- {md_escape(r.repro)}" for r in bad if r.repro]
         skips = [r for r in self.results if r.status == "skip"]
         if skips:
-            lines += ["", f"## Skipped ({len(skips)})", ""] + [f"- {r.id}: {r.message}" for r in skips]
+            lines += ["", f"## Skipped ({len(skips)})", ""] + [
+                f"- {md_escape(r.id)}: {md_escape(r.message)}" for r in skips
+            ]
         return "\n".join(lines) + "\n"
 
     def to_html(self):
@@ -230,7 +270,15 @@ def _as_array(got):
 
 
 def compare(name, got, expected, atol, rtol):
-    """OutputResult for one array under |got - exp| <= atol + rtol |exp| (NaN must meet NaN)."""
+    """OutputResult for one array under |got - exp| <= atol + rtol |exp| (NaN must meet NaN).
+
+    Runs under its own np.errstate: a backend that left numpy raising on underflow or overflow
+    (np.seterr) cannot turn a correct result into an error (GOLD-30)."""
+    with np.errstate(all="ignore"):
+        return _compare(name, got, expected, atol, rtol)
+
+
+def _compare(name, got, expected, atol, rtol):
     got, why = _as_array(got)
     if got is None:
         return OutputResult(name, False, math.nan, math.nan, math.inf, message=f"{name}: {why}")
@@ -263,16 +311,16 @@ def compare(name, got, expected, atol, rtol):
             idx,
             float(got[idx]),
             float(expected[idx]),
-            f"{name}: {int(bad.sum())} integer/bool values differ (they must match exactly)",
+            f"{name}: {int(bad.sum())} integer/bool values differ (they must match exactly), first at "
+            f"{list(idx)}: got {got[idx]!r}, expected {expected[idx]!r}",
         )
     g, e = got.astype(np.float64), expected.astype(np.float64)
     nan_e, nan_g = np.isnan(e), np.isnan(g)
     same_inf = np.isinf(e) & (g == e)
-    with np.errstate(invalid="ignore", over="ignore"):
-        err = np.where(nan_e | nan_g | same_inf, 0.0, np.abs(g - e))
-        allowed = atol + rtol * np.abs(np.where(np.isfinite(e), e, 0.0))
-        ratio = np.where(err == 0, 0.0, err / allowed)
-        rel = np.where(err == 0, 0.0, err / np.where(np.isfinite(e) & (e != 0), np.abs(e), np.nan))
+    err = np.where(nan_e | nan_g | same_inf, 0.0, np.abs(g - e))
+    allowed = atol + rtol * np.abs(np.where(np.isfinite(e), e, 0.0))
+    ratio = np.where(err == 0, 0.0, err / allowed)
+    rel = np.where(err == 0, 0.0, err / np.where(np.isfinite(e) & (e != 0), np.abs(e), np.nan))
     mismatch = nan_e ^ nan_g
     ratio = np.where(mismatch | np.isnan(ratio), np.inf, ratio)
     k = int(np.argmax(ratio))
@@ -283,16 +331,12 @@ def compare(name, got, expected, atol, rtol):
     rel_fin = rel[~mismatch & np.isfinite(rel)]
     max_rel = float(rel_fin.max()) if rel_fin.size else (math.inf if max_abs > 0 else 0.0)
     res = OutputResult(name, head <= 1.0, max_abs, max_rel, head, idx, float(g.flat[k]), float(e.flat[k]))
+    what, exp = differing(g.flat[k], e.flat[k])
     if mismatch.any():
         n = int(mismatch.sum())
-        what = "NaN" if nan_g.flat[k] else f"{g.flat[k]:.6g}"
-        exp = "NaN" if nan_e.flat[k] else f"{e.flat[k]:.6g}"
         res.message = f"{name}: {n} NaN mismatch(es), first at {list(idx)}: got {what}, expected {exp}"
     elif not res.passed:
-        res.message = (
-            f"{name}: max abs {_g(max_abs)}, headroom {_g(head)} at {list(idx)} "
-            f"(got {g.flat[k]:.6g}, expected {e.flat[k]:.6g})"
-        )
+        res.message = f"{name}: max abs {_g(max_abs)}, headroom {_g(head)} at {list(idx)} (got {what}, expected {exp})"
     return res
 
 

@@ -8,13 +8,16 @@ from __future__ import annotations
 
 import fnmatch
 import json
+import shlex
 import time
 from dataclasses import asdict, dataclass, field
 
 from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
-from ..backends import call, describe, load_backend, name_of
+from .._text import md_escape
+from ..backends import call, describe, load_backend, name_of, text_of
+from ..report import md_block
 
 __all__ = [
     "Invariant",
@@ -228,11 +231,14 @@ class InvariantReport:
         )
 
     def to_markdown(self):
+        """The report as GitHub markdown: text from the backend md_escape'd, the shrunk example in a
+        fence nothing inside can close (spec/golden-format.md GOLD-26)."""
         lines = [
-            f"# deformer-ref invariants: {self.backend}",
+            f"# deformer-ref invariants: {md_escape(self.backend)}",
             "",
             (
-                f"Profile {self.profile}, hypothesis profile {self.hypothesis_profile}: **{self.summary()}**. "
+                f"Profile {md_escape(self.profile)}, hypothesis profile {md_escape(self.hypothesis_profile)}: "
+                f"**{self.summary()}**. "
                 "The invariants are defined in spec/invariants.md."
             ),
             "",
@@ -240,23 +246,18 @@ class InvariantReport:
             "|---|---|---|---|---|---|",
         ]
         for r in self.results:
-            detail = (r.message.splitlines() or [""])[0].replace("|", "\\|")[:160]
-            lines.append(f"| {r.id} | {r.name} | {r.component} | {r.status} | {r.seconds:.2f} | {detail} |")
+            detail = md_escape((r.message.splitlines() or [""])[0][:160])
+            cells = (r.id, r.name, r.component, r.status)
+            lines.append("| " + " | ".join(map(md_escape, cells)) + f" | {r.seconds:.2f} | {detail} |")
         for r in self.results:
             if r.status in ("fail", "error"):
-                lines += [
-                    "",
-                    f"## {r.id} {r.name}: {r.status}",
-                    "",
-                    "```",
-                    r.message.strip(),
-                    r.example.strip(),
-                    "```",
-                    f"repro: `{repro_line(self.backend, self.profile, r.id)}`",
-                ]
+                lines += ["", f"## {md_escape(r.id)} {md_escape(r.name)}: {md_escape(r.status)}", ""]
+                lines += [md_escape(r.message.strip()), ""] + (md_block(r.example) + [""] if r.example.strip() else [])
+                lines.append(f"repro: {md_escape(repro_line(self.backend, self.profile, r.id))}")
         skipped = [r for r in self.results if r.status == "skip"]
         if skipped:
-            lines += ["", "## Skipped", ""] + [f"- {r.id} {r.name}: {r.message}" for r in skipped]
+            lines += ["", "## Skipped", ""]
+            lines += [f"- {md_escape(r.id)} {md_escape(r.name)}: {md_escape(r.message)}" for r in skipped]
         return "\n".join(lines) + "\n"
 
 
@@ -282,7 +283,16 @@ def run_one(inv, be, ctx, hypothesis_profile="ci"):
 
 def repro_line(backend, profile, inv_id):
     """The command that reruns one invariant on one backend."""
-    return f"deformer-ref invariants {backend} --profile {profile} --only {inv_id}"
+    return f"deformer-ref invariants {shlex.quote(str(backend))} --profile {profile} --only {inv_id}"
+
+
+def notes_of(exc) -> str:
+    """The exception's __notes__ (hypothesis' shrunk example) as text; anything but strings dropped."""
+    try:
+        notes = exc.__notes__
+    except BaseException:  # no notes, or a hostile attribute
+        return ""
+    return "\n".join(n for n in notes if isinstance(n, str)) if isinstance(notes, list) else ""
 
 
 class InvariantTimeout(Exception):
@@ -319,15 +329,15 @@ def run(backend, only=None, profile="float32", hypothesis_profile="ci", progress
             _run_bounded(inv, be, ctx, hypothesis_profile, timeout)
         except Unsupported as exc:
             res.status, res.message = "skip", str(exc)
-        except AssertionError as exc:
-            res.status, res.message = "fail", f"{type(exc).__name__}: {exc}".strip()
-            res.example = "\n".join(getattr(exc, "__notes__", []))
+        except AssertionError as exc:  # several lines kept; an unprintable one is "(unprintable)" (GOLD-27)
+            res.status, res.message = "fail", f"{type(exc).__name__}: {text_of(exc)}".strip()
+            res.example = notes_of(exc)
         except KeyboardInterrupt:
             raise
         except BaseException as exc:  # a backend that crashes on valid input (SystemExit too) fails the invariant
             res.status = "error"
             res.message = describe(exc)[-400:]  # one line, once (format_exception_only repeated it)
-            res.example = "\n".join(getattr(exc, "__notes__", []))
+            res.example = notes_of(exc)
         res.seconds = time.perf_counter() - t
         rep.results.append(res)
     return rep
