@@ -1,4 +1,4 @@
-"""The input check of `html.render`'s dict API (spec/inputs.md INPUT-20..INPUT-23), and the
+"""The input check of `html.render`'s dict API (spec/inputs.md INPUT-20..INPUT-22), and the
 number formatting the reports share.
 
 `validated(report)` returns a copy of the report's JSON form in which every number is a float

@@ -7,7 +7,7 @@ known differences (errata), partial and skipped cases with their reasons, and fo
 a divergence chart: the headroom (error / allowed) of every intermediate in pipeline order on a
 log scale with the tolerance line at 1, the first point over 1 marked.
 
-Input: the report's JSON form (a dict, validated with named errors, spec/inputs.md INPUT-20..23; a
+Input: the report's JSON form (a dict, validated with named errors, spec/inputs.md INPUT-20..22; a
 Report object is accepted through its to_dict() / to_json()):
 {"backend", "profile", "summary", "results": [{"id", "function", "status", "message", "repro",
 "atol", "rtol", "erratum", "not_provided", "outputs": [{"name", "passed", "max_abs", "max_rel",
