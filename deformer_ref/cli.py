@@ -156,28 +156,20 @@ def _cmd_mutants(args) -> int:
     return 0 if rows and k == len(rows) else 1
 
 
-def _report_target(args, extensions) -> bool:
-    """Check --report before the run (GOLD-32); False (after one line on stderr) if refused."""
-    from .golden.reportfile import ReportPathError, check_target
-
-    try:
-        args.report and check_target(args.report, extensions)
-    except ReportPathError as exc:
-        print(f"deformer-ref: {exc}", file=sys.stderr)
-        return False
-    return True
-
-
-def _write_report(path, text):
+def _refused_report(args, extensions) -> bool:
+    """Check --report before the run (GOLD-32); True (after one line on stderr) if it is refused."""
     from .golden import reportfile
 
-    reportfile.write(path, text)
+    why = reportfile.refused(args.report, extensions)
+    if why:
+        print(why, file=sys.stderr)
+    return bool(why)
 
 
 def _cmd_invariants(args) -> int:
-    from .golden import backends
+    from .golden import backends, reportfile
 
-    if not _report_target(args, (".md", ".json")):
+    if _refused_report(args, (".md", ".json")):
         return 2
     try:
         backends.load_backend(args.backend)
@@ -209,7 +201,7 @@ def _cmd_invariants(args) -> int:
                 _say("     " + r.example.replace("\n", "\n     "))
             _say(f"     repro: {invariants.repro_line(args.backend, args.profile, r.id)}")
     if args.report:
-        _write_report(args.report, rep.to_json() if args.report.endswith(".json") else rep.to_markdown())
+        reportfile.write(args.report, rep.to_json() if args.report.endswith(".json") else rep.to_markdown())
     _say(f"deformer-ref invariants {args.backend} ({args.profile}, {args.hypothesis_profile}): {rep.summary()}")
     if not rep.results:
         _say(f"no invariant matches {args.only!r}", file=sys.stderr)
@@ -217,10 +209,24 @@ def _cmd_invariants(args) -> int:
     return 0 if rep.ok else 1
 
 
-def _cmd_check(args) -> int:
-    from .golden import backends, commands
+def _no_case_hint(args) -> str:
+    """Why nothing ran: no case matches, or only paper-scale cases that were never generated."""
+    from .golden import registry
 
-    if not _report_target(args, (".md", ".json", ".html")):
+    large = [c.id for c in registry.select(args.only, include_large=True) if c.large]
+    if not large:
+        return f"no case matches {args.only!r} (deformer-ref golden cases lists them)"
+    gdir = f" --golden-dir {args.golden_dir}" if args.golden_dir else ""
+    return (
+        f"{', '.join(large)}: paper-scale, not in the store; make it with "
+        f"deformer-ref golden regenerate --include-large --only {','.join(large)}{gdir}"
+    )
+
+
+def _cmd_check(args) -> int:
+    from .golden import backends, commands, reportfile
+
+    if _refused_report(args, (".md", ".json", ".html")):
         return 2
     try:
         be = backends.load_backend(args.backend)
@@ -246,12 +252,12 @@ def _cmd_check(args) -> int:
         _say(f"traceback of the first error the backend raised:\n{tracebacks[0].rstrip()}")
     if args.report:
         ext = args.report.rsplit(".", 1)[-1]
-        _write_report(args.report, {"json": rep.to_json, "html": rep.to_html}.get(ext, rep.to_markdown)())
+        reportfile.write(args.report, {"json": rep.to_json, "html": rep.to_html}.get(ext, rep.to_markdown)())
     for n in rep.notes:
         _say(f"note: {n}")
     _say(f"deformer-ref check {args.backend} ({args.profile}): {rep.summary()}")
     if not rep.results:
-        _say(f"no case matches {args.only!r} (deformer-ref golden cases lists them)", file=sys.stderr)
+        _say(_no_case_hint(args), file=sys.stderr)
         return 2
     return 0 if rep.ok else 1
 

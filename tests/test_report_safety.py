@@ -315,3 +315,16 @@ def test_a_backend_name_that_is_not_utf8_still_gives_a_whole_report(tmp_path, ex
     assert out.returncode == 0, out.stderr
     text = rep.read_bytes().decode("utf-8")  # whole, valid UTF-8: the name is escaped, not written raw
     assert "1 passed" in text and "\\udcff" in text.replace("\\\\", "\\")
+
+
+def test_asking_for_a_paper_scale_case_that_was_never_generated_says_how_to_make_it(tmp_path, capsys):
+    import shutil
+
+    from deformer_ref.golden import registry, store
+
+    large = next(c.id for c in registry.CASES if c.large)
+    d = tmp_path / "store"
+    shutil.copytree(store.default_dir(), d, ignore=shutil.ignore_patterns("large"))
+    assert cli.main(["check", "deformer_ref", "--only", large, "-q", "--golden-dir", str(d)]) == 2
+    err = capsys.readouterr().err
+    assert "no case matches" not in err and f"regenerate --include-large --only {large}" in err

@@ -44,6 +44,15 @@ def check_target(path, extensions) -> str:
     return path
 
 
+def refused(path, extensions) -> str:
+    """'' when `path` is None or may take a report, else the one-line refusal (for stderr)."""
+    try:
+        path is None or check_target(path, extensions)
+    except ReportPathError as exc:
+        return f"deformer-ref: {exc}"
+    return ""
+
+
 def write(path, text: str) -> None:
     """Write `text` (UTF-8) at `path` atomically; a symbolic link that appeared since the check is
     replaced by the report, its target untouched."""
