@@ -61,12 +61,18 @@ reports = st.builds(
 FUZZ = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 
+def _bare(line):
+    """line without its backslash escapes (each backslash and the character it escapes)."""
+    return re.sub(r"\\.", "", line)
+
+
 def _md_is_inert(md):
     md.encode("utf-8")  # no lone surrogate left
     for line in md.split("\n"):
         assert line.isprintable(), repr(line)
-        assert "`" not in line and "<" not in line and ">" not in line, repr(line)
-        assert not re.search(r"&(?!amp;|lt;|gt;|#96;)", line), repr(line)  # every & starts one of our entities
+        bare = _bare(line)
+        assert "`" not in bare and "<" not in bare and ">" not in bare, repr(line)
+        assert not re.search(r"&(?!amp;|lt;|gt;)", bare), repr(line)  # every & starts one of the entities
 
 
 @FUZZ
@@ -76,7 +82,7 @@ def test_check_markdown_is_inert(rep):
     _md_is_inert(md)
     for line in md.split("\n"):
         if line.startswith("| ") and not line.startswith("| case "):
-            assert len(re.findall(r"(?<!\\)\|", line)) == 8, line  # seven cells, data pipes escaped
+            assert _bare(line).count("|") == 8, line  # seven cells, data pipes escaped
 
 
 @FUZZ

@@ -71,12 +71,12 @@ def _ns(**comps):
 
 # ---------------------------------------------------------------------------- text helpers (GOLD-25)
 def test_printable_escapes_every_control_and_bidi_character():
-    s = "a\x1b[31m\r\n\t\x00\x7f\x9b\u202e\u2066\u2028\ud800\U000e0001 b\\x"
+    s = "a\x1b[31m\r\n\t\x00\x7f\x9b\u202e\u2066\u2028\ud800\U000e0001 b"
     out = printable(s)
     assert out.isprintable() and out.startswith("a\\x1b[31m\\r\\n\\t\\x00\\x7f\\x9b\\u202e\\u2066\\u2028\\ud800")
-    assert out.endswith("\\U000e0001 b\\x") and printable("plain ünïcode") == "plain ünïcode"
+    assert out.endswith("\\U000e0001 b") and printable("plain ünïcode C:\\x") == "plain ünïcode C:\\x"
     md = md_escape("```x``` | <b>&amp;</b>\n# h")
-    assert not set("`|<>\n") & set(md.replace("\\|", "")) and "&amp;amp;" in md
+    assert "<" not in md and "\n" not in md and "&amp;amp;" in md and "\\`\\`\\`" in md and "\\|" in md
 
 
 # ------------------------------------------------------------------- markdown / terminal (GOLD-26)

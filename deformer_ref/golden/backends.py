@@ -32,7 +32,7 @@ def one_line(text, limit=500) -> str:
 
 
 def text_of(exc) -> str:
-    """str(exc), or '(unprintable)' when its __str__ raises or returns no str (GOLD-27)."""
+    """str(exc), or '(unprintable)' when its __str__ raises or returns no str (GOLD-28)."""
     try:
         msg = str(exc)
     except BaseException:  # a hostile __str__

@@ -119,7 +119,7 @@ def _longest_backtick_run(text) -> int:
 
 def md_block(*texts) -> list:
     """Lines of a fenced markdown code block holding texts: each line printable, the fence longer
-    than any backtick run inside, so nothing inside can close it (GOLD-26)."""
+    than any backtick run inside, so nothing inside can close it (GOLD-27)."""
     lines = [printable(ln) for t in texts for ln in str(t).strip().split("\n")]
     fence = "`" * max(3, 1 + max(map(_longest_backtick_run, lines), default=0))
     return [fence, *lines, fence]
@@ -206,7 +206,7 @@ class Report:
         return json.dumps(self.to_dict(), indent=1, allow_nan=False)
 
     def to_markdown(self):
-        """The report as GitHub markdown; every string from a backend or a file is md_escape'd (GOLD-26)."""
+        """The report as GitHub markdown; every string from a backend or a file is md_escape'd (GOLD-27)."""
         title = f"# deformer-ref check: {md_escape(self.backend)} (profile {md_escape(self.profile)})"
         lines = [title, "", f"**{self.summary()}**", ""]
         lines += [f"- {md_escape(n)}" for n in self.notes] + ([""] if self.notes else [])

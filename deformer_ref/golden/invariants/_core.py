@@ -232,7 +232,7 @@ class InvariantReport:
 
     def to_markdown(self):
         """The report as GitHub markdown: text from the backend md_escape'd, the shrunk example in a
-        fence nothing inside can close (spec/golden-format.md GOLD-26)."""
+        fence nothing inside can close (spec/golden-format.md GOLD-27)."""
         lines = [
             f"# deformer-ref invariants: {md_escape(self.backend)}",
             "",
@@ -329,7 +329,7 @@ def run(backend, only=None, profile="float32", hypothesis_profile="ci", progress
             _run_bounded(inv, be, ctx, hypothesis_profile, timeout)
         except Unsupported as exc:
             res.status, res.message = "skip", str(exc)
-        except AssertionError as exc:  # several lines kept; an unprintable one is "(unprintable)" (GOLD-27)
+        except AssertionError as exc:  # several lines kept; an unprintable one is "(unprintable)" (GOLD-28)
             res.status, res.message = "fail", f"{type(exc).__name__}: {text_of(exc)}".strip()
             res.example = notes_of(exc)
         except KeyboardInterrupt:
