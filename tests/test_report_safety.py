@@ -328,3 +328,17 @@ def test_asking_for_a_paper_scale_case_that_was_never_generated_says_how_to_make
     assert cli.main(["check", "deformer_ref", "--only", large, "-q", "--golden-dir", str(d)]) == 2
     err = capsys.readouterr().err
     assert "no case matches" not in err and f"regenerate --include-large --only {large}" in err
+
+
+def test_an_unprintable_not_implemented_error_is_a_skip_with_a_reason():
+    from deformer_ref.golden import invariants
+
+    class Nope(NotImplementedError):
+        def __str__(self):
+            raise RuntimeError("no")
+
+    def relu(x):
+        raise Nope()
+
+    rep = invariants.run(_ns(nn={"relu": relu, "leaky_relu": relu}), only="INV-4")
+    assert rep.skipped == ["INV-4"] and "(unprintable)" in rep.results[0].message

@@ -98,7 +98,7 @@ class InvariantItem(pytest.Item):
         try:
             _core.run_one(self.inv, self.backend, _core.Ctx(self.profile), self.hypothesis_profile)
         except _core.Unsupported as exc:
-            pytest.skip(str(exc))
+            pytest.skip(printable(str(exc)))
 
     def repr_failure(self, excinfo):
         exc = excinfo.value
@@ -114,7 +114,7 @@ class InvariantItem(pytest.Item):
             except Exception:
                 head, notes = describe(exc), _core.notes_of(exc)
         lines = [f"{self.inv.id} {self.inv.name}: {head}", *notes.split("\n"), f"  repro: {repro}"]
-        return "\n".join(printable(ln) for ln in lines if ln)
+        return "\n".join(printable(part) for ln in lines if ln for part in ln.split("\n"))
 
     def reportinfo(self):
         return "invariants", None, self.name

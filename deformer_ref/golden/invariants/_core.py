@@ -108,7 +108,7 @@ class Proxy:
         try:
             return self._obj(*args, **kwargs)
         except NotImplementedError as exc:
-            raise Unsupported(f"{self._path} raised NotImplementedError: {exc}") from None
+            raise Unsupported(f"{self._path} raised NotImplementedError: {text_of(exc)}") from None
 
     def has(self, path):
         obj = self._obj
