@@ -62,13 +62,20 @@ def _cmd_regenerate(args) -> int:
     return 0
 
 
+def _say(text, file=None):
+    """print() of text that may come from a backend or a file: printable only (GOLD-26)."""
+    from .golden._text import printable
+
+    print("\n".join(printable(line) for line in str(text).split("\n")), file=file)
+
+
 def _print_failures(rep):
     for r in rep.results:
         if r.status in ("fail", "error", "known"):
             head = "KNOWN" if r.status == "known" else "FAIL"
-            print(f"{head} {r.id}: " + "; ".join(x for x in (r.first_failure, r.message) if x))
+            _say(f"{head} {r.id}: " + "; ".join(x for x in (r.first_failure, r.message) if x))
             if r.repro:
-                print(f"     repro: {r.repro}")
+                _say(f"     repro: {r.repro}")
 
 
 def _print_skips(rep):
@@ -79,7 +86,7 @@ def _print_skips(rep):
             by_reason.setdefault(r.message or "no reason given", []).append(r.id)
     for reason, ids in by_reason.items():
         more = f", ... (+{len(ids) - 3})" if len(ids) > 3 else ""
-        print(f"SKIP {len(ids)} case{'s' * (len(ids) > 1)} ({', '.join(ids[:3])}{more}): {reason}")
+        _say(f"SKIP {len(ids)} case{'s' * (len(ids) > 1)} ({', '.join(ids[:3])}{more}): {reason}")
 
 
 def _cmd_verify(args) -> int:
@@ -165,89 +172,15 @@ def _cmd_mutants(args) -> int:
 
 
 def _cmd_invariants(args) -> int:
-    from .golden import backends
+    from .golden import console
 
-    try:
-        backends.load_backend(args.backend)
-    except backends.BackendLoadError as exc:
-        print(exc, file=sys.stderr)
-        return 2
-    try:
-        from .golden import invariants
-    except ImportError as exc:  # hypothesis is the `test` extra
-        print(f"the invariant suite needs hypothesis (pip install deformer-ref[test]): {exc}", file=sys.stderr)
-        return 2
-    if args.timeout is not None and not args.timeout > 0:
-        print(f"--timeout: expected a positive number of seconds, got {args.timeout}", file=sys.stderr)
-        return 2
-    prog = _progress(args.quiet)
-    rep = invariants.run(
-        args.backend,
-        only=args.only,
-        profile=args.profile,
-        hypothesis_profile=args.hypothesis_profile,
-        progress=prog,
-        timeout=args.timeout,
-    )
-    _done(prog)
-    for r in rep.results:
-        if r.status in ("fail", "error"):
-            print(f"FAIL {r.id} {r.name}: {r.message}".rstrip())
-            if r.example:
-                print("     " + r.example.replace("\n", "\n     "))
-            print(f"     repro: {invariants.repro_line(args.backend, args.profile, r.id)}")
-    if args.report:
-        with open(args.report, "w") as fh:
-            fh.write(rep.to_json() if args.report.endswith(".json") else rep.to_markdown())
-    print(f"deformer-ref invariants {args.backend} ({args.profile}, {args.hypothesis_profile}): {rep.summary()}")
-    if not rep.results:
-        print(f"no invariant matches {args.only!r}", file=sys.stderr)
-        return 2
-    return 0 if rep.ok else 1
+    return console.run_invariants(args)
 
 
 def _cmd_check(args) -> int:
-    from .golden import backends, commands
+    from .golden import console
 
-    try:
-        be = backends.load_backend(args.backend)
-    except backends.BackendLoadError as exc:
-        print(exc, file=sys.stderr)
-        return 2
-    if args.report and not args.report.endswith((".md", ".json", ".html")):
-        print(f"--report: expected FILE.md, FILE.json or FILE.html, got {args.report!r}", file=sys.stderr)
-        return 2
-    prog = _progress(args.quiet)  # repro lines carry the spec as typed and --golden-dir
-    rep = commands.check(
-        be,
-        profile=args.profile,
-        only=args.only,
-        golden_dir=args.golden_dir,
-        progress=prog,
-        timeout=args.timeout,
-        allow_errata=args.allow_errata,
-        name=args.backend,
-    )
-    _done(prog)
-    _print_failures(rep)
-    _print_skips(rep)
-    if args.report:
-        text = (
-            rep.to_json()
-            if args.report.endswith(".json")
-            else rep.to_html()
-            if args.report.endswith(".html")
-            else rep.to_markdown()
-        )
-        with open(args.report, "w", encoding="utf-8") as fh:
-            fh.write(text)
-    for n in rep.notes:
-        print(f"note: {n}")
-    print(f"deformer-ref check {args.backend} ({args.profile}): {rep.summary()}")
-    if not rep.results:
-        print(f"no case matches {args.only!r} (deformer-ref golden cases lists them)", file=sys.stderr)
-        return 2
-    return 0 if rep.ok else 1
+    return console.run_check(args)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -331,6 +264,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--allow-errata",
         action="store_true",
         help="failures on cases that pin a documented erratum (spec/errata.md) do not fail the run",
+    )
+    ch.add_argument(
+        "--traceback", action="store_true", help="print the whole traceback of the first exception the backend raised"
     )
     common(ch)
     ch.set_defaults(func=_cmd_check)

@@ -18,7 +18,7 @@ from . import backends, codec, registry, store, userstore
 from ._text import printable
 from .errata import ERRATA, applies
 from .regen import RefusedWrite, regenerate  # noqa: F401 (re-exported: golden.commands is the CLI's entry)
-from .report import NOT_PROVIDED, CaseResult, Report, compare, first_failure
+from .report import NOT_PROVIDED, CaseResult, Report, compare, failure_message, first_failure
 from .showcase import show, stored_inputs  # noqa: F401 (re-exported: golden.commands.show)
 from .store import StoreDamaged
 from .storeview import _OPEN, Store, open_store, user_cases  # noqa: F401 (re-exported: the tests clear _OPEN)
@@ -98,7 +98,7 @@ def run_case(fn, st, case, atol, rtol, repro, timeout=None, profile=None, who="t
         known = profile is not None and applies(case.erratum, profile)
         res.status = "known" if known else "fail"
         res.first_failure = first_failure(res.outputs)
-        res.message = bad[0].message
+        res.message = failure_message(res.outputs)
         if known:
             res.message = f"known difference {case.erratum}: {ERRATA.get(case.erratum, '')} -- {res.message}"
     elif res.not_provided:
