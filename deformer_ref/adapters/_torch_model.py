@@ -1,8 +1,9 @@
-"""The model backend of the torch adapter (spec/porting.md PORT-3, PORT-7, PORT-8), re-exported
-by `deformer_ref.adapters.torch` (import it from there): `default_dtype` (torch's default dtype for
-the run's precision while an official module is built), `intermediate_hooks` (official submodule
-names -> the oracle's intermediates, PORT-7) and `model_backend` / `ModelBackend` (a checker
-backend for the model/* golden cases on top of an official-layout torch DeformerNet, PORT-8).
+"""The model backend of the torch adapter (spec/porting.md PORT-3, PORT-7, PORT-8, PORT-15,
+PORT-18), re-exported by `deformer_ref.adapters.torch` (import it from there): `default_dtype`
+(torch's default dtype for the run's precision while an official module is built, serialised),
+`intermediate_hooks` (official submodule names -> the oracle's intermediates, PORT-7) and
+`model_backend` / `ModelBackend` (a checker backend for the model/* golden cases on top of the
+unmodified official DeformerNet, through _official.ROIForward / ImagesForward).
 """
 
 from __future__ import annotations
@@ -14,22 +15,28 @@ import numpy as np
 import torch
 
 from ..mano import MANOModel
+from ._official import STATE_LOCK, ImagesForward, ROIForward, side_tensor
 from ._torch_tensors import PROFILE_DTYPES, _check_dtype, capture, load_state_dict, to_numpy, to_torch
 
 
 # ------------------------------------------------------------------------------ model backend
 @contextlib.contextmanager
 def default_dtype(dtype):
-    """torch's default dtype set to `dtype` (float32 for dtypes torch cannot make the default,
-    e.g. bfloat16) inside the block: tensors a module builds from Python or numpy values
+    """PORT-18. torch's default dtype set to `dtype` (float32 for dtypes torch cannot make the
+    default, e.g. bfloat16) inside the block: tensors a module builds from Python or numpy values
     (`torch.Tensor(array)`, `nn.Linear`) are then made in the run's precision instead of being
-    rounded to float32 first (the official MANO layers' `th_*` buffers are made that way)."""
-    old = torch.get_default_dtype()
-    torch.set_default_dtype(dtype if dtype in (torch.float32, torch.float64) else torch.float32)
-    try:
-        yield
-    finally:
-        torch.set_default_dtype(old)
+    rounded to float32 first (the official MANO layers' `th_*` buffers are made that way).
+
+    The default is process-wide, so the block holds the adapter's lock: blocks of different
+    threads (or a timed-out call the checker abandoned) run one after the other, each sees its
+    own dtype, and the previous default is back when the block exits, also on an exception."""
+    with STATE_LOCK:
+        old = torch.get_default_dtype()
+        torch.set_default_dtype(dtype if dtype in (torch.float32, torch.float64) else torch.float32)
+        try:
+            yield
+        finally:
+            torch.set_default_dtype(old)
 
 
 def _tokens(B, T):  # (HW, B*T, C) sequence-first -> (B, T, HW, C)
@@ -102,16 +109,27 @@ def _models(mano):
     )
 
 
+def _backbone_widths_differ(net, params):
+    """Names under base_net. whose golden shape differs from the module's (the official FPN
+    hard-codes ResNet-50 widths, so a narrow-backbone case cannot be loaded into it)."""
+    own = net.state_dict()
+    return [
+        k
+        for k, v in params.items()
+        if k.startswith("base_net.") and k in own and tuple(np.shape(v)) != tuple(own[k].shape)
+    ]
+
+
 class ModelBackend:
-    """PORT-8. A checker backend exposing `model.forward` (the oracle's signature) on top of a
-    torch DeformerNet built by `build(config, mano_models) -> torch.nn.Module`."""
+    """PORT-8, PORT-15. A checker backend exposing `model.forward` and `model.forward_images` (the
+    oracle's signatures) on top of a torch DeformerNet built by `build(config, mano_models)`."""
 
     def __init__(self, build, dtype, allow_missing=("base_net.",)):
         if not callable(build):
             raise TypeError(f"build: expected a callable (config, mano) -> torch.nn.Module, got {type(build).__name__}")
         self.build, self.dtype, self.allow_missing = build, _check_dtype(dtype), tuple(allow_missing)
         self.__name__ = f"model_backend({getattr(build, '__qualname__', type(build).__name__)})"
-        self.model = types.SimpleNamespace(forward=self.forward)
+        self.model = types.SimpleNamespace(forward=self.forward, forward_images=self.forward_images)
 
     def set_profile(self, profile):
         """PORT-3: the checker's hook; the profile picks the torch dtype (PROFILE_DTYPES)."""
@@ -119,32 +137,82 @@ class ModelBackend:
             raise ValueError(f"profile: expected one of {sorted(PROFILE_DTYPES)}, got {profile!r}")
         self.dtype = PROFILE_DTYPES[profile]
 
-    def forward(
-        self, features, params, config, mano, *, side=None, roots3d=None, mode="eval", return_intermediates=False
-    ) -> dict:
-        """model.forward's signature (spec/model.md): features (B, T, C, H, W) -> the oracle's dict."""
+    def _net(self, config, models, params, dtype, images):
+        with default_dtype(dtype):  # PORT-18: serialised, restored on exit
+            net = self.build(config, models)
+        if images:
+            odd = _backbone_widths_differ(net, params)
+            if odd:
+                raise NotImplementedError(
+                    f"the net's backbone has other widths than this case's ({odd[0]}: case "
+                    f"{tuple(np.shape(params[odd[0]]))}, net {tuple(net.state_dict()[odd[0]].shape)}); "
+                    "the official FPN is ResNet-50 only (model/forward_images_paper_scale)"
+                )
+        allow = tuple(p for p in self.allow_missing if not (images and p == "base_net."))
+        load_state_dict(net, params, dtype, allow_missing=allow)
+        return net.eval()
+
+    @staticmethod
+    def _prepare(B, T, models, side, roots3d, mode, dtype):
         if mode not in ("eval", "train"):
             raise ValueError(f"mode: expected 'eval' or 'train', got {mode!r}")
-        feats = np.asarray(features)
-        B, T = feats.shape[:2]
-        models = _models(mano)
-        side = np.full((B, T), 0 if "right" in models else 1) if side is None else np.asarray(side)
-        if mode == "eval":  # the official DynamicFusionModule takes the eval path iff roots3d is given
+        if side is None:
+            side = np.full((B, T), 0 if "right" in models else 1)
+        # the official DynamicFusionModule takes the eval path iff roots3d is given
+        if mode == "eval":
             roots3d = np.zeros((B, T, 3)) if roots3d is None else roots3d
         else:
             roots3d = None
-        with default_dtype(self.dtype):
-            net = self.build(config, models)
-        load_state_dict(net, params, self.dtype, allow_missing=self.allow_missing)
-        net.eval()
+        return side_tensor(side, B, T, dtype), None if roots3d is None else to_torch(roots3d, dtype)
+
+    def forward(
+        self, features, params, config, mano, *, side=None, roots3d=None, mode="eval", return_intermediates=False
+    ) -> dict:
+        """model.forward's signature (spec/model.md): features (B, T, C, H, W) -> the oracle's dict,
+        through ROIForward (the official net with base_net and ops.roi_align bypassed, PORT-14)."""
+        dtype = self.dtype  # read once: a later set_profile never reaches a running call
+        feats = np.asarray(features)
+        B, T = feats.shape[:2]
+        models = _models(mano)
+        side_t, roots_t = self._prepare(B, T, models, side, roots3d, mode, dtype)
+        net = self._net(config, models, params, dtype, images=False)
         hooks = _mapping(config, B, T)
         with torch.no_grad(), capture(net, list(hooks), inputs=["mano_branch"], strict=False) as got:
-            res = net.net_forward(
-                to_torch(feats, self.dtype),
-                None,
-                mano_side=to_torch(side, torch.long),
-                roots3d=None if roots3d is None else to_torch(roots3d, self.dtype),
-            )
+            res = ROIForward(net)(to_torch(feats, dtype), side_t, roots_t)
+        return self._result(res, got, hooks, mode, B, T, return_intermediates)
+
+    def forward_images(
+        self, images, boxes, params, config, mano, *, side=None, roots3d=None, mode="eval", return_intermediates=False
+    ) -> dict:
+        """model.forward_images's signature (MODEL-17): images (B, T, 3, H, W), boxes (B, T, 4) ->
+        the oracle's dict, through the whole net as is (ImagesForward, PORT-15); intermediates `p2`
+        (base_net's output) and `rois` (position_embedding's input) are captured by hooks."""
+        dtype = self.dtype
+        imgs = np.asarray(images)
+        B, T = imgs.shape[:2]
+        models = _models(mano)
+        side_t, roots_t = self._prepare(B, T, models, side, roots3d, mode, dtype)
+        net = self._net(config, models, params, dtype, images=True)
+        hooks = _mapping(config, B, T)
+        with (
+            torch.no_grad(),
+            capture(net, list(hooks) + ["base_net"], inputs=["mano_branch", "position_embedding"], strict=False) as got,
+        ):
+            res = ImagesForward(net)(to_torch(imgs, dtype), to_torch(boxes, dtype), side_t, roots_t)
+        out = self._result(res, got, hooks, mode, B, T, return_intermediates)
+        if return_intermediates:
+            front = {}
+            p2 = got.get("base_net", [])
+            if len(p2) == 1:
+                a = p2[0][0] if isinstance(p2[0], tuple) else p2[0]
+                front["p2"] = a.reshape((B, T) + a.shape[1:])
+            rois = got.inputs.get("position_embedding", [])
+            if len(rois) == 1 and rois[0] is not None:
+                front["rois"] = rois[0].reshape((B, T) + rois[0].shape[1:])
+            out["intermediates"] = dict(front, **out["intermediates"])
+        return out
+
+    def _result(self, res, got, hooks, mode, B, T, return_intermediates):
         joints2d, preds = res[0], res[1]
         preds = preds[-1] if isinstance(preds, (list, tuple)) else preds
         out = {"joints2d": to_numpy(joints2d).reshape(B, T, -1, 2)}
@@ -185,14 +253,17 @@ class ModelBackend:
 def model_backend(build, dtype=torch.float32, *, allow_missing=("base_net.",)) -> ModelBackend:
     """PORT-8. A backend for the model/* cases: `deformer-ref check mypkg.backend:BACKEND`.
 
-    build(config: DeformerConfig, mano: {"right"/"left": MANOModel}) -> torch.nn.Module with the
-    official DeformerNet attribute names and `net_forward(rois (B, T, C, H, W), bbox_hand=None, *,
-    mano_side (B, T) long, roots3d (B, T, 3) or None)` returning (joints2d (B*T, 21, 2),
-    [pred_mano_results dict], gt) like the official net_forward minus the backbone. roots3d None
-    selects the official training outputs (mode="train"). `build` may raise NotImplementedError
-    for a variant it lacks (the case is skipped); it runs with torch's default dtype set to the
-    run's dtype (`default_dtype`). dtype: the default precision; the checker's profile overrides
-    it through `set_profile`. allow_missing: parameter prefixes the golden params do not hold
-    (the backbone).
+    build(config: DeformerConfig, mano: {"right"/"left": MANOModel}) -> torch.nn.Module: the
+    official DeformerNet as its code constructs it (`DeformerNet(..., pretrained=False)`, nothing
+    replaced), or any module with its attribute names and `net_forward(imgs, bbox_hand,
+    mano_side=None, mano_params=None, roots3d=None)`. `model.forward` runs it from the ROI
+    features with base_net and `ops.roi_align` bypassed for the call (ROIForward, PORT-14; a net
+    with `takes_rois = True` or without base_net gets the ROI features itself); `model.
+    forward_images` runs the whole net (PORT-15). mano_side is a (B, T) float tensor in the run's
+    dtype; roots3d None selects the official training outputs (mode="train"). `build` may raise
+    NotImplementedError for a variant it lacks (the case is skipped); it runs with torch's
+    default dtype set to the run's dtype (`default_dtype`, serialised). dtype: the default
+    precision; the checker's profile overrides it through `set_profile`. allow_missing:
+    parameter prefixes the golden params do not hold (the backbone, for model.forward).
     """
     return ModelBackend(build, dtype, allow_missing)

@@ -1,7 +1,7 @@
 """PyTorch glue for checking a torch port of Deformer against the golden store (spec/porting.md).
 
 Needs the optional extra `torch` (`pip install "deformer-ref[torch]"`, torch==2.13.0); the rest of
-deformer_ref never imports torch. Contents, all importable from here (PORT-2..8, PORT-12):
+deformer_ref never imports torch. Contents, all importable from here (PORT-2..8, PORT-12..18):
 
 - `to_torch(x, dtype)` / `to_numpy(t)`: conversions with an explicit dtype, never a default one;
 - `load_state_dict(module, state, dtype)`: converts the module to `dtype` first, then loads, and
@@ -11,11 +11,17 @@ deformer_ref never imports torch. Contents, all importable from here (PORT-2..8,
   so the official (manopth-style) MANO layers can be built without the licensed files;
 - `write_smplx_pkl(model, directory)`: the same model as the plain-array MANO_*.pkl that
   `smplx.MANO(model_path=...)` reads (PORT-12);
-- `model_backend(build, dtype)`: a backend for the model/* golden cases from a function that
-  builds an official-layout DeformerNet (attribute names of deformer-official.md section 6).
+- `model_backend(build, dtype)`: a backend for the model/* golden cases (`model.forward` from
+  ROI features, `model.forward_images` from pixels) from a function that builds the official
+  DeformerNet unmodified (or a module with its attribute names, `params.param_shapes`);
+- `ROIForward`, `ImagesForward`, `side_tensor`: the official net called as its own code calls it
+  (PORT-13..16);
+- `roi_align(features, boxes, output_size, ...)`: torchvision's roi_align in plain torch (PORT-17),
+  for a torchvision without compiled ops.
 
 This module holds the MANO part (PORT-6, PORT-12); the tensor glue (PORT-2..5) is
-_torch_tensors.py and the model backend (PORT-7, PORT-8) _torch_model.py, both re-exported here.
+_torch_tensors.py, the model backend (PORT-7, PORT-8, PORT-18) _torch_model.py, the official
+calling convention _official.py and ROIAlign _torch_roi.py, all re-exported here.
 """
 
 from __future__ import annotations
@@ -33,12 +39,14 @@ except ImportError as exc:  # pragma: no cover - exercised only without torch
     ) from exc
 
 from ..mano import MANOModel
+from ._official import ImagesForward, ROIForward, side_tensor
 from ._torch_model import (
     ModelBackend,
     default_dtype,
     intermediate_hooks,
     model_backend,
 )
+from ._torch_roi import roi_align
 from ._torch_tensors import (
     PROFILE_DTYPES,
     Captured,
@@ -62,6 +70,10 @@ __all__ = [
     "model_backend",
     "ModelBackend",
     "intermediate_hooks",
+    "ROIForward",
+    "ImagesForward",
+    "side_tensor",
+    "roi_align",
 ]
 
 
@@ -100,7 +112,7 @@ class ChLike:
 
 
 def official_mano_arrays(model: MANOModel) -> dict:
-    """PORT-6. MANOModel -> the dict `ready_arguments(MANO_*.pkl)` returns (reference/mano.md 1).
+    """PORT-6. MANOModel -> the dict `ready_arguments(MANO_*.pkl)` returns (spec/porting.md PORT-6).
 
     ChLike (`.r`): v_template (778, 3), shapedirs (778, 3, 10), posedirs (778, 3, 135), weights
     (778, 16), J (16, 3) = J_regressor @ v_template, betas (10,) zeros, pose (48,) zeros, trans
