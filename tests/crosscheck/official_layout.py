@@ -315,6 +315,9 @@ class DeformerNet(nn.Module):
         x = ops.roi_align(
             p2, torch.cat((idx, bbox_hand), 1), output_size=(self.r, self.r), spatial_scale=0.25, sampling_ratio=-1
         )
+        return self.head(x, B, T, mano_side.flatten(0, 1), roots3d)
+
+    def head(self, x, B, T, side, roots3d):  # x (B*T, C, r, r) ROI features, side (B*T,) float
         hs, memory = self.hand_transformer(x, None, self.hand_query_embed.weight, self.position_embedding(x))
         hm = self.hand_hm_embed(memory).permute(1, 2, 0).reshape(B * T, -1, self.r, self.r)
         joints2d = self.hand_hm_layer(hm)
@@ -327,7 +330,7 @@ class DeformerNet(nn.Module):
         pred = self.mano_branch(
             pose_feat,
             shape_feat,
-            mano_side=mano_side.flatten(0, 1),
+            mano_side=side,
             batch=B,
             T=T,
             roots3d=None if roots3d is None else roots3d.flatten(0, 1),
@@ -344,3 +347,13 @@ def build(cfg, models, **kw):
         raise NotImplementedError("the official DeformerNet has centre fusion and this test layer is DexYCB's")
     kw.setdefault("coord_change_mat", COORD_CHANGE.clone())
     return DeformerNet(cfg, models, pretrained=False, **kw)
+
+
+class RoisDeformerNet(DeformerNet):
+    """A rewrite whose net_forward starts at the ROI features and says so (`takes_rois`, PORT-14)."""
+
+    takes_rois = True
+
+    def net_forward(self, rois, bbox_hand=None, mano_side=None, mano_params=None, roots3d=None, coverage=None):
+        B, T = rois.shape[:2]
+        return self.head(rois.flatten(0, 1), B, T, mano_side.flatten(0, 1), roots3d)
