@@ -198,7 +198,10 @@ class ModelBackend:
             torch.no_grad(),
             capture(net, list(hooks) + ["base_net"], inputs=["mano_branch", "position_embedding"], strict=False) as got,
         ):
-            res = ImagesForward(net)(to_torch(imgs, dtype), to_torch(boxes, dtype), side_t, roots_t)
+            # boxes in the run's dtype; bfloat16 cannot hold pixel coordinates (2 px steps at 512), so
+            # they stay float32 there, as under autocast (PORT-15)
+            box_t = to_torch(boxes, torch.float32 if dtype == torch.bfloat16 else dtype)
+            res = ImagesForward(net)(to_torch(imgs, dtype), box_t, side_t, roots_t)
         out = self._result(res, got, hooks, mode, B, T, return_intermediates)
         if return_intermediates:
             front = {}

@@ -90,8 +90,9 @@ def roi_align(features, boxes, output_size, spatial_scale=1.0, sampling_ratio=-1
     """PORT-17. torchvision.ops.roi_align in torch (ROI-1..11): features (N, C, H, W) tensor, boxes
     (K, 5) rows [batch index, x1, y1, x2, y2] (or a list of (L_i, 4) tensors, one per image) ->
     (K, C, oh, ow) in the features' dtype, every step computed in that dtype (the CPU kernel's
-    arithmetic; ROI-11 for the grid count). compat="pure_torch" reproduces torchvision's
-    pure-PyTorch `_roi_align` (ROI-10); None = the compiled kernels.
+    arithmetic; ROI-11 for the grid count); bfloat16 / float16 features are computed in float32 and
+    the result rounded back (torchvision's autocast runs roi_align in float32). compat="pure_torch"
+    reproduces torchvision's pure-PyTorch `_roi_align` (ROI-10); None = the compiled kernels.
     """
     if compat not in (None, "pure_torch"):
         raise ValueError(f"compat: expected None or 'pure_torch', got {compat!r}")
@@ -99,6 +100,11 @@ def roi_align(features, boxes, output_size, spatial_scale=1.0, sampling_ratio=-1
         raise TypeError(f"features: expected a floating torch.Tensor, got {type(features).__name__}")
     if features.ndim != 4 or features.shape[2] < 1 or features.shape[3] < 1:
         raise ValueError(f"features: expected shape (N, C, H, W) with H, W >= 1, got {tuple(features.shape)}")
+    if features.dtype in (torch.bfloat16, torch.float16):  # torchvision's autocast policy: float32 inside
+        wide = [b.float() for b in boxes] if isinstance(boxes, (list, tuple)) else boxes
+        wide = wide.float() if isinstance(wide, torch.Tensor) else wide
+        out = roi_align(features.float(), wide, output_size, spatial_scale, sampling_ratio, aligned, compat=compat)
+        return out.to(features.dtype)
     rows = _as_rows(boxes, features)
     if isinstance(output_size, int) and not isinstance(output_size, bool):
         output_size = (output_size, output_size)

@@ -64,3 +64,24 @@ def _namespace(module):
 
 for _c in deformer_ref.COMPONENTS:
     globals()[_c] = _namespace(getattr(deformer_ref, _c))
+
+
+def _roi_align_float32(
+    features, boxes, output_size, spatial_scale=1.0, sampling_ratio=-1, aligned=False, *, compat=None
+):
+    """roi.roi_align as a float32 port computes it (ROI-11): the adaptive grid count is the ceiling
+    of the float32 box size, so (unlike the other functions here) each box runs the oracle's
+    per-box arithmetic on float32 arrays. Validation and shapes come from the oracle's own call."""
+    from deformer_ref import roi as _roi
+
+    f, b = _in(np.asarray(features)), _in(np.asarray(boxes))
+    shaped = _roi.roi_align(f, b, output_size, spatial_scale, sampling_ratio, aligned, compat=compat)
+    oh, ow = shaped.shape[2:]
+    for k, row in enumerate(b):
+        shaped[k] = _roi._one_box(
+            f[int(row[0])], row[1:], oh, ow, spatial_scale, int(sampling_ratio), bool(aligned), compat == "pure_torch"
+        )
+    return _out(shaped)
+
+
+roi.roi_align = _roi_align_float32  # noqa: F821 (the namespace made above)

@@ -3,7 +3,8 @@
 A value passes when |got - expected| <= atol + rtol * |expected| elementwise; NaN must meet NaN;
 integer and bool outputs must match exactly. Calibrated with `deformer-ref golden calibrate`
 (torch float32) and benchmarks/summation_model.py (a float32 backend that sums in running order,
-as XLA and many GPU reductions do: spec/tolerances.md SUM-1..3); every float32 entry keeps a
+as XLA and many GPU reductions do: spec/tolerances.md SUM-1..3; coordinate rounding for roi and
+backbone: SUM-4..6); every float32 entry keeps a
 margin >= 2x over the worst error of both, and every mutant of the catalogue still fails it.
 """
 
@@ -40,10 +41,11 @@ TOLERANCES = {
         "metrics": (1e-6, 1e-5, "SVD-based Procrustes in float32, means over 778 points; distances in metres"),
         "model": (2e-5, 2e-4, "the whole network: errors of every stage compound (intermediates are compared too)"),
         "roi": (
-            2e-6,
+            2e-4,
             1e-5,
-            "bilinear weights and a mean over at most a few dozen samples of O(1) features; "
-            "float32 sample coordinates move by ~1e-7 pixel",
+            "float32 sample coordinates at paper scale (boxes in a 512-pixel image, P2 128x128) move by up to "
+            "2 u (s x + H) = 3e-5 px per axis (SUM-4), times the map's cell-to-cell difference (<= 6.5 for "
+            "unit-variance features)",
         ),
         "backbone": (
             5e-5,

@@ -98,3 +98,42 @@ def _(rng):
 @case("roi/no_boxes", "roi.roi_align", note="ROI-1: K = 0 gives (0, C, oh, ow)")
 def _(rng):
     return [normal(rng, 1, 3, 5, 5), np.zeros((0, 5)), [2, 3]], {}
+
+
+# SUM-4: boxes of a 512-pixel image on its 128x128 P2, with unrounded coordinates (one channel keeps
+# the store small; the magnitudes are the model's). Every grid count is at least 1e-3 away from an
+# integer boundary, so float32 rounding cannot change it (ROI-11).
+_PAPER_BOXES = [
+    [0, 100.37, 80.91, 356.23, 301.58],
+    [0, -37.61, 402.22, 121.93, 559.31],
+    [0, 430.17, 12.49, 511.83, 93.71],
+    [0, 250.05, 250.55, 498.77, 505.13],
+    [0, 3.31, 7.73, 67.12, 470.94],
+    [0, 180.44, 330.66, 240.02, 390.18],
+]
+
+
+@case(
+    "roi/paper_scale_coordinates",
+    "roi.roi_align",
+    note="SUM-4: the model's call on a 128x128 P2 (a 512-pixel image), boxes of 60-460 px with unrounded "
+    "coordinates up to 559 (one partly outside): float32 coordinates near 512 carry ~3e-5 px",
+)
+def _(rng):
+    return [normal(rng, 1, 1, 128, 128), np.array(_PAPER_BOXES), [32, 32]], {
+        "spatial_scale": 0.25,
+        "sampling_ratio": -1,
+        "aligned": False,
+    }
+
+
+@case(
+    "roi/grid_count_float32_boundary",
+    "roi.roi_align",
+    note="ROI-11: row 0's height is 256 - 1e-6 px (64 - 2.5e-7 on P2, grid 2); its float32 coordinates are "
+    "256 + 4.7e-6 apart exactly, which float32 subtraction rounds to 64 (grid 2, torchvision's CPU kernel) "
+    "and a float64 ceiling of the float32 coordinates takes as 3; row 1 is the same box off the boundary",
+)
+def _(rng):
+    boxes = np.array([[0, 10.4, 0.637567, 70.9, 256.637566], [0, 10.4, 0.6, 70.9, 256.3]])
+    return [normal(rng, 1, 1, 68, 20), boxes, [32, 32]], {"spatial_scale": 0.25}
