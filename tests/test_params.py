@@ -12,7 +12,7 @@ TINY = DeformerConfig.tiny()
 def test_paper_scale_count():  # PARAM-1, errata E-9
     s = P.param_shapes(DeformerConfig())
     assert len(s) == 207 and sum(int(np.prod(v)) for v in s.values()) == 7_451_733
-    # the same count from the architecture (deformer-official.md sections 1 and 6), term by term
+    # the same count from the architecture (spec/model.md MODEL-1..11), term by term
     C, FF, J = 256, 256, 21
     mha = 3 * C * C + 3 * C + C * C + C
     ffn = FF * C + FF + C * FF + C

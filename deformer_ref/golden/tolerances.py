@@ -48,9 +48,10 @@ TOLERANCES = {
             "unit-variance features)",
         ),
         "backbone": (
-            5e-5,
-            5e-5,
-            "convs sum up to 4608 products per output and the FPN stacks 53 of them; relative to O(10) activations",
+            3e-4,
+            5e-4,
+            "convs sum up to 4608 products per output and the FPN stacks 53 of them: at ResNet-50 widths from a "
+            "512-pixel image P2 has std ~17 and float32 errs by up to 1.5e-4 (9e-6 of the std; SUM-5)",
         ),
     },
 }
@@ -66,9 +67,10 @@ OVERRIDES = {
     "mano/preset_manopth": {"float32": (1e-3, 1e-5, "manopth outputs millimetres: the metre tolerance x 1000")},
     "model/forward_images": {
         "float32": (
-            5e-5,
+            3e-4,
             5e-4,
-            "from pixels: the backbone's 53 float32 convs (P2 abs error ~1e-5 of O(10) values) feed the whole head",
+            "from pixels: the backbone's 53 float32 convs (P2 at paper scale: std ~17, error up to 1.7e-4) and "
+            "float32 box coordinates in a 512-pixel image (SUM-4, SUM-5) feed the whole head",
         )
     },
 }

@@ -104,6 +104,7 @@ def _(rng):
     "model.forward_images",
     large=True,
     note="paper scale from 512x512 images (ResNet-50 widths, T=7); generated on demand with --include-large",
+    erratum="E-11",
 )
 def _(rng):
     from ...model import DeformerConfig
