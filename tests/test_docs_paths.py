@@ -1,5 +1,5 @@
 """Every repository path the docs name exists, and nothing cites a file outside the project
-(spec/porting.md PORT-24): spec/*.md, README.md, DEVELOPERS.md and every docstring / comment of
+(spec/porting.md PORT-22): spec/*.md, README.md, DEVELOPERS.md and every docstring / comment of
 deformer_ref/, tests/ and benchmarks/."""
 
 import re

@@ -152,10 +152,14 @@ class ModelBackend:
         load_state_dict(net, params, dtype, allow_missing=allow)
         return net.eval()
 
-    @staticmethod
-    def _prepare(B, T, models, side, roots3d, mode, dtype):
+    def _setup(self, x, params, config, mano, side, roots3d, mode, images):
+        """-> (dtype, x as numpy, B, T, side tensor, roots3d tensor or None, loaded net, hooks)."""
         if mode not in ("eval", "train"):
             raise ValueError(f"mode: expected 'eval' or 'train', got {mode!r}")
+        dtype = self.dtype  # read once: a later set_profile never reaches a running call
+        x = np.asarray(x)
+        B, T = x.shape[:2]
+        models = _models(mano)
         if side is None:
             side = np.full((B, T), 0 if "right" in models else 1)
         # the official DynamicFusionModule takes the eval path iff roots3d is given
@@ -163,20 +167,18 @@ class ModelBackend:
             roots3d = np.zeros((B, T, 3)) if roots3d is None else roots3d
         else:
             roots3d = None
-        return side_tensor(side, B, T, dtype), None if roots3d is None else to_torch(roots3d, dtype)
+        side_t, roots_t = side_tensor(side, B, T, dtype), None if roots3d is None else to_torch(roots3d, dtype)
+        net = self._net(config, models, params, dtype, images)
+        return dtype, x, B, T, side_t, roots_t, net, _mapping(config, B, T)
 
     def forward(
         self, features, params, config, mano, *, side=None, roots3d=None, mode="eval", return_intermediates=False
     ) -> dict:
         """model.forward's signature (spec/model.md): features (B, T, C, H, W) -> the oracle's dict,
         through ROIForward (the official net with base_net and ops.roi_align bypassed, PORT-14)."""
-        dtype = self.dtype  # read once: a later set_profile never reaches a running call
-        feats = np.asarray(features)
-        B, T = feats.shape[:2]
-        models = _models(mano)
-        side_t, roots_t = self._prepare(B, T, models, side, roots3d, mode, dtype)
-        net = self._net(config, models, params, dtype, images=False)
-        hooks = _mapping(config, B, T)
+        dtype, feats, B, T, side_t, roots_t, net, hooks = self._setup(
+            features, params, config, mano, side, roots3d, mode, images=False
+        )
         with torch.no_grad(), capture(net, list(hooks), inputs=["mano_branch"], strict=False) as got:
             res = ROIForward(net)(to_torch(feats, dtype), side_t, roots_t)
         return self._result(res, got, hooks, mode, B, T, return_intermediates)
@@ -187,13 +189,9 @@ class ModelBackend:
         """model.forward_images's signature (MODEL-17): images (B, T, 3, H, W), boxes (B, T, 4) ->
         the oracle's dict, through the whole net as is (ImagesForward, PORT-15); intermediates `p2`
         (base_net's output) and `rois` (position_embedding's input) are captured by hooks."""
-        dtype = self.dtype
-        imgs = np.asarray(images)
-        B, T = imgs.shape[:2]
-        models = _models(mano)
-        side_t, roots_t = self._prepare(B, T, models, side, roots3d, mode, dtype)
-        net = self._net(config, models, params, dtype, images=True)
-        hooks = _mapping(config, B, T)
+        dtype, imgs, B, T, side_t, roots_t, net, hooks = self._setup(
+            images, params, config, mano, side, roots3d, mode, images=True
+        )
         with (
             torch.no_grad(),
             capture(net, list(hooks) + ["base_net"], inputs=["mano_branch", "position_embedding"], strict=False) as got,

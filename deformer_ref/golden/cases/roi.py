@@ -131,7 +131,7 @@ def _(rng):
     "roi/grid_count_float32_boundary",
     "roi.roi_align",
     note="ROI-11: row 0's height is 256 - 1e-6 px (64 - 2.5e-7 on P2, grid 2); its float32 coordinates are "
-    "256 + 4.7e-6 apart exactly, which float32 subtraction rounds to 64 (grid 2, torchvision's CPU kernel) "
+    "256 + 6.3e-6 apart exactly, which float32 subtraction rounds to 64 (grid 2, torchvision's CPU kernel) "
     "and a float64 ceiling of the float32 coordinates takes as 3; row 1 is the same box off the boundary",
 )
 def _(rng):
