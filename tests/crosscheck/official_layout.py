@@ -21,7 +21,7 @@ from deformer_ref import mano as M
 from deformer_ref.adapters import torch as A
 from tests.crosscheck.test_smplx_mano import _torch_quat_rodrigues
 from tests.crosscheck.torch_deformer import mat2aa, rot6d2mat
-from tests.crosscheck.torch_fpn import FPN
+from tests.crosscheck.torch_fpn import ListFPN
 
 ops = types.SimpleNamespace(roi_align=A.roi_align)  # the torchvision.ops stand-in (PORT-16)
 
@@ -269,13 +269,6 @@ class DynamicFusionModule(nn.Module):
                 }
             )
         return out
-
-
-class ListFPN(FPN):
-    """The FPN returning [P2], as the official FPN.forward does."""
-
-    def forward(self, x):
-        return [super().forward(x)]
 
 
 class DeformerNet(nn.Module):

@@ -105,6 +105,15 @@ def test_forward_images_vs_torch_deformer():  # MODEL-17: backbone -> ROIAlign -
     assert set(ours) == set(ref)
     for k, v in ref.items():
         assert np.abs(ours[k] - v.numpy()).max() <= 1e-9, k
+    # the same net through its official entry point (PORT-13): base_net, this module's ops.roi_align
+    # (the adapter's torch roi_align, against the grid_sample route above) and a float side
+    whole = load_numpy(TorchDeformer(cfg, models, backbone=True), params)
+    with torch.no_grad():
+        via = whole.net_forward(T(imgs), T(boxes), mano_side=T(side), roots3d=T(roots))
+        with pytest.raises(RuntimeError, match="mean"):  # a long side, as the official code refuses it
+            whole.net_forward(T(imgs), T(boxes), mano_side=torch.tensor(side), roots3d=T(roots))
+    for k, v in ref.items():
+        assert np.abs(via[k].numpy() - v.numpy()).max() <= 1e-12, k
 
 
 @pytest.mark.slow

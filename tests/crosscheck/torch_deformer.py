@@ -1,6 +1,12 @@
-"""A torch float64 assembly of the official DeformerNet head (no backbone), from torch.nn modules
-with the official state_dict names, for the model cross-checks. Written from the architecture
-description (spec/model.md), sequence-first like the official code."""
+"""A torch float64 assembly of the official DeformerNet, from torch.nn modules with the official
+state_dict names, for the model cross-checks. Written from the architecture description
+(spec/model.md), sequence-first like the official code. `forward(rois, side, roots3d, train)` is
+the head alone; `net_forward(imgs, bbox_hand, mano_side=..., roots3d=...)` keeps the official
+calling contract (spec/porting.md PORT-13): the boxes required, `base_net` always run (build with
+`backbone=True`), the crop through this module's `ops.roi_align` (a stand-in for torchvision.ops:
+the adapter's roi_align), a float side averaged with `.view(B, T).mean(1)`."""
+
+import types
 
 import numpy as np
 import torch
@@ -8,9 +14,13 @@ from torch import nn
 from torch.nn import functional as F
 
 from deformer_ref import mano as M
+from deformer_ref.adapters import torch as A
 from tests.crosscheck.test_smplx_mano import _torch_manopth_layer
 from tests.crosscheck.test_torch_transformer import _torch_sine
+from tests.crosscheck.torch_fpn import ListFPN
 from tests.crosscheck.torch_ref import DecLayer, EncLayer
+
+ops = types.SimpleNamespace(roi_align=A.roi_align)  # the torchvision.ops stand-in (PORT-16)
 
 
 class Stack(nn.Module):
@@ -56,9 +66,13 @@ def mat2aa(R, eps=1e-6):
 
 
 class TorchDeformer(nn.Module):
-    def __init__(self, cfg, models, dtype=torch.float64):
+    def __init__(self, cfg, models, dtype=torch.float64, coord_change_mat="official", pretrained=False, backbone=False):
         super().__init__()
+        if pretrained:
+            raise RuntimeError("pretrained=True downloads ImageNet weights: pass pretrained=False")
         self.dtype = dtype
+        if backbone:
+            self.base_net = ListFPN(cfg.backbone_base, cfg.channels)
         C, ff, J = cfg.channels, cfg.dim_feedforward, cfg.num_joints
         self.cfg, self.models = cfg, models
         self.hand_query_embed = nn.Embedding(1, C)
@@ -83,6 +97,12 @@ class TorchDeformer(nn.Module):
         mb.fw_dynamic_pose_reg = nn.Linear(sizes[-1], 96)
         mb.bw_dynamic_pose_reg = nn.Linear(sizes[-1], 96)
         mb.confidence_reg = nn.Linear(sizes[-1], 1)
+        if isinstance(coord_change_mat, str):  # what the official get_model passes
+            coord_change_mat = torch.diag(torch.tensor([1.0, -1.0, -1.0]))
+        if coord_change_mat is None:
+            mb.coord_change_mat = None
+        else:
+            mb.register_buffer("coord_change_mat", coord_change_mat.clone())
         self.mano_branch = mb
         self.to(dtype).eval()
 
@@ -157,15 +177,16 @@ class TorchDeformer(nn.Module):
         w = torch.softmax(conf.view(B, T, 1), dim=1)
         fused = (allp * w).sum(1)
         t_rot, t_aa = self.decode(fused)
-        t_side = side.view(B, T).double().mean(1)  # integer sides
+        t_side = side.view(B, T).to(self.dtype).mean(1)  # the head also takes integer sides
         tv, tj = self.mano(t_side, t_aa, shape)
         out = {"joints2d": j2d.view(B, T, 21, 2)}
         if not train:
-            cc = torch.diag(torch.tensor([1.0, -1.0, -1.0], dtype=self.dtype))
+            cc = mb.coord_change_mat
             r = roots3d.view(B, T, 3)[:, c : c + 1]
+            tv, tj = tv + r, tj + r
             out.update(
-                verts3d=(tv + r).matmul(cc),
-                joints3d=(tj + r).matmul(cc),
+                verts3d=tv if cc is None else tv.matmul(cc),
+                joints3d=tj if cc is None else tj.matmul(cc),
                 mano_shape=shape,
                 mano_pose=t_rot,
                 mano_pose_aa=t_aa,
@@ -187,6 +208,17 @@ class TorchDeformer(nn.Module):
         out.update(mano_shape=shape_bt.view(B, T, 10), t_verts3d=tv, t_joints3d=tj, t_mano_pose=t_rot)
         return out
 
+    def net_forward(self, imgs, bbox_hand, mano_side=None, mano_params=None, roots3d=None, coverage=None):
+        """The official entry point: images (B, T, 3, H, W), boxes (B, T, 4) required, float side."""
+        B, T = imgs.shape[:2]
+        bbox_hand = bbox_hand.flatten(0, 1)
+        p2 = self.base_net(imgs.flatten(0, 1))[0]  # always run; the FPN returns [P2]
+        rows = torch.cat((torch.arange(B * T).float().view(-1, 1), bbox_hand), dim=1)
+        r = self.cfg.roi_res
+        rois = ops.roi_align(p2, rows, output_size=(r, r), spatial_scale=1.0 / 4.0, sampling_ratio=-1)
+        mano_side.view(B, T).mean(1)  # the official centre prediction's average: a long side raises here
+        return self(rois.view(B, T, *rois.shape[1:]), mano_side, roots3d, train=roots3d is None)
+
 
 def state_dict_numpy(module, prefix="honet.module."):
     sd = {prefix + k: v.detach().numpy().copy() for k, v in module.state_dict().items()}
@@ -197,5 +229,10 @@ def state_dict_numpy(module, prefix="honet.module."):
 
 
 def load_numpy(module, params):
-    module.load_state_dict({k: torch.tensor(v, dtype=module.dtype) for k, v in params.items()}, strict=True)
+    """Strict, except the backbone when the params have none and the coord_change_mat buffer."""
+    missing, unexpected = module.load_state_dict(
+        {k: torch.tensor(v, dtype=module.dtype) for k, v in params.items()}, strict=False
+    )
+    assert not unexpected, unexpected
+    assert all(k.startswith("base_net.") or k.endswith("coord_change_mat") for k in missing), missing
     return module

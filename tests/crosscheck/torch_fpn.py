@@ -71,6 +71,13 @@ class FPN(nn.Module):
         return self.smooth3(self.up_add(p3, self.latlayer3(c2)))
 
 
+class ListFPN(FPN):
+    """The FPN returning [P2], as the official FPN.forward does."""
+
+    def forward(self, x):
+        return [super().forward(x)]
+
+
 def roi_align_grid_sample(features, boxes, output_size, spatial_scale=1.0, sampling_ratio=-1, aligned=False):
     """ROI-2..6 by a second route: sample points built per box, bilinear values from
     F.grid_sample(align_corners=True, padding zeros) after clamping the in-range points to
