@@ -3,7 +3,8 @@
 A value passes when |got - expected| <= atol + rtol * |expected| elementwise; NaN must meet NaN;
 integer and bool outputs must match exactly. Calibrated with `deformer-ref golden calibrate`
 (torch float32) and benchmarks/summation_model.py (a float32 backend that sums in running order,
-as XLA and many GPU reductions do: spec/tolerances.md SUM-1..3); every float32 entry keeps a
+as XLA and many GPU reductions do: spec/tolerances.md SUM-1..3; coordinate rounding for roi and
+backbone: SUM-4..6); every float32 entry keeps a
 margin >= 2x over the worst error of both, and every mutant of the catalogue still fails it.
 """
 
@@ -40,15 +41,17 @@ TOLERANCES = {
         "metrics": (1e-6, 1e-5, "SVD-based Procrustes in float32, means over 778 points; distances in metres"),
         "model": (2e-5, 2e-4, "the whole network: errors of every stage compound (intermediates are compared too)"),
         "roi": (
-            2e-6,
+            2e-4,
             1e-5,
-            "bilinear weights and a mean over at most a few dozen samples of O(1) features; "
-            "float32 sample coordinates move by ~1e-7 pixel",
+            "float32 sample coordinates at paper scale (boxes in a 512-pixel image, P2 128x128) move by up to "
+            "2 u (s x + H) = 3e-5 px per axis (SUM-4), times the map's cell-to-cell difference (<= 6.5 for "
+            "unit-variance features)",
         ),
         "backbone": (
-            5e-5,
-            5e-5,
-            "convs sum up to 4608 products per output and the FPN stacks 53 of them; relative to O(10) activations",
+            3e-4,
+            5e-4,
+            "convs sum up to 4608 products per output and the FPN stacks 53 of them: at ResNet-50 widths from a "
+            "512-pixel image P2 has std ~17 and float32 errs by up to 1.5e-4 (9e-6 of the std; SUM-5)",
         ),
     },
 }
@@ -64,9 +67,10 @@ OVERRIDES = {
     "mano/preset_manopth": {"float32": (1e-3, 1e-5, "manopth outputs millimetres: the metre tolerance x 1000")},
     "model/forward_images": {
         "float32": (
-            5e-5,
+            3e-4,
             5e-4,
-            "from pixels: the backbone's 53 float32 convs (P2 abs error ~1e-5 of O(10) values) feed the whole head",
+            "from pixels: the backbone's 53 float32 convs (P2 at paper scale: std ~17, error up to 1.7e-4) and "
+            "float32 box coordinates in a 512-pixel image (SUM-4, SUM-5) feed the whole head",
         )
     },
 }
