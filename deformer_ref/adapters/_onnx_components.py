@@ -1,0 +1,316 @@
+"""The component functions of the ONNX backend (spec/deploy.md DEPLOY-1, DEPLOY-10), for
+`deformer_ref.adapters.onnx` (import from there).
+
+Each function has the oracle's signature: it builds a small torch module from the case's
+arguments (weights loaded as parameters, so they become graph initializers as in a deployed
+model), exports it, runs it in onnxruntime (`Route.deploy`: declared inputs kept, second input
+agreeing) and returns the graph's outputs in the oracle's layout. Written from spec/nn.md,
+spec/attention.md, spec/transformer.md, spec/discriminator.md; roi_align is the RoiAlign node
+itself (DEPLOY-9), since torchvision's exporter emits exactly that node.
+"""
+
+from __future__ import annotations
+
+import types
+
+import numpy as np
+import onnx
+import torch
+from onnx import TensorProto, helper
+from torch import nn
+from torch.nn import functional as F
+
+from ._onnx_session import DeployCheckError  # noqa: F401 (re-exported for the backend's callers)
+from ._torch_tensors import load_state_dict
+
+
+def _f32(a):
+    a = np.asarray(a)
+    return a.astype(np.float32) if a.dtype.kind == "f" else a
+
+
+class _Fn(nn.Module):
+    """fn(*inputs, **params-as-parameters): a function of tensors with its weights as parameters."""
+
+    def __init__(self, fn, params=None):
+        super().__init__()
+        self.fn, self.names = fn, []
+        for k, v in (params or {}).items():
+            name = k.replace(".", "__")
+            self.register_parameter(name, nn.Parameter(torch.from_numpy(_f32(v)), requires_grad=False))
+            self.names.append((k, name))
+
+    def forward(self, *xs):
+        return self.fn(*xs, **{k: getattr(self, n) for k, n in self.names})
+
+
+def _mha(e, h):
+    return nn.MultiheadAttention(e, h, dropout=0.0, batch_first=True)
+
+
+def _p(x, pos):
+    return x if pos is None else x + pos
+
+
+class _Encoder(nn.Module):  # TF-3 (post- or pre-norm), batch-first like the oracle
+    def __init__(self, e, h, ff, pre):
+        super().__init__()
+        self.self_attn, self.pre = _mha(e, h), pre
+        self.linear1, self.linear2 = nn.Linear(e, ff), nn.Linear(ff, e)
+        self.norm1, self.norm2 = nn.LayerNorm(e), nn.LayerNorm(e)
+
+    def forward(self, x, pos=None, kpm=None):
+        ffn = lambda y: self.linear2(F.relu(self.linear1(y)))
+        if self.pre:
+            y = self.norm1(x)
+            x = x + self.self_attn(_p(y, pos), _p(y, pos), y, key_padding_mask=kpm, need_weights=False)[0]
+            return x + ffn(self.norm2(x))
+        x = self.norm1(x + self.self_attn(_p(x, pos), _p(x, pos), x, key_padding_mask=kpm, need_weights=False)[0])
+        return self.norm2(x + ffn(x))
+
+
+class _Decoder(nn.Module):  # TF-4
+    def __init__(self, e, h, ff, pre):
+        super().__init__()
+        self.self_attn, self.multihead_attn, self.pre = _mha(e, h), _mha(e, h), pre
+        self.linear1, self.linear2 = nn.Linear(e, ff), nn.Linear(ff, e)
+        self.norm1, self.norm2, self.norm3 = nn.LayerNorm(e), nn.LayerNorm(e), nn.LayerNorm(e)
+
+    def forward(self, t, mem, pos=None, qpos=None, kpm=None):
+        ffn = lambda y: self.linear2(F.relu(self.linear1(y)))
+        sa = lambda y: self.self_attn(_p(y, qpos), _p(y, qpos), y, need_weights=False)[0]
+        ca = lambda y: self.multihead_attn(_p(y, qpos), _p(mem, pos), mem, key_padding_mask=kpm, need_weights=False)[0]
+        if self.pre:
+            t = t + sa(self.norm1(t))
+            t = t + ca(self.norm2(t))
+            return t + ffn(self.norm3(t))
+        t = self.norm1(t + sa(t))
+        t = self.norm2(t + ca(t))
+        return self.norm3(t + ffn(t))
+
+
+class _Stack(nn.Module):  # TF-5 / TF-6
+    def __init__(self, layers, norm, decoder, return_intermediate=False):
+        super().__init__()
+        self.layers, self.decoder, self.ri = nn.ModuleList(layers), decoder, return_intermediate
+        if norm is not None:
+            self.norm = nn.LayerNorm(norm)
+
+    def forward(self, x, *rest):
+        n = getattr(self, "norm", None)
+        inter = []
+        for layer in self.layers:
+            x = layer(x, *rest)
+            inter.append(x)
+        if not self.decoder:
+            return x if n is None else n(x)
+        if self.ri:
+            return torch.stack([n(y) for y in inter])
+        return (x if n is None else n(x)).unsqueeze(0)
+
+
+def _dims(params, prefix):
+    w1 = np.shape(params[f"{prefix}linear1.weight"])
+    return w1[1], w1[0]  # E, FF
+
+
+class Components:
+    """The oracle-signature functions of one ExportBackend (attribute namespaces nn, attention,
+    transformer, discriminator, roi); `run(module, feeds, component, what)` is the backend's."""
+
+    def __init__(self, run, route):
+        self._run, self._route = run, route
+        self.nn = types.SimpleNamespace(
+            linear=self.linear,
+            layer_norm=self.layer_norm,
+            relu=self.relu,
+            leaky_relu=self.leaky_relu,
+            softmax=self.softmax,
+            mlp=self.mlp,
+        )
+        self.attention = types.SimpleNamespace(multi_head_attention=self.multi_head_attention)
+        self.transformer = types.SimpleNamespace(
+            encoder_layer=self.encoder_layer, decoder_layer=self.decoder_layer, encoder=self.encoder, decoder=self.decoder
+        )
+        self.discriminator = types.SimpleNamespace(gru=self.gru)
+        self.roi = types.SimpleNamespace(roi_align=self.roi_align)
+
+    def _one(self, module, feeds, component, what):
+        return self._run(module, {k: _f32(v) for k, v in feeds.items() if v is not None}, component, what)
+
+    # ------------------------------------------------------------------------------------- nn
+    def linear(self, x, weight, bias=None):
+        ps = {"weight": weight} if bias is None else {"weight": weight, "bias": bias}
+        return self._one(_Fn(lambda x, **p: F.linear(x, p["weight"], p.get("bias")), ps), {"x": x}, "nn", "nn.linear")[0]
+
+    def layer_norm(self, x, weight, bias, eps=1e-5):
+        fn = _Fn(lambda x, weight, bias: F.layer_norm(x, weight.shape, weight, bias, float(eps)), {"weight": weight, "bias": bias})
+        return self._one(fn, {"x": x}, "nn", "nn.layer_norm")[0]
+
+    def relu(self, x):
+        return self._one(_Fn(F.relu), {"x": x}, "nn", "nn.relu")[0]
+
+    def leaky_relu(self, x, negative_slope=0.01):
+        return self._one(_Fn(lambda x: F.leaky_relu(x, float(negative_slope))), {"x": x}, "nn", "nn.leaky_relu")[0]
+
+    def softmax(self, x, axis=-1):
+        return self._one(_Fn(lambda x: torch.softmax(x, int(axis))), {"x": x}, "nn", "nn.softmax")[0]
+
+    def mlp(self, x, params, num_layers, activation="relu"):
+        act = {"relu": F.relu, "leaky_relu": F.leaky_relu, "none": lambda y: y}[activation]
+
+        def fn(x, **p):
+            for i in range(num_layers):
+                x = F.linear(x, p[f"layers.{i}.weight"], p[f"layers.{i}.bias"])
+                x = act(x) if i < num_layers - 1 else x
+            return x
+
+        return self._one(_Fn(fn, params), {"x": x}, "nn", "nn.mlp")[0]
+
+    # ------------------------------------------------------------------------------ attention
+    def multi_head_attention(
+        self, query, key, value, params, num_heads, *, key_padding_mask=None, attn_mask=None, need_weights=True
+    ):
+        q = np.asarray(query)
+        batch, e = q.shape[:-2], q.shape[-1]
+        m = _mha(e, num_heads)
+        load_state_dict(m, params, torch.float32)
+        n = int(np.prod(batch)) if batch else 1
+        flat = lambda a: np.asarray(a).reshape((n,) + np.shape(a)[-2:])
+        feeds = {"query": flat(query), "key": flat(key), "value": flat(value)}
+        if key_padding_mask is not None:
+            feeds["key_padding_mask"] = np.asarray(key_padding_mask).reshape(n, -1)
+        if attn_mask is not None:
+            am = np.asarray(attn_mask)
+            feeds["attn_mask"] = am if am.ndim == 2 else am.reshape((-1,) + am.shape[-2:])
+        names = list(feeds)
+
+        class _M(nn.Module):
+            def __init__(self):
+                super().__init__()
+                self.m = m
+
+            def forward(self, *xs):
+                kw = dict(zip(names, xs))
+                out, w = self.m(
+                    kw["query"],
+                    kw["key"],
+                    kw["value"],
+                    key_padding_mask=kw.get("key_padding_mask"),
+                    attn_mask=kw.get("attn_mask"),
+                    need_weights=bool(need_weights),
+                )
+                return (out, w) if need_weights else (out,)
+
+        outs = self._one(_M(), feeds, "attention", "attention.multi_head_attention")
+        lq, lk = q.shape[-2], np.shape(key)[-2]
+        out = outs[0].reshape(batch + (lq, e))
+        return out, (outs[1].reshape(batch + (lq, lk)) if need_weights else None)
+
+    # ---------------------------------------------------------------------------- transformer
+    def _layer(self, cls, params, prefix, num_heads, normalize_before):
+        e, ff = _dims(params, prefix)
+        return cls(e, num_heads, ff, bool(normalize_before))
+
+    def _stack(self, module, params, feeds, what):
+        load_state_dict(module, params, torch.float32)
+        feeds = {k: v for k, v in feeds.items() if v is not None}
+        names, order = list(feeds), ("tgt", "memory", "pos", "query_pos", "kpm") if "memory" in feeds else ("src", "pos", "kpm")
+
+        class _M(nn.Module):
+            def __init__(self):
+                super().__init__()
+                self.m = module
+
+            def forward(self, *xs):
+                kw = dict(zip(names, xs))
+                return self.m(*(kw.get(k) for k in order))
+
+        return self._one(_M(), feeds, "transformer", what)[0]
+
+    def encoder_layer(self, src, params, num_heads, *, pos=None, key_padding_mask=None, normalize_before=False):
+        m = self._layer(_Encoder, params, "", num_heads, normalize_before)
+        return self._stack(m, params, {"src": src, "pos": pos, "kpm": key_padding_mask}, "transformer.encoder_layer")
+
+    def decoder_layer(
+        self, tgt, memory, params, num_heads, *, pos=None, query_pos=None, memory_key_padding_mask=None, normalize_before=False
+    ):
+        m = self._layer(_Decoder, params, "", num_heads, normalize_before)
+        feeds = {"tgt": tgt, "memory": memory, "pos": pos, "query_pos": query_pos, "kpm": memory_key_padding_mask}
+        return self._stack(m, params, feeds, "transformer.decoder_layer")
+
+    def encoder(self, src, params, num_layers, num_heads, *, pos=None, key_padding_mask=None, normalize_before=False):
+        layers = [self._layer(_Encoder, params, f"layers.{i}.", num_heads, normalize_before) for i in range(num_layers)]
+        norm = np.shape(params["norm.weight"])[0] if "norm.weight" in params else None
+        m = _Stack(layers, norm, False)
+        return self._stack(m, params, {"src": src, "pos": pos, "kpm": key_padding_mask}, "transformer.encoder")
+
+    def decoder(
+        self,
+        tgt,
+        memory,
+        params,
+        num_layers,
+        num_heads,
+        *,
+        pos=None,
+        query_pos=None,
+        memory_key_padding_mask=None,
+        normalize_before=False,
+        return_intermediate=False,
+    ):
+        layers = [self._layer(_Decoder, params, f"layers.{i}.", num_heads, normalize_before) for i in range(num_layers)]
+        norm = np.shape(params["norm.weight"])[0] if "norm.weight" in params else None
+        m = _Stack(layers, norm, True, bool(return_intermediate))
+        feeds = {"tgt": tgt, "memory": memory, "pos": pos, "query_pos": query_pos, "kpm": memory_key_padding_mask}
+        return self._stack(m, params, feeds, "transformer.decoder")
+
+    # -------------------------------------------------------------------------- discriminator
+    def gru(self, x, params, num_layers, *, bidirectional=False, h0=None):
+        x = np.asarray(x)
+        H = np.shape(params["weight_hh_l0"])[1]
+        g = nn.GRU(x.shape[-1], H, num_layers, batch_first=True, bidirectional=bool(bidirectional))
+        load_state_dict(g, params, torch.float32)
+        dirs = 2 if bidirectional else 1
+        h0 = np.zeros((num_layers * dirs, x.shape[0], H)) if h0 is None else h0
+        outs = self._one(_Fn(lambda x, h0: g(x, h0)), {"x": x, "h0": h0}, "discriminator", "discriminator.gru")
+        return outs[0], outs[1]
+
+    # ------------------------------------------------------------------------------------ roi
+    def roi_align(self, features, boxes, output_size, spatial_scale=1.0, sampling_ratio=-1, aligned=False, *, compat=None):
+        """DEPLOY-9: torchvision's arguments mapped onto the RoiAlign node."""
+        if compat is not None:
+            raise NotImplementedError(f"compat={compat!r}: RoiAlign computes the kernels' semantics only")
+        oh, ow = (output_size, output_size) if np.ndim(output_size) == 0 else tuple(output_size)
+        attrs = dict(
+            output_height=int(oh),
+            output_width=int(ow),
+            sampling_ratio=max(int(sampling_ratio), 0),  # torchvision's <= 0 (adaptive) is RoiAlign's 0
+            spatial_scale=float(spatial_scale),
+            mode="avg",
+        )
+        if self._route.opset >= 16:
+            attrs["coordinate_transformation_mode"] = "half_pixel" if aligned else "output_half_pixel"
+        elif aligned:
+            raise NotImplementedError(
+                f"aligned=True needs RoiAlign-16 (coordinate_transformation_mode half_pixel); opset {self._route.opset} "
+                "has only the output_half_pixel (aligned=False) rule (spec/deploy.md DEPLOY-9)"
+            )
+        node = helper.make_node("RoiAlign", ["X", "rois", "batch_indices"], ["Y"], **attrs)
+        graph = helper.make_graph(
+            [node],
+            "roi_align",
+            [
+                helper.make_tensor_value_info("X", TensorProto.FLOAT, None),
+                helper.make_tensor_value_info("rois", TensorProto.FLOAT, None),
+                helper.make_tensor_value_info("batch_indices", TensorProto.INT64, None),
+            ],
+            [helper.make_tensor_value_info("Y", TensorProto.FLOAT, None)],
+        )
+        model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", max(self._route.opset, 10))])
+        model.ir_version = min(model.ir_version, 10)
+        onnx.checker.check_model(model)
+        b = np.asarray(boxes, dtype=np.float64).reshape(-1, 5)
+        sess = self._route.session(model.SerializeToString())
+        feeds = {"X": _f32(features), "rois": _f32(b[:, 1:]), "batch_indices": b[:, 0].astype(np.int64)}
+        return self._route.run(sess, feeds)[0]

@@ -1,0 +1,111 @@
+"""model.forward through an exported graph (spec/deploy.md DEPLOY-1, DEPLOY-3, DEPLOY-4), for
+`deformer_ref.adapters.onnx` (import from there).
+
+The net is built and loaded as `model_backend` does (PORT-3, PORT-4, PORT-8), wrapped in
+`ROIForward` (the official calling convention, base_net and roi_align bypassed inside forward),
+and flattened by `Flat` into one tuple of tensors: joints2d, the pred dict's tensors, then the
+outputs of the submodules of the PORT-7 table (and mano_branch's first input) captured by forward
+hooks, so the graph returns every intermediate as an extra output. The graph's outputs are then
+mapped to the oracle's dict with the same PORT-7 mapping as the torch adapter.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from ._official import ROIForward, side_tensor
+from ._torch_model import ModelBackend, _mapping, _models, default_dtype
+from ._torch_tensors import Captured, load_state_dict, to_torch
+
+_INPUT = "mano_branch"  # its first positional input is the oracle's pose_input (PORT-7)
+
+
+def _first_tensor(x):
+    while isinstance(x, (tuple, list)) and x:
+        x = x[0]
+    return x if isinstance(x, torch.Tensor) else None
+
+
+class Flat(torch.nn.Module):
+    """ROIForward(net) -> (joints2d, *pred tensors, *hooked outputs) as one flat tuple.
+
+    The first (eager) call fixes the layout: `names` lists the outputs, pred keys as "pred.KEY",
+    hooked outputs as "tap.MODULE" and mano_branch's input as "input.mano_branch"; a submodule
+    called more than once per forward is left out (as the torch adapter leaves it out)."""
+
+    def __init__(self, net, hooks):
+        super().__init__()
+        self.fwd, self.names, self._seen = ROIForward(net), None, {}
+        mods = dict(net.named_modules())
+        self._hooks = [n for n in hooks if n in mods]
+        for n in self._hooks:
+            mods[n].register_forward_hook(lambda m, a, out, n=n: self._seen.setdefault("tap." + n, []).append(out))
+        if _INPUT in mods:
+            mods[_INPUT].register_forward_hook(
+                lambda m, a, out: self._seen.setdefault("input." + _INPUT, []).append(a[0] if a else None)
+            )
+
+    def forward(self, rois, side, roots3d=None):
+        self._seen.clear()
+        joints2d, preds, _ = self.fwd(rois, side, roots3d)
+        preds = preds[-1] if isinstance(preds, (list, tuple)) else preds
+        if self.names is None:
+            keys = [k for k, v in preds.items() if isinstance(v, torch.Tensor)]
+            taps = [k for k, v in self._seen.items() if len(v) == 1 and _first_tensor(v[0]) is not None]
+            self.names = ["joints2d"] + [f"pred.{k}" for k in keys] + taps
+        got = {"joints2d": joints2d, **{f"pred.{k}": v for k, v in preds.items()}}
+        got.update({k: _first_tensor(v[0]) for k, v in self._seen.items() if len(v) == 1})
+        return tuple(got[n] for n in self.names)
+
+
+def oracle_dict(names, arrays, config, B, T, mode, return_intermediates):
+    """The flat outputs (names as Flat gives them) -> the oracle's model.forward dict (PORT-8)."""
+    flat = dict(zip(names, arrays))
+    out = {"joints2d": np.asarray(flat["joints2d"]).reshape(B, T, -1, 2)}
+    for n, a in flat.items():
+        if not n.startswith("pred."):
+            continue
+        k, a = n[5:], np.asarray(a)
+        per_frame = mode == "train" and not k.startswith(("t_", "expanded_")) and a.ndim and a.shape[0] == B * T
+        out[k] = a.reshape((B, T) + a.shape[1:]) if per_frame else a
+    if return_intermediates:
+        got = Captured()
+        for n, a in flat.items():
+            if n.startswith("tap."):
+                got[n[4:]] = [a]
+            elif n == "input." + _INPUT:
+                got.inputs[_INPUT] = [a]
+        out["intermediates"] = ModelBackend._intermediates(got, _mapping(config, B, T), out, B, T)
+    return out
+
+
+def model_forward(backend, features, params, config, mano, *, side=None, roots3d=None, mode="eval", return_intermediates=False):
+    """model.forward's signature (spec/model.md) through the exported graph of backend.build's net."""
+    if mode not in ("eval", "train"):
+        raise ValueError(f"mode: expected 'eval' or 'train', got {mode!r}")
+    backend._refuse()
+    feats = np.asarray(features)
+    B, T = feats.shape[:2]
+    models = _models(mano)
+    side = np.full((B, T), 0 if "right" in models else 1) if side is None else np.asarray(side)
+    if mode == "eval":  # the official DynamicFusionModule takes the eval path iff roots3d is given
+        roots3d = np.zeros((B, T, 3)) if roots3d is None else np.asarray(roots3d)
+    else:
+        roots3d = None
+    with default_dtype(torch.float32):
+        net = backend.build(config, models)
+    load_state_dict(net, params, torch.float32, allow_missing=backend.allow_missing)
+    net.eval()
+    if "base_net" in net._modules:  # never run from ROI features (ROIForward bypasses it): keep its
+        net.base_net = torch.nn.Module()  # weights out of the exported program (DEPLOY-1)
+    flat = Flat(net, list(_mapping(config, B, T))).eval()
+    feeds = {
+        "rois": feats.astype(np.float32),
+        "side": side_tensor(side, B, T, torch.float32).numpy(),
+        "roots3d": None if roots3d is None else to_torch(roots3d, torch.float32).numpy(),
+    }
+    feeds = {k: v for k, v in feeds.items() if v is not None}
+    second = backend.second_input(feeds, both_hands=set(models) == {"right", "left"})
+    arrays = backend.deploy(flat, feeds, "model", "model.forward", names=lambda: flat.names, second=second)
+    return oracle_dict(flat.names, arrays, config, B, T, mode, return_intermediates)

@@ -1,0 +1,193 @@
+"""Exporting a torch module in memory and running it in onnxruntime (spec/deploy.md DEPLOY-1..4),
+for `deformer_ref.adapters.onnx` (import from there).
+
+`Route` holds the deployment settings (exporter, opset, onnxruntime optimisation level, intra-op
+threads, providers) and does the three steps every case takes: `export` (bytes of an ONNX model,
+the exporter's failure condensed to one line), `session` (an InferenceSession with those
+settings) and `run`, plus the two checks of what tracing hides: `check_inputs` (every declared
+input is still a graph input, DEPLOY-3) and `agree` (graph and torch module on a second input,
+DEPLOY-4).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import re
+import warnings
+
+import numpy as np
+import onnx
+import onnxruntime as ort
+import torch
+
+EXPORTERS = ("dynamo", "torchscript")
+LEVELS = {
+    "disable": ort.GraphOptimizationLevel.ORT_DISABLE_ALL,
+    "basic": ort.GraphOptimizationLevel.ORT_ENABLE_BASIC,
+    "extended": ort.GraphOptimizationLevel.ORT_ENABLE_EXTENDED,
+    "all": ort.GraphOptimizationLevel.ORT_ENABLE_ALL,
+}
+
+
+class DeployCheckError(Exception):
+    """The exported graph does not compute what the torch module computes (DEPLOY-3, DEPLOY-4),
+    or the route cannot export it at all."""
+
+
+def _one_line(text, limit=400):
+    text = " ".join(str(text).split())
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _summary(exc):
+    """The exporter's failure on one line: the innermost cause's type and first sentence, plus
+    the last user frame torch.export names ('# File: path:line in fn, code: ...')."""
+    inner = exc
+    while inner.__cause__ is not None:
+        inner = inner.__cause__
+    msg = str(inner).strip().splitlines()
+    head = next((m for m in msg if m.strip()), "")
+    frames, e = [], exc
+    while e is not None and not frames:
+        frames, e = re.findall(r"File: (\S+:\d+) in (\w+), code: (.*)", str(e)), e.__cause__
+    where = f" at {frames[-1][0]} ({frames[-1][2].strip()})" if frames else ""
+    return _one_line(f"{type(inner).__name__}: {head}{where}")
+
+
+class Route:
+    """The deployment settings of one backend (validated) and the export / run steps."""
+
+    def __init__(self, exporter="dynamo", opset=18, optimization="all", threads=1, providers=None, session_config=None):
+        if exporter not in EXPORTERS:
+            raise ValueError(f"exporter: expected one of {EXPORTERS}, got {exporter!r}")
+        if isinstance(opset, bool) or not isinstance(opset, int) or not 10 <= opset <= 23:
+            raise ValueError(f"opset: expected an int in 10..23, got {opset!r}")
+        if optimization not in LEVELS:
+            raise ValueError(f"optimization: expected one of {sorted(LEVELS)}, got {optimization!r}")
+        if isinstance(threads, bool) or not isinstance(threads, int) or threads < 0:
+            raise ValueError(f"threads: expected an int >= 0 (0 = onnxruntime's choice), got {threads!r}")
+        providers = ("CPUExecutionProvider",) if providers is None else tuple(providers)
+        absent = [p for p in providers if p not in ort.get_available_providers()]
+        if not providers or absent:
+            raise ValueError(f"providers: {absent or 'none given'} not available (have {ort.get_available_providers()})")
+        config = dict(session_config or {})
+        if not all(isinstance(k, str) and isinstance(v, str) for k, v in config.items()):
+            raise TypeError(f"session_config: expected str -> str entries, got {config!r}")
+        self.exporter, self.opset, self.optimization = exporter, opset, optimization
+        self.threads, self.providers, self.session_config = threads, providers, config
+
+    def describe(self) -> dict:
+        """DEPLOY-2: what a report must record about the route."""
+        return {
+            "exporter": self.exporter,
+            "opset": self.opset,
+            "onnxruntime": ort.__version__,
+            "onnx": onnx.__version__,
+            "torch": torch.__version__,
+            "optimization": self.optimization,
+            "threads": self.threads,
+            "providers": list(self.providers),
+            **({"session_config": dict(self.session_config)} if self.session_config else {}),
+        }
+
+    def label(self) -> str:
+        d = self.describe()
+        extra = "".join(f", {k}={v}" for k, v in self.session_config.items())
+        return (
+            f"exporter={d['exporter']}, opset={d['opset']}, onnxruntime {d['onnxruntime']}, "
+            f"optimization={d['optimization']}, threads={d['threads']}, providers={','.join(d['providers'])}{extra}"
+        )
+
+    # ------------------------------------------------------------------------------- export
+    def export(self, module, args, input_names, output_names) -> bytes:
+        """The module exported in memory; DeployCheckError with the exporter's reason if it fails."""
+        sink = io.StringIO()
+        try:
+            with warnings.catch_warnings(), contextlib.redirect_stdout(sink), torch.no_grad():
+                warnings.simplefilter("ignore")
+                if self.exporter == "dynamo":
+                    prog = torch.onnx.export(
+                        module,
+                        tuple(args),
+                        dynamo=True,
+                        opset_version=self.opset,
+                        input_names=list(input_names),
+                        output_names=list(output_names),
+                        verbose=False,
+                    )
+                    return prog.model_proto.SerializeToString()
+                buf = io.BytesIO()
+                torch.onnx.export(
+                    module,
+                    tuple(args),
+                    buf,
+                    dynamo=False,
+                    opset_version=self.opset,
+                    input_names=list(input_names),
+                    output_names=list(output_names),
+                )
+                return buf.getvalue()
+        except Exception as exc:
+            raise DeployCheckError(f"the {self.exporter} exporter could not export the module: {_summary(exc)}") from None
+
+    def session(self, model_bytes):
+        opts = ort.SessionOptions()
+        opts.graph_optimization_level = LEVELS[self.optimization]
+        opts.intra_op_num_threads = self.threads
+        opts.inter_op_num_threads = 1
+        opts.log_severity_level = 3
+        for k, v in self.session_config.items():
+            opts.add_session_config_entry(k, v)
+        return ort.InferenceSession(model_bytes, sess_options=opts, providers=list(self.providers))
+
+    @staticmethod
+    def check_inputs(sess, declared, what):
+        """DEPLOY-3: every declared input must still be a graph input (the TorchScript exporter
+        drops an input it traced no data dependence on, e.g. a side that only chose a branch)."""
+        have = [i.name for i in sess.get_inputs()]
+        dropped = [n for n in declared if n not in have]
+        if dropped:
+            raise DeployCheckError(
+                f"{what}: the exported graph dropped the declared input(s) {dropped} (graph inputs {have}): "
+                "the exporter traced no data dependence on them, so a value-dependent branch was baked in "
+                "at trace time (spec/deploy.md DEPLOY-3, DEPLOY-5)"
+            )
+
+    @staticmethod
+    def run(sess, feeds):
+        names = {i.name for i in sess.get_inputs()}
+        return sess.run(None, {k: np.ascontiguousarray(v) for k, v in feeds.items() if k in names})
+
+
+def agree(got, want, names, atol, rtol, what):
+    """DEPLOY-4: the graph's outputs on the second (perturbed) input against the torch module's:
+    |graph - torch| <= 2 (atol + rtol |torch|) (each is within the float32 tolerance of the oracle),
+    NaN where torch has NaN."""
+    for name, g, w in zip(names, got, want):
+        g, w = np.asarray(g, dtype=np.float64), np.asarray(w, dtype=np.float64)
+        if g.shape != w.shape:
+            raise DeployCheckError(f"{what}: output {name}: graph shape {g.shape}, torch module {w.shape}")
+        nan = np.isnan(w)
+        if (np.isnan(g) != nan).any():
+            raise DeployCheckError(f"{what}: output {name}: NaN where the torch module has none (or the reverse)")
+        err = np.where(nan, 0.0, np.abs(g - w))
+        allowed = 2 * (atol + rtol * np.abs(np.where(nan, 0.0, w)))
+        if err.size and (err > allowed).any():
+            k = int(np.argmax(err / allowed))
+            raise DeployCheckError(
+                f"{what}: output {name} differs from the torch module on the second input by "
+                f"{err.flat[k]:.3g} (allowed {allowed.flat[k]:.3g}) at {list(np.unravel_index(k, err.shape))}: "
+                "the graph computes something else there, e.g. a branch baked in at trace time (spec/deploy.md DEPLOY-4)"
+            )
+
+
+def perturbed(a, seed):
+    """A second float32 input: a + 0.1 std(a) noise (a fixed stream per seed); integers and bools stay."""
+    a = np.asarray(a)
+    if a.dtype.kind != "f" or a.size == 0:
+        return a
+    finite = np.isfinite(a)
+    scale = float(np.std(a[finite])) if finite.any() else 1.0
+    noise = np.random.default_rng(seed).standard_normal(a.shape) * 0.1 * (scale or 1.0)
+    return np.where(finite, a + noise, a).astype(a.dtype)
