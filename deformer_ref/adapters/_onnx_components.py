@@ -32,9 +32,9 @@ def _f32(a):
 class _Fn(nn.Module):
     """fn(*inputs, **params-as-parameters): a function of tensors with its weights as parameters."""
 
-    def __init__(self, fn, params=None):
+    def __init__(self, fn, params=None, sub=None):
         super().__init__()
-        self.fn, self.names = fn, []
+        self.fn, self.names, self.sub = fn, [], sub  # sub: a module fn uses (registered: its weights are initializers)
         for k, v in (params or {}).items():
             name = k.replace(".", "__")
             self.register_parameter(name, nn.Parameter(torch.from_numpy(_f32(v)), requires_grad=False))
@@ -273,7 +273,7 @@ class Components:
         load_state_dict(g, params, torch.float32)
         dirs = 2 if bidirectional else 1
         h0 = np.zeros((num_layers * dirs, x.shape[0], H)) if h0 is None else h0
-        outs = self._one(_Fn(lambda x, h0: g(x, h0)), {"x": x, "h0": h0}, "discriminator", "discriminator.gru")
+        outs = self._one(_Fn(lambda x, h0: g(x, h0), sub=g), {"x": x, "h0": h0}, "discriminator", "discriminator.gru")
         return outs[0], outs[1]
 
     # ------------------------------------------------------------------------------------ roi
@@ -301,11 +301,11 @@ class Components:
             [node],
             "roi_align",
             [
-                helper.make_tensor_value_info("X", TensorProto.FLOAT, None),
-                helper.make_tensor_value_info("rois", TensorProto.FLOAT, None),
-                helper.make_tensor_value_info("batch_indices", TensorProto.INT64, None),
+                helper.make_tensor_value_info("X", TensorProto.FLOAT, ["N", "C", "H", "W"]),
+                helper.make_tensor_value_info("rois", TensorProto.FLOAT, ["K", 4]),
+                helper.make_tensor_value_info("batch_indices", TensorProto.INT64, ["K"]),
             ],
-            [helper.make_tensor_value_info("Y", TensorProto.FLOAT, None)],
+            [helper.make_tensor_value_info("Y", TensorProto.FLOAT, ["K", "C", int(oh), int(ow)])],
         )
         model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", max(self._route.opset, 10))])
         model.ir_version = min(model.ir_version, 10)
