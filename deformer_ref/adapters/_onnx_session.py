@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import logging
 import re
 import warnings
 
@@ -53,6 +54,23 @@ def _summary(exc):
         frames, e = re.findall(r"File: (\S+:\d+) in (\w+), code: (.*)", str(e)), e.__cause__
     where = f" at {frames[-1][0]} ({frames[-1][2].strip()})" if frames else ""
     return _one_line(f"{type(inner).__name__}: {head}{where}")
+
+
+@contextlib.contextmanager
+def _quiet():
+    """The exporters' progress lines and warnings (stdout, warnings, their loggers) kept out of the run."""
+    loggers = [logging.getLogger(n) for n in ("torch.onnx", "torch.export", "onnxscript", "onnx_ir", "torch._dynamo")]
+    levels = [lg.level for lg in loggers]
+    sink = io.StringIO()
+    try:
+        for lg in loggers:
+            lg.setLevel(logging.ERROR)
+        with warnings.catch_warnings(), contextlib.redirect_stdout(sink):
+            warnings.simplefilter("ignore")
+            yield
+    finally:
+        for lg, lv in zip(loggers, levels):
+            lg.setLevel(lv)
 
 
 class Route:
@@ -102,10 +120,8 @@ class Route:
     # ------------------------------------------------------------------------------- export
     def export(self, module, args, input_names, output_names) -> bytes:
         """The module exported in memory; DeployCheckError with the exporter's reason if it fails."""
-        sink = io.StringIO()
         try:
-            with warnings.catch_warnings(), contextlib.redirect_stdout(sink), torch.no_grad():
-                warnings.simplefilter("ignore")
+            with _quiet(), torch.no_grad():
                 if self.exporter == "dynamo":
                     prog = torch.onnx.export(
                         module,
