@@ -58,8 +58,8 @@ REFUSED = {
     "float64": (
         "the ONNX route does not keep float64: onnxruntime's CPU provider has no double GRU or LeakyRelu-16 "
         "kernel; ONNX stores LayerNormalization's epsilon as a float32 attribute (1e-5 becomes 9.99999975e-6: "
-        "nn/layer_norm_small_variance fails at headroom ~4.6); the dynamo exporter bakes the attention scale "
-        "1/sqrt(head_dim) rounded to float32 into float64 graphs (spec/deploy.md DEPLOY-1, DEPLOY-6..8)"
+        "nn/layer_norm_small_variance fails at headroom ~4.6); the dynamo exporter has been seen to bake the attention "
+        "scale 1/sqrt(head_dim) rounded to float32 into float64 graphs (spec/deploy.md DEPLOY-1, DEPLOY-6..8)"
     ),
     "bfloat16": (
         "the ONNX route is checked in float32 only: onnxruntime's CPU provider has no bfloat16 kernels for the "
