@@ -21,9 +21,9 @@ from ..golden import Report
 from ..golden.codec import flatten
 from ..golden.commands import run_case
 from ..golden.tolerances import tolerance
+from ._official import side_tensor
 from ._onnx_model import Flat, oracle_dict
 from ._onnx_session import Route
-from ._official import side_tensor
 from ._torch_model import _mapping
 
 MAX_BYTES = 1 << 31  # 2 GiB: protobuf's own limit for one ONNX file
@@ -36,7 +36,9 @@ class ArtifactError(ValueError):
 
 def _example(inputs, B=None):
     if not hasattr(inputs, "keys") or "features" not in inputs:
-        raise TypeError("inputs: expected a dict with 'features' (B, T, C, H, W), optional 'side' (B, T), 'roots3d' (B, T, 3)")
+        raise TypeError(
+            "inputs: expected a dict with 'features' (B, T, C, H, W), optional 'side' (B, T), 'roots3d' (B, T, 3)"
+        )
     unknown = sorted(set(inputs) - {"features", "side", "roots3d"})
     if unknown:
         raise ValueError(f"inputs: unknown keys {unknown} (expected features, side, roots3d)")
@@ -142,4 +144,3 @@ def check_artifact(
         f"providers={','.join(d['providers'])}; the oracle run live on the given state_dict and inputs"
     )
     return rep
-

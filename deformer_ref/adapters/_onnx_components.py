@@ -60,7 +60,9 @@ class _Encoder(nn.Module):  # TF-3 (post- or pre-norm), batch-first like the ora
         self.norm1, self.norm2 = nn.LayerNorm(e), nn.LayerNorm(e)
 
     def forward(self, x, pos=None, kpm=None):
-        ffn = lambda y: self.linear2(F.relu(self.linear1(y)))
+        def ffn(y):
+            return self.linear2(F.relu(self.linear1(y)))
+
         if self.pre:
             y = self.norm1(x)
             x = x + self.self_attn(_p(y, pos), _p(y, pos), y, key_padding_mask=kpm, need_weights=False)[0]
@@ -77,9 +79,15 @@ class _Decoder(nn.Module):  # TF-4
         self.norm1, self.norm2, self.norm3 = nn.LayerNorm(e), nn.LayerNorm(e), nn.LayerNorm(e)
 
     def forward(self, t, mem, pos=None, qpos=None, kpm=None):
-        ffn = lambda y: self.linear2(F.relu(self.linear1(y)))
-        sa = lambda y: self.self_attn(_p(y, qpos), _p(y, qpos), y, need_weights=False)[0]
-        ca = lambda y: self.multihead_attn(_p(y, qpos), _p(mem, pos), mem, key_padding_mask=kpm, need_weights=False)[0]
+        def ffn(y):
+            return self.linear2(F.relu(self.linear1(y)))
+
+        def sa(y):
+            return self.self_attn(_p(y, qpos), _p(y, qpos), y, need_weights=False)[0]
+
+        def ca(y):
+            return self.multihead_attn(_p(y, qpos), _p(mem, pos), mem, key_padding_mask=kpm, need_weights=False)[0]
+
         if self.pre:
             t = t + sa(self.norm1(t))
             t = t + ca(self.norm2(t))
@@ -130,7 +138,10 @@ class Components:
         )
         self.attention = types.SimpleNamespace(multi_head_attention=self.multi_head_attention)
         self.transformer = types.SimpleNamespace(
-            encoder_layer=self.encoder_layer, decoder_layer=self.decoder_layer, encoder=self.encoder, decoder=self.decoder
+            encoder_layer=self.encoder_layer,
+            decoder_layer=self.decoder_layer,
+            encoder=self.encoder,
+            decoder=self.decoder,
         )
         self.discriminator = types.SimpleNamespace(gru=self.gru)
         self.roi = types.SimpleNamespace(roi_align=self.roi_align)
@@ -141,10 +152,15 @@ class Components:
     # ------------------------------------------------------------------------------------- nn
     def linear(self, x, weight, bias=None):
         ps = {"weight": weight} if bias is None else {"weight": weight, "bias": bias}
-        return self._one(_Fn(lambda x, **p: F.linear(x, p["weight"], p.get("bias")), ps), {"x": x}, "nn", "nn.linear")[0]
+        return self._one(_Fn(lambda x, **p: F.linear(x, p["weight"], p.get("bias")), ps), {"x": x}, "nn", "nn.linear")[
+            0
+        ]
 
     def layer_norm(self, x, weight, bias, eps=1e-5):
-        fn = _Fn(lambda x, weight, bias: F.layer_norm(x, weight.shape, weight, bias, float(eps)), {"weight": weight, "bias": bias})
+        fn = _Fn(
+            lambda x, weight, bias: F.layer_norm(x, weight.shape, weight, bias, float(eps)),
+            {"weight": weight, "bias": bias},
+        )
         return self._one(fn, {"x": x}, "nn", "nn.layer_norm")[0]
 
     def relu(self, x):
@@ -176,7 +192,10 @@ class Components:
         m = _mha(e, num_heads)
         load_state_dict(m, params, torch.float32)
         n = int(np.prod(batch)) if batch else 1
-        flat = lambda a: np.asarray(a).reshape((n,) + np.shape(a)[-2:])
+
+        def flat(a):
+            return np.asarray(a).reshape((n,) + np.shape(a)[-2:])
+
         feeds = {"query": flat(query), "key": flat(key), "value": flat(value)}
         if key_padding_mask is not None:
             feeds["key_padding_mask"] = np.asarray(key_padding_mask).reshape(n, -1)
@@ -215,7 +234,10 @@ class Components:
     def _stack(self, module, params, feeds, what):
         load_state_dict(module, params, torch.float32)
         feeds = {k: v for k, v in feeds.items() if v is not None}
-        names, order = list(feeds), ("tgt", "memory", "pos", "query_pos", "kpm") if "memory" in feeds else ("src", "pos", "kpm")
+        names, order = (
+            list(feeds),
+            ("tgt", "memory", "pos", "query_pos", "kpm") if "memory" in feeds else ("src", "pos", "kpm"),
+        )
 
         class _M(nn.Module):
             def __init__(self):
@@ -233,7 +255,16 @@ class Components:
         return self._stack(m, params, {"src": src, "pos": pos, "kpm": key_padding_mask}, "transformer.encoder_layer")
 
     def decoder_layer(
-        self, tgt, memory, params, num_heads, *, pos=None, query_pos=None, memory_key_padding_mask=None, normalize_before=False
+        self,
+        tgt,
+        memory,
+        params,
+        num_heads,
+        *,
+        pos=None,
+        query_pos=None,
+        memory_key_padding_mask=None,
+        normalize_before=False,
     ):
         m = self._layer(_Decoder, params, "", num_heads, normalize_before)
         feeds = {"tgt": tgt, "memory": memory, "pos": pos, "query_pos": query_pos, "kpm": memory_key_padding_mask}
@@ -277,7 +308,9 @@ class Components:
         return outs[0], outs[1]
 
     # ------------------------------------------------------------------------------------ roi
-    def roi_align(self, features, boxes, output_size, spatial_scale=1.0, sampling_ratio=-1, aligned=False, *, compat=None):
+    def roi_align(
+        self, features, boxes, output_size, spatial_scale=1.0, sampling_ratio=-1, aligned=False, *, compat=None
+    ):
         """DEPLOY-9: torchvision's arguments mapped onto the RoiAlign node."""
         if compat is not None:
             raise NotImplementedError(f"compat={compat!r}: RoiAlign computes the kernels' semantics only")

@@ -80,7 +80,9 @@ def oracle_dict(names, arrays, config, B, T, mode, return_intermediates):
     return out
 
 
-def model_forward(backend, features, params, config, mano, *, side=None, roots3d=None, mode="eval", return_intermediates=False):
+def model_forward(
+    backend, features, params, config, mano, *, side=None, roots3d=None, mode="eval", return_intermediates=False
+):
     """model.forward's signature (spec/model.md) through the exported graph of backend.build's net."""
     if mode not in ("eval", "train"):
         raise ValueError(f"mode: expected 'eval' or 'train', got {mode!r}")

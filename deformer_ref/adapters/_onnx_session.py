@@ -88,7 +88,9 @@ class Route:
         providers = ("CPUExecutionProvider",) if providers is None else tuple(providers)
         absent = [p for p in providers if p not in ort.get_available_providers()]
         if not providers or absent:
-            raise ValueError(f"providers: {absent or 'none given'} not available (have {ort.get_available_providers()})")
+            raise ValueError(
+                f"providers: {absent or 'none given'} not available (have {ort.get_available_providers()})"
+            )
         config = dict(session_config or {})
         if not all(isinstance(k, str) and isinstance(v, str) for k, v in config.items()):
             raise TypeError(f"session_config: expected str -> str entries, got {config!r}")
@@ -145,7 +147,9 @@ class Route:
                 )
                 return buf.getvalue()
         except Exception as exc:
-            raise DeployCheckError(f"the {self.exporter} exporter could not export the module: {_summary(exc)}") from None
+            raise DeployCheckError(
+                f"the {self.exporter} exporter could not export the module: {_summary(exc)}"
+            ) from None
 
     def session(self, model_bytes):
         opts = ort.SessionOptions()

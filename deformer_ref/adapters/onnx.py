@@ -83,7 +83,9 @@ class ExportBackend(Components):
 
     def __init__(self, build, route, allow_missing=("base_net.",)):
         if build is not None and not callable(build):
-            raise TypeError(f"build: expected a callable (config, mano) -> torch.nn.Module or None, got {type(build).__name__}")
+            raise TypeError(
+                f"build: expected a callable (config, mano) -> torch.nn.Module or None, got {type(build).__name__}"
+            )
         super().__init__(self.deploy, route)
         self.build, self.route, self.allow_missing, self.profile = build, route, tuple(allow_missing), "float32"
         who = "components" if build is None else getattr(build, "__qualname__", type(build).__name__)
@@ -127,7 +129,10 @@ class ExportBackend(Components):
         self._refuse()
         atol, rtol = TOLERANCES["float32"][component][:2]
         second = self.second_input(feeds, True) if second is None else second
-        tens = lambda d: [torch.from_numpy(np.ascontiguousarray(v)) for v in d.values()]
+
+        def tens(d):
+            return [torch.from_numpy(np.ascontiguousarray(v)) for v in d.values()]
+
         module.eval()
         with torch.no_grad():
             first = _tensors(module(*tens(feeds)))

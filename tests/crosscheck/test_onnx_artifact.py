@@ -22,7 +22,11 @@ def shipped(tmp_path_factory):
     (feats, params, cfg, mano), kw = stored_inputs(CASE)
     state = {f"honet.module.{k}": v for k, v in params.items()}  # a checkpoint's names
     rng = np.random.default_rng(5)
-    inputs = {"features": feats, "side": np.asarray(kw["side"]), "roots3d": rng.normal(scale=0.1, size=feats.shape[:2] + (3,))}
+    inputs = {
+        "features": feats,
+        "side": np.asarray(kw["side"]),
+        "roots3d": rng.normal(scale=0.1, size=feats.shape[:2] + (3,)),
+    }
     with A.default_dtype(torch.float32):
         net = build(cfg, mano)
     A.load_state_dict(net, params, torch.float32)

@@ -32,13 +32,21 @@ def _vi(name, t, shape):
 
 
 def test_deploy6_layer_norm_epsilon_is_a_float32_attribute():
-    (x, w, b), kw = stored_inputs("nn/layer_norm_small_variance")[0][:3], stored_inputs("nn/layer_norm_small_variance")[1]
+    (x, w, b), kw = (
+        stored_inputs("nn/layer_norm_small_variance")[0][:3],
+        stored_inputs("nn/layer_norm_small_variance")[1],
+    )
     eps = kw.get("eps", 1e-5)
     node = helper.make_node("LayerNormalization", ["x", "w", "b"], ["y"], axis=-1, epsilon=eps)
     stored = helper.get_attribute_value(node.attribute[1] if node.attribute[0].name == "axis" else node.attribute[0])
     assert stored != eps and stored == float(np.float32(eps))  # 9.99999975e-6: the attribute is a float32
     D = TensorProto.DOUBLE
-    data = _graph(node, [_vi("x", D, list(x.shape)), _vi("w", D, list(w.shape)), _vi("b", D, list(b.shape))], [_vi("y", D, None)], 17)
+    data = _graph(
+        node,
+        [_vi("x", D, list(x.shape)), _vi("w", D, list(w.shape)), _vi("b", D, list(b.shape))],
+        [_vi("y", D, None)],
+        17,
+    )
     got = ort.InferenceSession(data, providers=["CPUExecutionProvider"]).run(None, {"x": x, "w": w, "b": b})[0]
     atol, rtol, _ = tolerance("nn/layer_norm_small_variance", "nn", "float64")
     o = compare("out", got, N.layer_norm(x, w, b, eps), atol, rtol)

@@ -155,7 +155,10 @@ def test_the_branch_free_mano_transform_keeps_both_hands(side):
 
 def test_float64_and_bfloat16_are_refused_with_the_reasons():
     be = O.export_backend(_build(), exporter="torchscript")
-    for profile, words in (("float64", ("GRU", "LeakyRelu", "epsilon", "1/sqrt(head_dim)")), ("bfloat16", ("bfloat16",))):
+    for profile, words in (
+        ("float64", ("GRU", "LeakyRelu", "epsilon", "1/sqrt(head_dim)")),
+        ("bfloat16", ("bfloat16",)),
+    ):
         with pytest.raises(O.ProfileRefused, match=profile) as info:
             be.set_profile(profile)
         assert all(w in str(info.value) for w in words)
