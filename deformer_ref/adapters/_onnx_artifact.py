@@ -22,7 +22,7 @@ from ..golden.codec import flatten
 from ..golden.commands import run_case
 from ..golden.tolerances import tolerance
 from ._official import side_tensor
-from ._onnx_model import Flat, oracle_dict
+from ._onnx_model import Flat, no_backbone, oracle_dict
 from ._onnx_session import Route
 from ._torch_model import _mapping
 
@@ -67,9 +67,9 @@ def export_artifact(net, path, config, inputs, *, exporter="dynamo", opset=18) -
     B, T = feeds["rois"].shape[:2]
     flat = Flat(net.eval(), list(_mapping(config, B, T))).eval()
     args = [torch.from_numpy(v) for v in feeds.values()]
-    with torch.no_grad():
+    with no_backbone(net), torch.no_grad():
         flat(*args)
-    data = Route(exporter, opset).export(flat, args, list(feeds), flat.names)
+        data = Route(exporter, opset).export(flat, args, list(feeds), flat.names)
     write_atomic(path, lambda fh: fh.write(data))
     return str(path)
 

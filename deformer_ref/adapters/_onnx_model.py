@@ -11,6 +11,8 @@ mapped to the oracle's dict with the same PORT-7 mapping as the torch adapter.
 
 from __future__ import annotations
 
+import contextlib
+
 import numpy as np
 import torch
 
@@ -59,6 +61,20 @@ class Flat(torch.nn.Module):
         return tuple(got[n] for n in self.names)
 
 
+@contextlib.contextmanager
+def no_backbone(net):
+    """net.base_net replaced by an empty module for the block (restored after): from ROI features
+    it never runs (ROIForward bypasses it), and its weights stay out of the exported program."""
+    base = net._modules.get("base_net")
+    if base is not None:
+        net._modules["base_net"] = torch.nn.Module()
+    try:
+        yield net
+    finally:
+        if base is not None:
+            net._modules["base_net"] = base
+
+
 def oracle_dict(names, arrays, config, B, T, mode, return_intermediates):
     """The flat outputs (names as Flat gives them) -> the oracle's model.forward dict (PORT-8)."""
     flat = dict(zip(names, arrays))
@@ -99,8 +115,6 @@ def model_forward(
         net = backend.build(config, models)
     load_state_dict(net, params, torch.float32, allow_missing=backend.allow_missing)
     net.eval()
-    if "base_net" in net._modules:  # never run from ROI features (ROIForward bypasses it): keep its
-        net.base_net = torch.nn.Module()  # weights out of the exported program (DEPLOY-1)
     flat = Flat(net, list(_mapping(config, B, T))).eval()
     feeds = {
         "rois": feats.astype(np.float32),
@@ -109,5 +123,6 @@ def model_forward(
     }
     feeds = {k: v for k, v in feeds.items() if v is not None}
     second = backend.second_input(feeds, both_hands=set(models) == {"right", "left"})
-    arrays = backend.deploy(flat, feeds, "model", "model.forward", names=lambda: flat.names, second=second)
+    with no_backbone(net):
+        arrays = backend.deploy(flat, feeds, "model", "model.forward", names=lambda: flat.names, second=second)
     return oracle_dict(flat.names, arrays, config, B, T, mode, return_intermediates)

@@ -29,7 +29,7 @@ def shipped(tmp_path_factory):
     }
     with A.default_dtype(torch.float32):
         net = build(cfg, mano)
-    A.load_state_dict(net, params, torch.float32)
+    A.load_state_dict(net, params, torch.float32, allow_missing=("base_net.",))
     path = tmp_path_factory.mktemp("onnx") / "deformer.onnx"
     O.export_artifact(net, path, cfg, inputs, exporter="torchscript")
     return path, state, cfg, mano, inputs
