@@ -62,8 +62,8 @@ REFUSED = {
         "scale 1/sqrt(head_dim) rounded to float32 into float64 graphs (spec/deploy.md DEPLOY-1, DEPLOY-6..8)"
     ),
     "bfloat16": (
-        "the ONNX route is checked in float32 only: onnxruntime's CPU provider has no bfloat16 kernels for the "
-        "model's MatMul/LayerNormalization/Softmax, so a bfloat16 graph cannot run here (spec/deploy.md DEPLOY-1)"
+        "the ONNX route is checked in float32 only: onnxruntime's CPU provider has no bfloat16 kernels for MatMul, Add "
+        "or Softmax, so a bfloat16 graph cannot run here (spec/deploy.md DEPLOY-1)"
     ),
 }
 
