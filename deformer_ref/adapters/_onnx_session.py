@@ -41,9 +41,10 @@ def _one_line(text, limit=400):
     return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
-def _summary(exc):
+def _summary(exc, printed=""):
     """The exporter's failure on one line: the innermost cause's type and first sentence, plus
-    the last user frame torch.export names ('# File: path:line in fn, code: ...')."""
+    the last source line torch.export names ('# File: path:line in fn, code: ...') in its
+    messages or in what it printed while failing (the graph traced up to the failing line)."""
     inner = exc
     while inner.__cause__ is not None:
         inner = inner.__cause__
@@ -52,22 +53,22 @@ def _summary(exc):
     frames, e = [], exc
     while e is not None and not frames:
         frames, e = re.findall(r"File: (\S+:\d+) in (\w+), code: (.*)", str(e)), e.__cause__
+    frames = frames or re.findall(r"File: (\S+:\d+) in (\w+), code: (.*)", printed)
     where = f" at {frames[-1][0]} ({frames[-1][2].strip()})" if frames else ""
     return _one_line(f"{type(inner).__name__}: {head}{where}")
 
 
 @contextlib.contextmanager
-def _quiet():
+def _quiet(sink):
     """The exporters' progress lines and warnings (stdout, warnings, their loggers) kept out of the run."""
     loggers = [logging.getLogger(n) for n in ("torch.onnx", "torch.export", "onnxscript", "onnx_ir", "torch._dynamo")]
     levels = [lg.level for lg in loggers]
-    sink = io.StringIO()
     try:
         for lg in loggers:
             lg.setLevel(logging.ERROR)
-        with warnings.catch_warnings(), contextlib.redirect_stdout(sink):
+        with warnings.catch_warnings(), contextlib.redirect_stdout(sink), contextlib.redirect_stderr(sink):
             warnings.simplefilter("ignore")
-            yield
+            yield sink
     finally:
         for lg, lv in zip(loggers, levels):
             lg.setLevel(lv)
@@ -122,8 +123,9 @@ class Route:
     # ------------------------------------------------------------------------------- export
     def export(self, module, args, input_names, output_names) -> bytes:
         """The module exported in memory; DeployCheckError with the exporter's reason if it fails."""
+        sink = io.StringIO()  # what the exporter printed (where it failed)
         try:
-            with _quiet(), torch.no_grad():
+            with _quiet(sink), torch.no_grad():
                 if self.exporter == "dynamo":
                     prog = torch.onnx.export(
                         module,
@@ -147,9 +149,8 @@ class Route:
                 )
                 return buf.getvalue()
         except Exception as exc:
-            raise DeployCheckError(
-                f"the {self.exporter} exporter could not export the module: {_summary(exc)}"
-            ) from None
+            reason = _summary(exc, sink.getvalue())
+            raise DeployCheckError(f"the {self.exporter} exporter could not export the module: {reason}") from None
 
     def session(self, model_bytes):
         opts = ort.SessionOptions()

@@ -132,6 +132,15 @@ def test_torchscript_drops_the_side_input_and_the_case_names_it():
         be.model.forward(feats, params, CFG, MODELS, roots3d=roots3d)
 
 
+def test_dynamo_stops_at_the_side_branch_and_names_the_line():
+    params, feats, roots3d = _case()
+    be = O.export_backend(_build(), exporter="dynamo")
+    with pytest.raises(
+        O.DeployCheckError, match=r"dynamo exporter could not export.*test_onnx_model.py:\d+ \(if \(mano_side == 0\)"
+    ):
+        be.model.forward(feats, params, CFG, MODELS, roots3d=roots3d)
+
+
 def test_a_baked_branch_that_keeps_its_input_fails_on_the_second_input():
     params, feats, roots3d = _case(1, keep_side=True)
     be = O.export_backend(_build(keep_side=True), exporter="torchscript")
