@@ -20,7 +20,6 @@ from onnx import TensorProto, helper
 from torch import nn
 from torch.nn import functional as F
 
-from ._onnx_session import DeployCheckError  # noqa: F401 (re-exported for the backend's callers)
 from ._torch_tensors import load_state_dict
 
 
