@@ -193,3 +193,16 @@ def test_the_backend_names_its_route_and_validates_it():
     for kw in (dict(exporter="jit"), dict(opset=9), dict(optimization="max"), dict(threads=-1), dict(providers=["X"])):
         with pytest.raises(ValueError):
             O.export_backend(None, **kw)
+
+
+def test_without_onnxruntime_the_adapter_says_what_to_install():
+    import subprocess
+    import sys
+
+    code = (
+        "import sys; sys.modules['onnxruntime'] = None\n"
+        "import deformer_ref.adapters\n"
+        "try:\n    import deformer_ref.adapters.onnx\nexcept ImportError as e:\n    print('ERR', e)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.startswith("ERR") and "deformer-ref[onnx]" in out and "onnxruntime==1.32.0" in out
