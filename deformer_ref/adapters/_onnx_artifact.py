@@ -50,6 +50,7 @@ def _example(inputs, B=None):
     if roots3d.shape != (B, T, 3):
         raise ValueError(f"inputs['roots3d']: expected shape ({B}, {T}, 3), got {roots3d.shape}")
     side = inputs.get("side")
+    side = np.zeros((B, T), dtype=np.int64) if side is None else np.asarray(side)  # absent: all right
     feeds = {
         "rois": feats.astype(np.float32),
         "side": side_tensor(side, B, T, torch.float32).numpy(),
