@@ -136,7 +136,9 @@ def test_dynamo_stops_at_the_side_branch_and_names_the_line():
     params, feats, roots3d = _case()
     be = O.export_backend(_build(), exporter="dynamo")
     with pytest.raises(
-        O.DeployCheckError, match=r"dynamo exporter could not export.*test_onnx_model.py:\d+ \(if \(mano_side == 0\)"
+        O.DeployCheckError,
+        match=r"dynamo exporter could not export.*GuardOnDataDependentSymNode.*test_onnx_model.py:\d+ "
+        r"\((if \(mano_side == 0\)|v, j = self\.mano_transform)",  # the last source line torch traced
     ):
         be.model.forward(feats, params, CFG, MODELS, roots3d=roots3d)
 
