@@ -15,8 +15,8 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from _timing import best
 
 from deformer_ref import golden
-from deformer_ref.golden import registry
-from deformer_ref.golden.commands import stored_inputs
+from deformer_ref.golden.cases import registry
+from deformer_ref.golden.runner.commands import stored_inputs
 
 DEFAULT = [
     "nn/layer_norm",

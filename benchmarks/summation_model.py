@@ -33,7 +33,7 @@ import numpy as np
 import deformer_ref
 from deformer_ref import _checks
 from deformer_ref.golden import check
-from deformer_ref.golden.tolerances import TOLERANCES
+from deformer_ref.golden.cases.tolerances import TOLERANCES
 
 U = 2.0**-24  # float32 unit roundoff
 
@@ -220,7 +220,7 @@ PROPOSED = {
 
 def paper_scale_cases(seed=0):
     """[(component, what, args, kwargs, function path)] at paper-scale reduction lengths."""
-    from deformer_ref.golden.builders import rotmats
+    from deformer_ref.golden.cases.builders import rotmats
 
     rng = np.random.default_rng(seed)
     fr = lambda: {
@@ -260,9 +260,9 @@ def paper_scale_cases(seed=0):
 
 def paper_scale_headroom(be):
     """Headroom of `be` against the float64 oracle on paper_scale_cases, current vs proposed tolerances."""
-    from deformer_ref.golden import codec
-    from deformer_ref.golden.registry import oracle_function
+    from deformer_ref.golden.cases.registry import oracle_function
     from deformer_ref.golden.report import compare
+    from deformer_ref.golden.store import codec
 
     out = []
     for comp, what, args, kwargs, fn in paper_scale_cases():
@@ -306,7 +306,7 @@ def main(argv=None):
     for (kind, n), (run, pair) in error_vs_length(a.trials).items():
         print(f"| {kind} | {n} | {run:.3g} | {pair:.3g} | {math.sqrt(n):.3g} | {n - 1} |")
     print("\n## 2. golden cases, float32 profile: worst headroom per component\n")
-    from deformer_ref.golden import float32_backend
+    from deformer_ref.golden.runner import float32_backend
 
     seq, pair = headroom_by_component(running_sum_backend(), a.only), headroom_by_component(float32_backend, a.only)
     print("| component | atol | rtol | running-sum headroom | cases (failed) | at | pairwise self-backend headroom |")

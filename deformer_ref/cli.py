@@ -45,7 +45,7 @@ def _cmd_list(args) -> int:
 
 
 def _cmd_regenerate(args) -> int:
-    from .golden import commands as runner
+    from .golden.runner import commands as runner
 
     t = time.perf_counter()
     prog = _progress(args.quiet)
@@ -64,7 +64,7 @@ def _cmd_regenerate(args) -> int:
 
 def _say(text, file=None):
     """print() of text that may come from a backend or a file: printable only (GOLD-26)."""
-    from .golden._text import printable
+    from .golden.report.text import printable
 
     print("\n".join(printable(line) for line in str(text).split("\n")), file=file)
 
@@ -90,7 +90,7 @@ def _print_skips(rep):
 
 
 def _cmd_verify(args) -> int:
-    from .golden import commands as runner
+    from .golden.runner import commands as runner
 
     t = time.perf_counter()
     prog = _progress(args.quiet)
@@ -102,7 +102,7 @@ def _cmd_verify(args) -> int:
 
 
 def _cmd_show(args) -> int:
-    from .golden import commands as runner
+    from .golden.runner import commands as runner
 
     try:
         print(runner.show(args.case, golden_dir=args.golden_dir))
@@ -113,8 +113,8 @@ def _cmd_show(args) -> int:
 
 
 def _cmd_cases(args) -> int:
-    from .golden import registry
-    from .golden._text import printable
+    from .golden.cases import registry
+    from .golden.report.text import printable
 
     for c in registry.select(args.only, include_large=True):
         print(printable(f"{c.id:<48} {c.function}{'  [large]' if c.large else ''}"))
@@ -122,7 +122,7 @@ def _cmd_cases(args) -> int:
 
 
 def _cmd_write_store(args) -> int:
-    from .golden import userstore
+    from .golden.runner import user as userstore
 
     t, prog = time.perf_counter(), _progress(args.quiet)
     try:
@@ -134,8 +134,8 @@ def _cmd_write_store(args) -> int:
 
 
 def _cmd_calibrate(args) -> int:
-    from .golden import backends
-    from .golden.calibrate import calibrate
+    from .golden.runner import backends
+    from .golden.runner.calibrate import calibrate
 
     specs = list(args.backend or ["tests.backends.torch32:BACKEND"])  # the torch float32 backend of a checkout
     for b in specs:
@@ -149,7 +149,7 @@ def _cmd_calibrate(args) -> int:
 
 
 def _cmd_mutants(args) -> int:
-    from .golden.catalogue import mutants
+    from .golden.mutants.catalogue import mutants
 
     rows = mutants(
         None,
@@ -304,7 +304,7 @@ def main(argv=None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
-    from .golden.commands import RefusedWrite
+    from .golden.runner.commands import RefusedWrite
     from .golden.store import StoreDamaged
 
     try:

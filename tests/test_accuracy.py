@@ -7,7 +7,7 @@ import pytest
 
 from deformer_ref import attention, fusion, losses, nn, rotation
 from deformer_ref.discriminator import gru
-from deformer_ref.golden.commands import stored_inputs
+from deformer_ref.golden.runner.commands import stored_inputs
 
 mp.mp.dps = 50
 

@@ -6,7 +6,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from deformer_ref import attention as A
-from deformer_ref.golden.builders import mha_params
+from deformer_ref.golden.cases.builders import mha_params
 from deformer_ref.nn import softmax
 
 

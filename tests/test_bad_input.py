@@ -8,7 +8,7 @@ import pytest
 
 from deformer_ref import attention, fusion, losses, mano, model, nn, params, rotation
 from deformer_ref.discriminator import gru
-from deformer_ref.golden.builders import mha_params
+from deformer_ref.golden.cases.builders import mha_params
 
 RIGHT, LEFT = mano.synthetic("right", 0), mano.synthetic("left", 0)
 

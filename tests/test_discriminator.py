@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from deformer_ref import discriminator as D
-from deformer_ref.golden.builders import discriminator_params as disc_params
-from deformer_ref.golden.builders import gru_params
+from deformer_ref.golden.cases.builders import discriminator_params as disc_params
+from deformer_ref.golden.cases.builders import gru_params
 
 
 def _sig(x):

@@ -1,11 +1,11 @@
-"""deformer_ref.golden.errata.ERRATA is spec/errata.md's table: same IDs, and each one-liner is
+"""deformer_ref.golden.report.errata.ERRATA is spec/errata.md's table: same IDs, and each one-liner is
 the line listed under "One-line summaries"; every case's erratum tag names a real erratum."""
 
 import pathlib
 import re
 
-from deformer_ref.golden import registry
-from deformer_ref.golden.errata import ERRATA
+from deformer_ref.golden.cases import registry
+from deformer_ref.golden.report.errata import ERRATA
 
 SPEC = (pathlib.Path(__file__).resolve().parents[1] / "spec" / "errata.md").read_text()
 
@@ -35,7 +35,7 @@ def test_case_tags_name_known_errata():
 
 
 def test_profile_scoping():
-    from deformer_ref.golden.errata import applies
+    from deformer_ref.golden.report.errata import applies
 
     assert applies("E-11", "float64") and not applies("E-11", "float32") and not applies("E-11", "bfloat16")
     assert all(applies("E-8", p) for p in ("float64", "float32", "bfloat16"))

@@ -27,7 +27,7 @@ from deformer_ref import (
     params,
     rotation,
 )
-from deformer_ref.golden.builders import layer_params, mha_params, stack_params
+from deformer_ref.golden.cases.builders import layer_params, mha_params, stack_params
 
 # objects of __all__ that are data or types without a call contract of their own
 EXEMPT = {

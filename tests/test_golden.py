@@ -11,8 +11,10 @@ import pytest
 
 import deformer_ref
 from deformer_ref import cli, golden
-from deformer_ref.golden import catalogue as runner
-from deformer_ref.golden import commands, registry, store
+from deformer_ref.golden import store
+from deformer_ref.golden.cases import registry
+from deformer_ref.golden.mutants import catalogue as runner
+from deformer_ref.golden.runner import commands
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 MUTANT_NAMES = sorted(name for name, _, _ in runner.load_mutants())  # deformer_ref.golden.mutants
@@ -112,14 +114,14 @@ def test_missing_and_orphan_cases(tmp_path):
 
 def test_self_backends_pass():
     assert golden.check(deformer_ref, profile="float64").ok
-    rep = golden.check("deformer_ref.golden.float32_backend", profile="float32")
+    rep = golden.check("deformer_ref.golden.runner.float32_backend", profile="float32")
     assert rep.ok, rep.failed
     worst = max(o.headroom for r in rep.results for o in r.outputs)
     assert 1e-3 < worst <= 0.5  # tolerances are tight enough to mean something, with margin
 
 
 def test_float32_backend_fails_float64_profile():
-    rep = golden.check("deformer_ref.golden.float32_backend", profile="float64", only="nn/*")
+    rep = golden.check("deformer_ref.golden.runner.float32_backend", profile="float64", only="nn/*")
     assert rep.failed
 
 
@@ -305,7 +307,7 @@ def test_python_m_and_plugin(tmp_path):
             "-p",
             "no:cacheprovider",
             str(tmp_path / "test_empty.py"),
-            "--deformer-backend=deformer_ref.golden.float32_backend",
+            "--deformer-backend=deformer_ref.golden.runner.float32_backend",
             "--deformer-invariants",
             "--deformer-only-invariants",
             "nn,rotation",  # all 45: tests/test_invariants.py
@@ -351,7 +353,7 @@ def test_cli_check_prints_each_skip_reason_once(tmp_path, capsys, monkeypatch): 
 
 
 def test_an_exact_case_id_selects_that_case_only():  # GOLD: repro lines and plugin items run one case
-    from deformer_ref.golden import registry
+    from deformer_ref.golden.cases import registry
 
     assert [c.id for c in registry.select("nn/layer_norm")] == ["nn/layer_norm"]
     assert {c.id for c in registry.select("nn/layer")} == {"nn/layer_norm", "nn/layer_norm_small_variance"}

@@ -1,11 +1,11 @@
-"""deformer_ref.golden.html: the page is well-formed XHTML, the divergence chart's points are the
+"""deformer_ref.golden.report.html: the page is well-formed XHTML, the divergence chart's points are the
 intermediates in pipeline order with the first over-tolerance one marked, hostile text is escaped."""
 
 import json
 import math
 import xml.etree.ElementTree as ET
 
-from deformer_ref.golden import html
+from deformer_ref.golden.report import html
 
 NAMES = ["spatial_pos", "spatial_encoder.0", "spatial_encoder.1", "spatial_decoder", "heatmaps", "pose6d"]
 

@@ -13,8 +13,8 @@ import pytest
 
 import deformer_ref
 from deformer_ref import cli
-from deformer_ref.golden import catalogue as runner
 from deformer_ref.golden import invariants
+from deformer_ref.golden.mutants import catalogue as runner
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
@@ -133,7 +133,7 @@ def test_spec_lists_every_invariant():
         assert f"`{CATCHES[inv.id]}`" in text
 
 
-@pytest.mark.parametrize("backend", ["deformer_ref", "deformer_ref.golden.float32_backend"])
+@pytest.mark.parametrize("backend", ["deformer_ref", "deformer_ref.golden.runner.float32_backend"])
 def test_oracle_and_float32_oracle_pass_every_invariant(backend):
     rep = invariants.run(backend, profile="float32")
     assert rep.failed == [] and rep.skipped == [], rep.to_markdown()

@@ -10,7 +10,7 @@ import pytest
 
 from deformer_ref import attention as A
 from deformer_ref import parallel, transformer
-from deformer_ref.golden.builders import layer_params, mha_params
+from deformer_ref.golden.cases.builders import layer_params, mha_params
 
 
 @pytest.fixture

@@ -12,10 +12,9 @@ import xml.etree.ElementTree as ET
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from deformer_ref.golden import html
-from deformer_ref.golden._text import printable
 from deformer_ref.golden.invariants import InvariantReport, InvariantResult
-from deformer_ref.golden.report import CaseResult, OutputResult, Report
+from deformer_ref.golden.report import CaseResult, OutputResult, Report, html
+from deformer_ref.golden.report.text import printable
 
 NASTY = ["```", "~~~", "|", "\\|", "<script>alert(1)</script>", "<img src=x onerror=y>", "&amp;", "]]>", "\x1b[31m"]
 NASTY += ["\x1b]0;title\x07", "\r0 failed", "\n# heading\n", "\u202e", "\u2066", "\ud800", "\x00", "\x7f", "\x9b"]

@@ -17,9 +17,9 @@ import pytest
 
 import deformer_ref
 from deformer_ref import cli, golden
-from deformer_ref.golden import backends, html
-from deformer_ref.golden._text import md_escape, printable
-from deformer_ref.golden.report import CaseResult, OutputResult, Report, compare, failure_message
+from deformer_ref.golden.report import CaseResult, OutputResult, Report, compare, failure_message, html
+from deformer_ref.golden.report.text import md_escape, printable
+from deformer_ref.golden.runner import backends
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
@@ -319,7 +319,8 @@ def test_a_backend_name_that_is_not_utf8_still_gives_a_whole_report(tmp_path, ex
 def test_asking_for_a_paper_scale_case_that_was_never_generated_says_how_to_make_it(tmp_path, capsys):
     import shutil
 
-    from deformer_ref.golden import registry, store
+    from deformer_ref.golden import store
+    from deformer_ref.golden.cases import registry
 
     large = next(c.id for c in registry.CASES if c.large)
     d = tmp_path / "store"

@@ -13,7 +13,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import deformer_ref
-from deformer_ref.golden import commands, registry, store
+from deformer_ref.golden import store
+from deformer_ref.golden.cases import registry
+from deformer_ref.golden.runner import commands
 
 IDS = ["attention/mha_self", "nn/relu", "posenc/sine_2d_rectangular", "roi/", "model/tiny_eval_intermediates"]
 

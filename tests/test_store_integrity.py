@@ -13,8 +13,11 @@ import pytest
 
 import deformer_ref
 from deformer_ref import cli, golden, mano
-from deformer_ref.golden import commands, declared, registry, store, storeview
-from deformer_ref.golden._text import md_escape, printable
+from deformer_ref.golden import store
+from deformer_ref.golden.cases import declared, registry
+from deformer_ref.golden.report.text import md_escape, printable
+from deformer_ref.golden.runner import commands
+from deformer_ref.golden.store import view as storeview
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 BAD123 = """
@@ -342,7 +345,7 @@ def test_a_user_store_is_verified_and_checked_like_the_shipped_one(tmp_path, cli
     rep = golden.verify(golden_dir=d)
     assert rep.ok and sorted(rep.passed) == ids
     assert golden.check(deformer_ref, profile="float64", golden_dir=d).ok
-    f32 = golden.check("deformer_ref.golden.float32_backend", profile="float32", golden_dir=d)
+    f32 = golden.check("deformer_ref.golden.runner.float32_backend", profile="float32", golden_dir=d)
     assert f32.ok, [r.message for r in f32.results]
     (tmp_path / "bad123.py").write_text(BAD123)
     p = cli_run("check", "bad123:BACKEND", "--golden-dir", str(d), "--report", str(tmp_path / "r.html"), cwd=tmp_path)
@@ -407,7 +410,7 @@ def test_a_user_store_is_refused_where_the_shipped_one_belongs(copy, monkeypatch
 
 
 def test_declare_writes_the_structure_regenerate_built(tmp_path, monkeypatch):
-    from deformer_ref.golden import regen
+    from deformer_ref.golden.store import regen
 
     monkeypatch.setattr(declared, "DECLARED", dict(declared.DECLARED))
     d = tmp_path / "s"

@@ -21,7 +21,9 @@ import pytest
 
 import deformer_ref
 from deformer_ref import cli, golden, mano
-from deformer_ref.golden import builders, commands, registry, store
+from deformer_ref.golden import store
+from deformer_ref.golden.cases import builders, registry
+from deformer_ref.golden.runner import commands
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 

@@ -7,7 +7,7 @@ from hypothesis import strategies as st
 
 from deformer_ref import transformer as T
 from deformer_ref.attention import multi_head_attention
-from deformer_ref.golden.builders import layer_params, stack_params
+from deformer_ref.golden.cases.builders import layer_params, stack_params
 from deformer_ref.nn import layer_norm, scope
 
 

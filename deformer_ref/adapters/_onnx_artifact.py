@@ -18,9 +18,9 @@ from .. import model as oracle_model
 from .. import params as P
 from .._io import open_regular, read_bounded, write_atomic
 from ..golden import Report
-from ..golden.codec import flatten
-from ..golden.commands import run_case
-from ..golden.tolerances import tolerance
+from ..golden.cases.tolerances import tolerance
+from ..golden.runner.commands import run_case
+from ..golden.store.codec import flatten
 from ._official import side_tensor
 from ._onnx_model import Flat, no_backbone, oracle_dict
 from ._onnx_session import Route

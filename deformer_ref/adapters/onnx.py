@@ -35,7 +35,7 @@ import types
 
 import numpy as np
 
-from ..golden.tolerances import TOLERANCES
+from ..golden.cases.tolerances import TOLERANCES
 from ._onnx_artifact import check_artifact, export_artifact
 from ._onnx_components import Components
 from ._onnx_model import model_forward

@@ -1,13 +1,40 @@
-"""Golden cases: one registry (cases/ per component), a self-contained store, verify / check /
-regenerate / show, tolerance profiles, reports and a pytest plugin.
+"""Golden cases, one sub-package per job (spec/golden-format.md GOLD-35):
+
+- cases/       define the cases: one file per component, the registry, shared builders, declared.py,
+               the tolerance table
+- store/       the store on disk: reading (view), encoding (codec), regenerate, user stores, show
+- runner/      run cases against a backend: check, verify, loading and calling backends, calibration
+- report/      judge and report: results, markdown / JSON / HTML, report files, errata, safe text
+- invariants/  the hypothesis properties, one module per component
+- mutants/     the suite's own one-bug backends, one module per component
+- plugin.py, console.py: the pytest plugin and the CLI's check / invariants commands, on top
+
 Spec: spec/golden-format.md, spec/tolerances.md."""
 
-from .backends import BackendLoadError, load_backend
-from .commands import RefusedWrite, check, regenerate, show, verify
-from .registry import CASES, Case
-from .report import NOT_PROVIDED, CaseResult, OutputResult, Report
+import sys as _sys
+
+from .cases import builders, registry, tolerances
+from .cases.registry import CASES, Case
+from .report import NOT_PROVIDED, CaseResult, OutputResult, Report, errata, html
+from .runner import backends, commands, float32_backend
+from .runner.backends import BackendLoadError, load_backend
+from .runner.commands import RefusedWrite, check, regenerate, show, verify
 from .store import StoreDamaged
-from .userstore import write_store
+from .store.user import write_store
+
+# Module paths of earlier releases, named in docs and users' code (deformer_ref.golden.html,
+# .float32_backend, .commands, ...): the same module objects under their old names.
+for _old, _module in {
+    "builders": builders,
+    "registry": registry,
+    "errata": errata,
+    "html": html,
+    "backends": backends,
+    "commands": commands,
+    "float32_backend": float32_backend,
+    "tolerances": tolerances,
+}.items():
+    _sys.modules.setdefault(f"{__name__}.{_old}", _module)
 
 __all__ = [
     "CASES",

@@ -8,7 +8,9 @@ from __future__ import annotations
 import sys
 
 from ..cli import _done, _print_failures, _print_skips, _progress, _say
-from . import backends, commands, registry, reportfile
+from .cases import registry
+from .report import file as reportfile
+from .runner import backends, commands
 
 
 def _refused(args, extensions) -> bool:

@@ -15,8 +15,8 @@ from __future__ import annotations
 
 import pytest
 
-from ._html_input import differing
-from ._text import printable
+from .report._html_input import differing
+from .report.text import printable
 
 
 def pytest_addoption(parser):
@@ -50,7 +50,7 @@ class GoldenItem(pytest.Item):
         self.case_id, self.backend, self.profile, self.golden_dir = case_id, backend, profile, golden_dir
 
     def runtest(self):
-        from .commands import check
+        from .runner.commands import check
 
         rep = check(
             self.backend,
@@ -102,8 +102,8 @@ class InvariantItem(pytest.Item):
 
     def repr_failure(self, excinfo):
         exc = excinfo.value
-        from .backends import describe, text_of
         from .invariants import _core
+        from .runner.backends import describe, text_of
 
         repro = _core.repro_line(self.config.getoption("deformer_backend"), self.profile, self.inv.id)
         if isinstance(exc, AssertionError):
@@ -124,8 +124,8 @@ def pytest_collection_modifyitems(session, config, items):
     spec = config.getoption("deformer_backend")
     if not spec:
         return
-    from . import registry
-    from .backends import BackendLoadError, load_backend
+    from .cases import registry
+    from .runner.backends import BackendLoadError, load_backend
 
     try:
         backend = load_backend(spec)

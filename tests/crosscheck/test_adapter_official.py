@@ -164,7 +164,7 @@ def test_a_later_set_profile_never_reaches_a_running_call():
 
 
 def test_paper_scale_from_pixels_is_tagged_e11():  # MODEL-19: float64 official runs fail it "known"
-    from deformer_ref.golden import registry
+    from deformer_ref.golden.cases import registry
 
     assert registry.get("model/forward_images_paper_scale").erratum == "E-11"
     assert registry.get("model/forward_images_tiny_eval").erratum == "E-11"

@@ -78,7 +78,7 @@ def test_broken_layer_is_the_first_failing_intermediate():
     # the HTML report's divergence chart marks that layer as the first point over tolerance
     import xml.etree.ElementTree as ET
 
-    from deformer_ref.golden import html
+    from deformer_ref.golden.report import html
 
     root = ET.fromstring(html.render(rep).split("\n", 1)[1])
     first = [c.get("data-name") for c in root.iter() if c.tag.endswith("circle") and "first-over" in c.get("class", "")]
@@ -167,7 +167,7 @@ def test_package_imports_without_torch_and_the_adapter_says_what_to_install():
 
     code = (
         "import sys; sys.modules['torch'] = None\n"
-        "import deformer_ref, deformer_ref.adapters, deformer_ref.golden.html\n"
+        "import deformer_ref, deformer_ref.adapters, deformer_ref.golden.report.html\n"
         "try:\n    import deformer_ref.adapters.torch\nexcept ImportError as e:\n    print('ERR', e)\n"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout

@@ -10,8 +10,8 @@ pytest.importorskip("onnxruntime")
 
 from deformer_ref.adapters import onnx as O
 from deformer_ref.adapters import torch as A
-from deformer_ref.golden.commands import stored_inputs
-from deformer_ref.golden.html import render
+from deformer_ref.golden.report.html import render
+from deformer_ref.golden.runner.commands import stored_inputs
 from tests.crosscheck.test_adapter_torch import build
 
 CASE = "model/tiny_eval_T1_left"  # one left hand, T = 1: the smallest model case

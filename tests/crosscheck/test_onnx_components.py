@@ -12,7 +12,7 @@ pytest.importorskip("onnxruntime")
 from deformer_ref import golden
 from deformer_ref import roi as R
 from deformer_ref.adapters import onnx as O
-from deformer_ref.golden.commands import stored_inputs
+from deformer_ref.golden.runner.commands import stored_inputs
 
 TS = O.export_backend(None, exporter="torchscript")
 

@@ -15,9 +15,9 @@ from deformer_ref import golden
 from deformer_ref import nn as N
 from deformer_ref.adapters import onnx as O
 from deformer_ref.adapters._onnx_session import Route
-from deformer_ref.golden.commands import stored_inputs
+from deformer_ref.golden.cases.tolerances import tolerance
 from deformer_ref.golden.report import compare
-from deformer_ref.golden.tolerances import tolerance
+from deformer_ref.golden.runner.commands import stored_inputs
 
 
 def _graph(node, inputs, outputs, opset, inits=()):

@@ -6,7 +6,7 @@ import pytest
 torch = pytest.importorskip("torch")
 
 from deformer_ref import attention, heatmap, posenc, transformer
-from deformer_ref.golden.builders import layer_params, mha_params
+from deformer_ref.golden.cases.builders import layer_params, mha_params
 from tests.crosscheck.torch_ref import DecLayer, EncLayer, load, load_torch, make_mha, n, t
 
 load_torch()

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..builders import mha_params, normal
-from ..registry import case
+from .builders import mha_params, normal
+from .registry import case
 
 
 @case("attention/sdpa_no_mask", "attention.scaled_dot_product_attention")

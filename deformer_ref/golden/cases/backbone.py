@@ -3,8 +3,8 @@ resize, the Bottleneck and a narrow FPN-ResNet50 (ResNet-50 layout, base width 2
 
 from __future__ import annotations
 
-from ..builders import backbone_params, bottleneck_params, normal
-from ..registry import case
+from .builders import backbone_params, bottleneck_params, normal
+from .registry import case
 
 
 @case("backbone/conv2d_3x3_pad1_bias", "backbone.conv2d")

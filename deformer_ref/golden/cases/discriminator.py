@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from ..builders import discriminator_params, gru_params, normal
-from ..registry import case
+from .builders import discriminator_params, gru_params, normal
+from .registry import case
 
 
 @case("discriminator/gru_2_layers", "discriminator.gru")

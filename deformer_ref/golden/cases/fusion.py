@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..builders import normal
-from ..registry import case
+from .builders import normal
+from .registry import case
 
 
 def _motions(rng, B, T, D=96):

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..builders import normal
-from ..registry import case
+from .builders import normal
+from .registry import case
 
 
 @case("heatmap/soft_argmax_21_joints", "heatmap.spatial_soft_argmax")

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..builders import normal, rotmats
-from ..registry import case
+from .builders import normal, rotmats
+from .registry import case
 
 
 @case("losses/max_mse_mean", "losses.max_mse")

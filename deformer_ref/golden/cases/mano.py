@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from ...mano import PRESETS, MANOConfig
-from ..builders import normal, rotmats, synthetic_model
-from ..registry import case
+from .builders import normal, rotmats, synthetic_model
+from .registry import case
 
 
 def _pose(rng, n, scale=0.5):

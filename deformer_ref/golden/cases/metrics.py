@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..builders import normal, unit_axes
-from ..registry import case
+from .builders import normal, unit_axes
+from .registry import case
 
 
 @case("metrics/procrustes_align_default", "metrics.procrustes_align")

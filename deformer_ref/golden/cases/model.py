@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..builders import normal, synthetic_model
-from ..registry import case
+from .builders import normal, synthetic_model
+from .registry import case
 
 
 def _tiny(rng, B=2, T=5, **over):

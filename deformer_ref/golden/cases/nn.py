@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from ..builders import normal
-from ..registry import case
+from .builders import normal
+from .registry import case
 
 
 @case("nn/linear_batched", "nn.linear")

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from ..registry import case
+from .registry import case
 
 
 @case("posenc/sine_2d_roi_32", "posenc.sine_2d", erratum="E-11")

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..builders import normal, roi_boxes
-from ..registry import case
+from .builders import normal, roi_boxes
+from .registry import case
 
 
 @case(

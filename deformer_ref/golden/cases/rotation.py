@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..builders import normal, rotmats, unit_axes
-from ..registry import case
+from .builders import normal, rotmats, unit_axes
+from .registry import case
 
 
 @case("rotation/axis_angle_to_matrix_random", "rotation.axis_angle_to_matrix")

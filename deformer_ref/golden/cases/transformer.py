@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..builders import layer_params, normal, stack_params
-from ..registry import case
+from .builders import layer_params, normal, stack_params
+from .registry import case
 
 
 @case("transformer/encoder_layer_post_norm", "transformer.encoder_layer")

@@ -17,9 +17,9 @@ from dataclasses import asdict, dataclass, field
 from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
-from .._text import md_escape
-from ..backends import call, describe, load_backend, name_of, text_of
 from ..report import md_block
+from ..report.text import md_escape
+from ..runner.backends import call, describe, load_backend, name_of, text_of
 
 __all__ = [
     "Invariant",

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from hypothesis import strategies as st
 
-from ..builders import gru_params
+from ..cases.builders import gru_params
 from ._core import invariant
 from ._draw import a64, arrays, close, seeds
 from ._ref import softmax
@@ -118,7 +118,7 @@ def _(be, ctx, data):
     p2, w2 = map(a64, be.discriminator.attention_pool(h[:, perm], p, n))
     close(p2, pooled, ctx.tol(1e-5), what="pooled after permuting T")
     close(w2, w[:, perm], ctx.tol(1e-6), what="weights after permuting T")
-    from ..builders import discriminator_params
+    from ..cases.builders import discriminator_params
 
     dp = discriminator_params(rng, H=4)
     motion = data.draw(arrays((B, T, 46), -1, 1), label="motion")

@@ -8,7 +8,7 @@ import numpy as np
 from hypothesis import strategies as st
 
 from ...mano import MANOConfig
-from ..builders import synthetic_model
+from ..cases.builders import synthetic_model
 from ._core import invariant
 from ._draw import a64, arrays, close
 from ._ref import rodrigues

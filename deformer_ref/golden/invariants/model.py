@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from hypothesis import strategies as st
 
-from ..builders import synthetic_model
+from ..cases.builders import synthetic_model
 from ._core import invariant
 from ._draw import a64, arrays, close, seeds
 

@@ -7,7 +7,7 @@ from hypothesis import assume
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from ..builders import layer_params, stack_params
+from ..cases.builders import layer_params, stack_params
 from ._core import invariant
 from ._draw import a64, arrays, close, floats, heads_e, seeds
 

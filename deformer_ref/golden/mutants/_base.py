@@ -4,7 +4,8 @@ import copy
 import types
 
 import deformer_ref
-from deformer_ref.golden import float32_backend as F32
+
+from ..runner import float32_backend as F32
 
 CATALOGUE = {}  # name -> (backend, what): every @mutant of mutants/<component>.py
 

@@ -21,7 +21,7 @@ import zipfile
 
 import numpy as np
 
-from .. import _io
+from ... import _io
 
 SCHEMA_VERSION = 2
 MANIFEST = "manifest.json"

@@ -4,7 +4,7 @@ GOLD-11..14).
 The registry decides what runs: a case's function, component and file come from its declaration;
 the manifest only describes the stored bytes, and an entry that disagrees with the registry is a
 tamper error naming the case (GOLD-11). Every per-case problem becomes that case's result.
-Reading the store is storeview.py (Store, open_store); regenerate and RefusedWrite are regen.py;
+Reading the store is store/view.py (Store, open_store); regenerate and RefusedWrite are store/regen.py;
 both are re-exported here, so `commands.regenerate`, `commands.Store` etc. keep working.
 """
 
@@ -14,15 +14,29 @@ import functools
 import os
 import shlex
 
-from . import backends, codec, registry, store, userstore
-from ._text import printable
-from .errata import ERRATA, applies
-from .regen import RefusedWrite, regenerate  # noqa: F401 (re-exported: golden.commands is the CLI's entry)
-from .report import NOT_PROVIDED, CaseResult, Report, compare, failure_message, first_failure
-from .showcase import show, stored_inputs  # noqa: F401 (re-exported: golden.commands.show)
-from .store import StoreDamaged
-from .storeview import _OPEN, Store, open_store, user_cases  # noqa: F401 (re-exported: the tests clear _OPEN)
-from .tolerances import TOLERANCES, VERIFY, tolerance
+from .. import store
+from ..cases import registry
+from ..cases.tolerances import TOLERANCES, VERIFY, tolerance
+from ..report import NOT_PROVIDED, CaseResult, Report, compare, failure_message, first_failure
+from ..report.errata import ERRATA, applies
+from ..report.text import printable
+from ..store import StoreDamaged, codec
+from ..store.regen import (
+    RefusedWrite,  # noqa: F401 (re-exported: golden.commands is the CLI's entry)
+    regenerate,  # noqa: F401 (re-exported: golden.commands is the CLI's entry)
+)
+from ..store.show import (
+    show,  # noqa: F401 (re-exported: golden.commands.show)
+    stored_inputs,  # noqa: F401 (re-exported: golden.commands.show)
+)
+from ..store.view import (
+    _OPEN,  # noqa: F401 (re-exported: the tests clear _OPEN)
+    Store,  # noqa: F401 (re-exported: the tests clear _OPEN)
+    open_store,  # noqa: F401 (re-exported: the tests clear _OPEN)
+    user_cases,  # noqa: F401 (re-exported: the tests clear _OPEN)
+)
+from . import backends
+from . import user as userstore
 
 OPTIONAL = {"mano.forward": {"transforms"}}  # outputs a backend may leave out (GOLD-12), besides intermediates
 

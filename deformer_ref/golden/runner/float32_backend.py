@@ -6,7 +6,7 @@ float32 port, propagated by the exact math (no float32 arithmetic inside): it mu
 float32 profile and fail the float64 one, and one-bug variants of it (deformer_ref/golden/mutants) must fail.
 It does not calibrate tolerances: `spec/tolerances.md` is calibrated with a real float32
 implementation, the torch backend `tests/backends/torch32.py`.
-Use: `deformer-ref check deformer_ref.golden.float32_backend --profile float32`.
+Use: `deformer-ref check deformer_ref.golden.runner.float32_backend --profile float32`.
 """
 
 from __future__ import annotations
@@ -72,7 +72,7 @@ def _roi_align_float32(
     """roi.roi_align as a float32 port computes it (ROI-11): the adaptive grid count is the ceiling
     of the float32 box size, so (unlike the other functions here) each box runs the oracle's
     per-box arithmetic on float32 arrays. Validation and shapes come from the oracle's own call."""
-    from deformer_ref import roi as _roi
+    from ... import roi as _roi
 
     f, b = _in(np.asarray(features)), _in(np.asarray(boxes))
     shaped = _roi.roi_align(f, b, output_size, spatial_scale, sampling_ratio, aligned, compat=compat)

@@ -9,8 +9,8 @@ from __future__ import annotations
 import os
 import stat
 
-from .._io import _kind, write_atomic
-from ._text import printable
+from ..._io import _kind, write_atomic
+from .text import printable
 
 
 class ReportPathError(ValueError):

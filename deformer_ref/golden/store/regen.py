@@ -11,10 +11,11 @@ import os
 
 import numpy as np
 
-from . import codec, registry, store
-from .store import StoreDamaged
-from .storeview import _OPEN, Store, structure
-from .tolerances import TOLERANCES, tolerance
+from .. import store
+from ..cases import registry
+from ..cases.tolerances import TOLERANCES, tolerance
+from . import StoreDamaged, codec
+from .view import _OPEN, Store, structure
 
 
 class RefusedWrite(Exception):
@@ -183,13 +184,13 @@ def regenerate(only=None, include_large=False, golden_dir=None, progress=None):
         if golden_dir is None and store.default_dir().parent.joinpath("pyproject.toml").exists():
             declare(built)  # a source checkout's own store: declared.py follows the code
         else:  # built from the code, so the declaration for this process (GOLD-15)
-            from . import declared
+            from ..cases import declared
 
             declared.DECLARED = dict(declared.DECLARED, **{cid: structure(e) for cid, e in built.items()})
     return written
 
 
-DECLARED_FILE = os.path.join(os.path.dirname(os.path.abspath(__file__)), "declared.py")
+DECLARED_FILE = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "cases", "declared.py")
 _DECLARED_HEAD = '''"""The structure every golden case declares (spec/golden-format.md GOLD-15), keyed by case id:
 (inputs digest, outputs digest) as storeview.structure computes them from a manifest entry.
 
@@ -204,8 +205,8 @@ DECLARED = {
 
 def declare(entries, path=DECLARED_FILE):
     """Record the structure of manifest `entries` ({case id: entry}) as the cases' declaration
-    (the file `path`, normally deformer_ref/golden/declared.py; other registry cases kept)."""
-    from . import declared
+    (the file `path`, normally deformer_ref/golden/cases/declared.py; other registry cases kept)."""
+    from ..cases import declared
 
     table = {cid: v for cid, v in declared.DECLARED.items() if cid in {c.id for c in registry.CASES}}
     table.update({cid: structure(e) for cid, e in entries.items()})

@@ -9,7 +9,7 @@ import pathlib
 import sys
 import time
 
-from .commands import check
+from ..runner.commands import check
 
 MUTANTS_PACKAGE = "deformer_ref.golden.mutants"
 
@@ -84,7 +84,7 @@ def mutants(
     for name, be, what in catalogue:
         t = time.perf_counter()
         if invariants:
-            from .invariants import run as run_invariants
+            from ..invariants import run as run_invariants
 
             rep = run_invariants(be, only=only, profile=profile, hypothesis_profile=hypothesis_profile)
             evidence = [f"{r.id}:{r.name}" for r in rep.results if r.status in ("fail", "error")]

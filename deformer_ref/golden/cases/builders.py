@@ -10,8 +10,8 @@ import functools
 
 import numpy as np
 
-from ..mano import MANOModel, synthetic
-from ..rotation import axis_angle_to_matrix
+from ...mano import MANOModel, synthetic
+from ...rotation import axis_angle_to_matrix
 
 __all__ = [
     "normal",
@@ -125,7 +125,7 @@ def roi_boxes(rng, n, batch, height, width, scale=1.0, spread=0.5):
 
 def bottleneck_params(rng, cin, planes, downsample):
     """One official Bottleneck's state_dict (conv1..3, bn1..3, optional downsample.0/.1), PARAM-6 init."""
-    from ..params import backbone_shapes, init_backbone
+    from ...params import backbone_shapes, init_backbone
 
     names = {
         k[len("layer1.0.0.") :]: v for k, v in backbone_shapes(planes, 1, (1,)).items() if k.startswith("layer1.0.0.")
@@ -140,6 +140,6 @@ def bottleneck_params(rng, cin, planes, downsample):
 
 def backbone_params(rng, base=2, out_channels=16):
     """The official FPN state_dict (ResNet-50 layout, widths from `base`), PARAM-6 init."""
-    from ..params import backbone_shapes, init_backbone
+    from ...params import backbone_shapes, init_backbone
 
     return init_backbone(rng, backbone_shapes(base, out_channels))

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pathlib
 
+from ..cases.tolerances import TOLERANCES
 from .commands import check
-from .tolerances import TOLERANCES
 
 
 def calibrate(backends, golden_dir=None, out=None, progress=None) -> str:

@@ -133,10 +133,10 @@ def select_from(cases, only=None):
 
 
 def _gather():
-    from .cases import FILES
+    from . import FILES
 
     for name in FILES:
-        importlib.import_module(f"{__package__}.cases.{name}")
+        importlib.import_module(f"{__package__}.{name}")
 
 
 _gather()

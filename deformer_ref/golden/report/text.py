@@ -64,3 +64,30 @@ def md_escape(s) -> str:
     so a value cannot start a new markdown block.
     """
     return _MD_RE.sub(lambda m: _MD[m.group(0)], printable(s))
+
+
+def one_line(text, limit=500) -> str:
+    """A reason fit for one report line: every non-printable character (newlines, NUL, ESC, bidi
+    controls, lone surrogates) shown as a visible escape (printable), at most `limit` characters."""
+    text = printable(text)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def text_of(exc) -> str:
+    """str(exc), or '(unprintable)' when its __str__ raises or returns no str (GOLD-28)."""
+    try:
+        msg = str(exc)
+    except BaseException:  # a hostile __str__
+        return "(unprintable)"
+    return msg if isinstance(msg, str) else "(unprintable)"
+
+
+def describe(exc, where="") -> str:
+    """'Type: message' of an exception on one printable line; `where` ('file:line in fn') is
+    appended as ' (at where)' and survives the truncation of a long message."""
+    msg = text_of(exc)
+    head = f"{type(exc).__name__}: {msg}" if msg else type(exc).__name__
+    if not where:
+        return one_line(head)
+    tail = one_line(f" (at {where})", 200)
+    return one_line(head, 500 - len(tail)) + tail

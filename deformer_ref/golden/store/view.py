@@ -14,8 +14,9 @@ import re
 
 import numpy as np
 
-from . import codec, declared, store
-from .store import StoreDamaged
+from .. import store
+from ..cases import declared
+from . import StoreDamaged, codec
 
 _HEX = re.compile(r"^[0-9a-f]{32,64}$")
 _MEMBER = re.compile(r"^(in|out)(/[A-Za-z0-9_.\-]+)+$")
@@ -92,7 +93,7 @@ def check_declared(case, e):
         raise StoreDamaged(
             store.MANIFEST,
             f"case {case.id}: this deformer-ref declares no structure for it (regenerate it in a source "
-            "checkout: deformer-ref golden regenerate --only <case> writes deformer_ref/golden/declared.py)",
+            "checkout: deformer-ref golden regenerate --only <case> writes deformer_ref/golden/cases/declared.py)",
         )
     got = structure(e)
     if got is None or got[1] != want[1]:
@@ -147,7 +148,7 @@ def _check_json_sizes(case, spec, depth=0):
 def user_cases(st):
     """([Case], [(case id, reason)]) of a user store: every entry with a valid id and an allowed
     function, and the reasons the others are refused (GOLD-21)."""
-    from . import registry
+    from ..cases import registry
 
     ok, bad = [], []
     for cid in sorted(st.ids()):

@@ -23,7 +23,7 @@ import math
 import re
 
 from ._html_input import STATUSES, differing, validated
-from ._text import printable
+from .text import printable
 
 __all__ = ["render", "STATUSES"]
 

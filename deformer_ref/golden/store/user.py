@@ -12,10 +12,11 @@ from __future__ import annotations
 import os
 import pathlib
 
-from . import registry, store
+from .. import store
+from ..cases import registry
+from . import StoreDamaged
 from .regen import RefusedWrite, _built, _entry, write_files
-from .store import StoreDamaged
-from .storeview import _OPEN, Store
+from .view import _OPEN, Store
 
 __all__ = ["write_store"]
 
@@ -42,7 +43,7 @@ def write_store(directory, cases, *, progress=None) -> list:
     store, a registry store, a directory with store-like files but no manifest. Every file is
     written atomically, the manifest last.
 
-        from deformer_ref.golden import write_store
+        from .. import write_store
         write_store("my_store", {"clip0": ("model.forward", [feats, params, cfg, mano],
                                            {"roots3d": roots, "return_intermediates": True})})
         # deformer-ref check mypkg.backend:BACKEND --golden-dir my_store --report out.html
@@ -87,45 +88,3 @@ def write_store(directory, cases, *, progress=None) -> list:
     write_files(d, entries, files, models, old_manifest, user=True)
     _OPEN.pop(str(d), None)
     return ids
-
-
-def write_store_from(spec, directory, progress=None) -> list:
-    """`deformer-ref golden write-store DIR --cases SPEC`: write_store(directory, cases) with the
-    cases of `spec` ("pkg.module:attr", a dict or a function returning one; the user's own
-    module, imported as a backend is). Every refusal is a ValueError (one line, exit 2)."""
-    from . import backends
-
-    try:
-        cases = backends.load_backend(spec)
-        return write_store(directory, cases() if callable(cases) else cases, progress=progress)
-    except backends.BackendLoadError as exc:
-        raise ValueError(str(exc).replace("backend", "cases", 1)) from None
-    except TypeError as exc:  # a bad case or input: the oracle's named error
-        raise ValueError(str(exc)) from None
-
-
-def structure_error(st, c, result=None) -> str:
-    """'' when the oracle's result for user case `c` has exactly the outputs (names, paths, shapes,
-    dtypes, in order) its store entry lists, else the reason (GOLD-22). A user case has no
-    declaration in the package, so this is what fixes the outputs a check compares: `result` is
-    the oracle's result when the caller ran it (verify); otherwise the oracle runs here on the
-    stored inputs, once per case and store (check)."""
-    from . import backends, codec
-
-    if c.id in st.user_checked:
-        return ""
-    e = st.entry(c)
-    if result is None:
-        args, kwargs = st.inputs(c, e)
-        result = registry.oracle_function(c)(*backends.fresh_copies(args), **backends.fresh_copies(kwargs))
-    got = [[n, p, list(a.shape), a.dtype.str] for n, p, a in codec.flatten(result)]
-    want = [[o.get(k) for k in ("name", "path", "shape", "dtype")] if isinstance(o, dict) else o for o in e["outputs"]]
-    if got != want:
-        missing = [g[0] for g in got if g not in want]
-        extra = [w[0] if isinstance(w, list) else w for w in want if w not in got]
-        return (
-            f"store damaged: {store.MANIFEST}: case {c.id}: its outputs are not the oracle's "
-            f"(missing {missing[:3]}, not the oracle's {extra[:3]}; tampered manifest)"
-        )
-    st.user_checked.add(c.id)
-    return ""

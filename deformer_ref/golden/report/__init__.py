@@ -14,8 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ._html_input import differing
-from ._text import md_escape, printable
-from .backends import describe
+from .text import describe, md_escape, printable
 
 
 class _NotProvided:

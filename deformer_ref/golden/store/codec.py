@@ -16,7 +16,7 @@ import hashlib
 
 import numpy as np
 
-from ..mano import MANOConfig, MANOModel
+from ...mano import MANOConfig, MANOModel
 
 MODEL_FLOATS = ("v_template", "shapedirs", "posedirs", "J_regressor", "weights", "hands_components", "hands_mean")
 MODEL_INTS = ("parents", "faces")
@@ -27,7 +27,7 @@ class CaseDamaged(Exception):
 
 
 def _configs():
-    from ..model import DeformerConfig
+    from ...model import DeformerConfig
 
     return {"mano_config": MANOConfig, "deformer_config": DeformerConfig}
 

@@ -9,12 +9,13 @@ import inspect
 
 import numpy as np
 
-from . import codec, registry, store
-from ._text import printable
-from .errata import ERRATA
-from .store import StoreDamaged
-from .storeview import open_store, user_cases
-from .tolerances import TOLERANCES, tolerance
+from .. import store
+from ..cases import registry
+from ..cases.tolerances import TOLERANCES, tolerance
+from ..report.errata import ERRATA
+from ..report.text import printable
+from . import StoreDamaged, codec
+from .view import open_store, user_cases
 
 
 def show(case_id, golden_dir=None) -> str:
