@@ -158,16 +158,36 @@ def same_shape(a: np.ndarray, b: np.ndarray, name_a: str, name_b: str) -> None:
 
 def param(params, name: str, shape: tuple | None = None, where: str = "params") -> np.ndarray:
     """Fetch params[name] as float64, checking its shape if given."""
+    return param_set(params, {name: shape}, where)[name]
+
+
+def param_set(params, shapes: dict, where: str = "params") -> dict:
+    """Fetch every params[name] of `shapes` ({name: shape or None}) as float64, in one pass.
+
+    A shape may name an axis with a str ("FF"): its first occurrence fixes the size, every later
+    one must match (linear1.weight ("FF", E) then linear2.weight (E, "FF")). Errors as `param`:
+    a missing name lists the names present; a wrong shape names params['name'].
+    """
     if not hasattr(params, "keys"):
         raise TypeError(f"{where}: expected a dict of arrays, got {type(params).__name__}")
-    if name not in params:
-        have = ", ".join(sorted(map(str, params.keys()))[:12])
-        more = "" if len(params) <= 12 else f", ... ({len(params)} names)"
-        raise ValueError(f"{where}: missing parameter '{name}' (have: {have}{more})")
-    arr = as_float(params[name], f"{where}['{name}']")
-    if shape is not None:
-        exact(arr, f"{where}['{name}']", shape)
-    return arr
+    out, sizes = {}, {}
+    for name, shape in shapes.items():
+        if name not in params:
+            have = ", ".join(sorted(map(str, params.keys()))[:12])
+            more = "" if len(params) <= 12 else f", ... ({len(params)} names)"
+            raise ValueError(f"{where}: missing parameter '{name}' (have: {have}{more})")
+        arr = params[name]
+        if type(arr) is not np.ndarray or arr.dtype != np.float64:
+            arr = as_float(arr, f"{where}['{name}']")
+        if shape is not None:
+            want = tuple(sizes.get(s, s) for s in shape)
+            ok = arr.ndim == len(want) and all(isinstance(w, str) or w == g for w, g in zip(want, arr.shape))
+            if not ok:
+                shown = fmt_shape(want) if any(isinstance(w, str) for w in want) else want
+                raise ValueError(f"{where}['{name}']: expected shape {shown}, got {tuple(arr.shape)}")
+            sizes.update((w, g) for w, g in zip(want, arr.shape) if isinstance(w, str))
+        out[name] = arr
+    return out
 
 
 def choice(value, name: str, options) -> None:

@@ -7,16 +7,16 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import _checks as C
-from .nn import softmax
+from . import _checks as check
+from .nn import _softmax
 
 __all__ = ["warp_poses", "fusion_weights", "fuse", "fuse_center"]
 
 
 def _check_seq(theta, d_fw, d_bw):
-    theta = C.tail(C.as_float(theta, "theta"), "theta", ("T", "D"))
-    d_fw = C.as_float(d_fw, "d_fw")
-    d_bw = C.as_float(d_bw, "d_bw")
+    theta = check.tail(check.as_float(theta, "theta"), "theta", ("T", "D"))
+    d_fw = check.as_float(d_fw, "d_fw")
+    d_bw = check.as_float(d_bw, "d_bw")
     for name, d in (("d_fw", d_fw), ("d_bw", d_bw)):
         if d.shape != theta.shape:
             raise ValueError(
@@ -25,15 +25,7 @@ def _check_seq(theta, d_fw, d_bw):
     return theta, d_fw, d_bw
 
 
-def warp_poses(theta, d_fw, d_bw):
-    """FUSION-1/2. theta, d_fw, d_bw (..., T, D) -> out (..., T, T, D), out[..., i, j] = theta_{i->j}.
-
-    j > i: theta_i + sum_{k=i}^{j-1} d_fw[k]; j < i: theta_i + sum_{k=j+1}^{i} d_bw[k];
-    j = i: theta_i. With exact motions (d_fw[t] = theta[t+1] - theta[t],
-    d_bw[t] = theta[t-1] - theta[t]) every theta_{i->j} equals theta_j (the sums telescope).
-    d_fw[T-1] and d_bw[0] are never used.
-    """
-    theta, d_fw, d_bw = _check_seq(theta, d_fw, d_bw)
+def _warp(theta, d_fw, d_bw):  # FUSION-1/2 on checked (..., T, D) arrays -> (..., T, T, D)
     T = theta.shape[-2]
     zero = np.zeros_like(theta[..., :1, :])
     cf = np.concatenate([zero, np.cumsum(d_fw, axis=-2)], axis=-2)  # cf[m] = sum_{k<m} d_fw[k]
@@ -46,10 +38,21 @@ def warp_poses(theta, d_fw, d_bw):
     return theta[..., :, None, :] + motion
 
 
+def warp_poses(theta, d_fw, d_bw):
+    """FUSION-1/2. theta, d_fw, d_bw (..., T, D) -> out (..., T, T, D), out[..., i, j] = theta_{i->j}.
+
+    j > i: theta_i + sum_{k=i}^{j-1} d_fw[k]; j < i: theta_i + sum_{k=j+1}^{i} d_bw[k];
+    j = i: theta_i. With exact motions (d_fw[t] = theta[t+1] - theta[t],
+    d_bw[t] = theta[t-1] - theta[t]) every theta_{i->j} equals theta_j (the sums telescope).
+    d_fw[T-1] and d_bw[0] are never used.
+    """
+    return _warp(*_check_seq(theta, d_fw, d_bw))
+
+
 def fusion_weights(confidences):
     """FUSION-3. softmax over T of confidences (..., T) -> (..., T); stable for huge values."""
-    confidences = C.tail(C.as_float(confidences, "confidences"), "confidences", ("T",))
-    return softmax(confidences, axis=-1)
+    confidences = check.tail(check.as_float(confidences, "confidences"), "confidences", ("T",))
+    return _softmax(confidences, axis=-1)
 
 
 def fuse(warped, confidences):
@@ -57,15 +60,18 @@ def fuse(warped, confidences):
 
     out[..., j, :] = sum_i w_i warped[..., i, j, :], w = fusion_weights(confidences).
     """
-    warped = C.tail(C.as_float(warped, "warped"), "warped", ("T", "T", "D"))
+    warped = check.tail(check.as_float(warped, "warped"), "warped", ("T", "T", "D"))
     T = warped.shape[-3]
     if warped.shape[-2] != T:
         raise ValueError(f"warped: expected shape (..., T, T, D), got {tuple(warped.shape)}")
-    confidences = C.as_float(confidences, "confidences")
+    confidences = check.as_float(confidences, "confidences")
     if confidences.shape != warped.shape[:-3] + (T,):
         raise ValueError(f"confidences: expected shape {warped.shape[:-3] + (T,)}, got {tuple(confidences.shape)}")
-    w = fusion_weights(confidences)
-    return np.einsum("...i,...ijd->...jd", w, warped)
+    return _fuse(warped, confidences)
+
+
+def _fuse(warped, confidences):  # FUSION-4 on checked arrays: sum_i softmax(c)_i warped[..., i, j, :]
+    return np.einsum("...i,...ijd->...jd", _softmax(confidences, axis=-1), warped)
 
 
 def fuse_center(theta, d_fw, d_bw, confidences):
@@ -73,5 +79,12 @@ def fuse_center(theta, d_fw, d_bw, confidences):
 
     theta, d_fw, d_bw (..., T, D), confidences (..., T) -> (..., D).
     """
-    warped = warp_poses(theta, d_fw, d_bw)
-    return fuse(warped, confidences)[..., warped.shape[-3] // 2, :]
+    theta, d_fw, d_bw = _check_seq(theta, d_fw, d_bw)
+    confidences = check.as_float(confidences, "confidences")
+    if confidences.shape != theta.shape[:-1]:
+        raise ValueError(f"confidences: expected shape {theta.shape[:-1]}, got {tuple(confidences.shape)}")
+    return _fuse_center(theta, d_fw, d_bw, confidences)
+
+
+def _fuse_center(theta, d_fw, d_bw, confidences):  # FUSION-5 on checked arrays
+    return _fuse(_warp(theta, d_fw, d_bw), confidences)[..., theta.shape[-2] // 2, :]

@@ -1,6 +1,7 @@
 """The full Deformer forward from ROI features to meshes, composed of the public components.
 
-Spec: spec/model.md (MODEL-1 .. MODEL-18).
+Spec: spec/model.md (MODEL-1 .. MODEL-18). `forward` checks its arguments and every parameter
+once (`_checked_params`), then runs the components' pure functions on the checked arrays.
 """
 
 from __future__ import annotations
@@ -9,16 +10,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import _checks as C
-from .fusion import fuse, fuse_center, fusion_weights, warp_poses
-from .heatmap import spatial_soft_argmax
+from . import _checks as check
+from .fusion import _fuse, _fuse_center, _warp
+from .heatmap import _soft_argmax
 from .mano import PRESETS, MANOModel
 from .mano import forward as mano_forward
-from .nn import leaky_relu, linear, mlp, scope
-from .posenc import sine_1d, sine_2d
+from .nn import _leaky_relu, _linear, _mlp, _softmax, scope
+from .posenc import _embed_axis, _sine_2d
 from .roi import roi_align
-from .rotation import matrix_to_axis_angle, rot6d_to_matrix
-from .transformer import decoder, encoder_layer
+from .rotation import _kornia_matrix_to_axis_angle, _rot6d_to_matrix
+from .transformer import _decoder, _encoder_layer, _layer_params, _stack_params
 
 __all__ = ["DeformerConfig", "forward", "forward_images", "decode_pose6d"]
 
@@ -56,8 +57,8 @@ class DeformerConfig:
             "dim_feedforward",
             "temporal_heads",
         ):
-            C.positive_int(getattr(self, f), f"DeformerConfig.{f}")
-        if C.positive_int(self.num_joints, "DeformerConfig.num_joints") != 21:
+            check.positive_int(getattr(self, f), f"DeformerConfig.{f}")
+        if check.positive_int(self.num_joints, "DeformerConfig.num_joints") != 21:
             raise ValueError(f"DeformerConfig.num_joints: the MANO head needs 21 joints, got {self.num_joints}")
         if self.channels % 2 or self.channels % self.num_heads or self.channels % self.temporal_heads:
             raise ValueError(
@@ -72,11 +73,11 @@ class DeformerConfig:
         object.__setattr__(
             self,
             "mano_neurons",
-            tuple(C.positive_int(n, f"DeformerConfig.mano_neurons[{i}]") for i, n in enumerate(neurons)),
+            tuple(check.positive_int(n, f"DeformerConfig.mano_neurons[{i}]") for i, n in enumerate(neurons)),
         )
-        C.choice(self.mano_preset, "DeformerConfig.mano_preset", {"deformer_dexycb", "deformer_ho3d"})
-        C.choice(self.fusion, "DeformerConfig.fusion", {"center", "all"})
-        C.positive_int(self.backbone_base, "DeformerConfig.backbone_base")
+        check.choice(self.mano_preset, "DeformerConfig.mano_preset", {"deformer_dexycb", "deformer_ho3d"})
+        check.choice(self.fusion, "DeformerConfig.fusion", {"center", "all"})
+        check.positive_int(self.backbone_base, "DeformerConfig.backbone_base")
 
     @classmethod
     def tiny(cls, **overrides):
@@ -99,9 +100,12 @@ class DeformerConfig:
 def decode_pose6d(pose6d):
     """MODEL-9. (..., 96) -> (rotmats (..., 16, 3, 3), axis-angle (..., 48)): ROT-7 then ROT-9
     (the official rot6d2mat and torchgeometry mat2aa)."""
-    pose6d = C.tail(C.as_float(pose6d, "pose6d"), "pose6d", (96,))
-    R = rot6d_to_matrix(pose6d.reshape(pose6d.shape[:-1] + (16, 6)))
-    return R, matrix_to_axis_angle(R, compat="kornia").reshape(pose6d.shape[:-1] + (48,))
+    return _decode_pose6d(check.tail(check.as_float(pose6d, "pose6d"), "pose6d", (96,)))
+
+
+def _decode_pose6d(pose6d):  # MODEL-9 on a checked (..., 96) array
+    R = _rot6d_to_matrix(pose6d.reshape(pose6d.shape[:-1] + (16, 6)))
+    return R, _kornia_matrix_to_axis_angle(R).reshape(pose6d.shape[:-1] + (48,))
 
 
 def _mano_models(mano):
@@ -140,10 +144,53 @@ def _sides(side, B, T, models):
     if side is None:
         default = 0 if "right" in models else 1
         return np.full((B, T), default, dtype=np.int64)
-    s = C.as_array(side, "side")
+    s = check.as_array(side, "side")
     if s.shape != (B, T):
         raise ValueError(f"side: expected shape ({B}, {T}), got {tuple(s.shape)}")
-    return C.as_int_index(s, "side", 0, 2)  # 0 right, 1 left (bool and 0.0 / 1.0 accepted)
+    return check.as_int_index(s, "side", 0, 2)  # 0 right, 1 left (bool and 0.0 / 1.0 accepted)
+
+
+def _checked_params(params, config):
+    """Every parameter `forward` reads, checked once: float64, of the shapes `config` gives.
+
+    -> the flat names of the heads, plus "spatial_encoder" / "temporal_encoder" (lists of
+    transformer layer params) and "spatial_decoder" / "temporal_decoder" (transformer stacks)."""
+    c, J, L, Lt = config.channels, config.num_joints, config.spatial_layers, config.temporal_layers
+    P = {
+        "spatial_encoder": [
+            _layer_params(scope(params, f"hand_transformer.encoder.layers.{i}"), c, False) for i in range(L)
+        ]
+    }
+    P["spatial_decoder"] = _stack_params(scope(params, "hand_transformer.decoder"), L, c, True)
+    if P["spatial_decoder"]["norm"] is None:  # TF-6: return_intermediate needs it
+        raise ValueError("params: return_intermediate=True needs the decoder's final 'norm.weight'/'norm.bias'")
+    shapes = {"hand_query_embed.weight": (1, c), "temporal_hand_query_embed.weight": (1, c)}
+    for i, (o, n) in enumerate(((c, c), (c, c), (J, c))):  # MODEL-4: hand_hm_embed, 3 layers
+        shapes.update({f"hand_hm_embed.layers.{i}.weight": (o, n), f"hand_hm_embed.layers.{i}.bias": (o,)})
+    shapes["hand_hm_layer.betas"] = (J, 1)
+    prev = c + 2 * J
+    for i, n in enumerate(config.mano_neurons):  # MODEL-6: mano_base_layer, Linear + LeakyReLU pairs
+        shapes.update(
+            {
+                f"mano_branch.mano_base_layer.{2 * i}.weight": (n, prev),
+                f"mano_branch.mano_base_layer.{2 * i}.bias": (n,),
+            }
+        )
+        prev = n
+    for name, o, n in (
+        ("pose_reg", 96, prev),
+        ("fw_dynamic_pose_reg", 96, prev),
+        ("bw_dynamic_pose_reg", 96, prev),
+        ("confidence_reg", 1, prev),
+        ("shape_reg", 10, c),
+    ):
+        shapes.update({f"mano_branch.{name}.weight": (o, n), f"mano_branch.{name}.bias": (o,)})
+    P.update(check.param_set(params, shapes))
+    P["temporal_encoder"] = [
+        _layer_params(scope(params, f"temporal_hand_transformer_encoder.layers.{i}"), c, False) for i in range(Lt)
+    ]
+    P["temporal_decoder"] = _stack_params(scope(params, "temporal_hand_transformer_decoder"), Lt, c, True)
+    return P
 
 
 def forward(
@@ -162,96 +209,77 @@ def forward(
     """
     if not isinstance(config, DeformerConfig):
         raise TypeError(f"config: expected a DeformerConfig, got {type(config).__name__}")
-    C.choice(mode, "mode", {"eval", "train"})
-    return_intermediates = C.real_bool(return_intermediates, "return_intermediates")
+    check.choice(mode, "mode", {"eval", "train"})
+    return_intermediates = check.real_bool(return_intermediates, "return_intermediates")
     c, r, J = config.channels, config.roi_res, config.num_joints
-    x = C.as_float(features, "features")
+    x = check.as_float(features, "features")
     if x.ndim != 5 or x.shape[2:] != (c, r, r):
         raise ValueError(f"features: expected shape (B, T, {c}, {r}, {r}) for this config, got {tuple(x.shape)}")
-    C.nonempty(x, "features", (0, 1))  # INPUT-7: B >= 1, T >= 1
+    check.nonempty(x, "features", (0, 1))  # INPUT-7: B >= 1, T >= 1
     B, T = x.shape[:2]
     models = _mano_models(mano)
     side = _sides(side, B, T, models)
     if roots3d is not None:
-        roots3d = C.exact(C.as_float(roots3d, "roots3d"), "roots3d", (B, T, 3))
+        roots3d = check.exact(check.as_float(roots3d, "roots3d"), "roots3d", (B, T, 3))
+    P = _checked_params(params, config)
     inter = {}
-    p = params
+    h, ht = config.num_heads, config.temporal_heads
 
     # MODEL-3: spatial transformer over the H*W cells (row-major), sine 2D pos on keys; every frame
     # is one batch element (attention and the per-element GEMMs never mix frames)
     tokens = x.reshape(B * T, c, r * r).transpose(0, 2, 1)  # (BT, HW, C)
-    pos = sine_2d(r, r, c // 2).reshape(r * r, c)
+    pos = _sine_2d(r, r, c // 2).reshape(r * r, c)
     inter["spatial_pos"] = pos
     memory = tokens
-    for i in range(config.spatial_layers):
-        memory = encoder_layer(memory, scope(p, f"hand_transformer.encoder.layers.{i}"), config.num_heads, pos=pos)
+    for i, layer in enumerate(P["spatial_encoder"]):
+        memory = _encoder_layer(memory, layer, h, pos)
         inter[f"spatial_encoder.{i}"] = memory.reshape(B, T, r * r, c)
-    hs = decoder(
-        np.zeros((B * T, 1, c)),
-        memory,
-        scope(p, "hand_transformer.decoder"),
-        config.spatial_layers,
-        config.num_heads,
-        pos=pos,
-        query_pos=C.param(p, "hand_query_embed.weight", (1, c)),
-        return_intermediate=True,
-    )  # (L, BT, 1, C)
-    inter["spatial_decoder"] = hs[:, :, 0].reshape(config.spatial_layers, B, T, c)
+    query_pos = P["hand_query_embed.weight"]
+    hs = _decoder(np.zeros((B * T, 1, c)), memory, P["spatial_decoder"], h, pos, query_pos, intermediate=True)
+    inter["spatial_decoder"] = hs[:, :, 0].reshape(config.spatial_layers, B, T, c)  # (L, BT, 1, C) -> (L, B, T, C)
     frame_feat = hs[-1, :, 0]  # F_t^+ (BT, C)
 
     # MODEL-4: heatmap branch on the last encoder memory
-    logits = mlp(memory, scope(p, "hand_hm_embed"), 3).transpose(0, 2, 1).reshape(B * T, J, r, r)
-    joints2d, heat = spatial_soft_argmax(logits, C.param(p, "hand_hm_layer.betas", (J, 1)))
+    hm_layers = [(P[f"hand_hm_embed.layers.{i}.weight"], P[f"hand_hm_embed.layers.{i}.bias"]) for i in range(3)]
+    logits = _mlp(memory, hm_layers).transpose(0, 2, 1).reshape(B * T, J, r, r)
+    joints2d, heat = _soft_argmax(logits, P["hand_hm_layer.betas"])
     inter["heatmap_logits"] = logits.reshape(B, T, J, r, r)
     inter["heatmaps"] = heat.reshape(B, T, J, r, r)
 
     # MODEL-5: temporal encoder (F^{++}) and the temporal decoder's sequence shape feature
-    tpos = sine_1d(T, c)
+    tpos = _embed_axis(T, c)  # sine_1d(T, c)
     inter["temporal_pos"] = tpos
     tmem = frame_feat.reshape(B, T, c)
-    for i in range(config.temporal_layers):
-        tmem = encoder_layer(
-            tmem, scope(p, f"temporal_hand_transformer_encoder.layers.{i}"), config.temporal_heads, pos=tpos
-        )
+    for i, layer in enumerate(P["temporal_encoder"]):
+        tmem = _encoder_layer(tmem, layer, ht, tpos)
         inter[f"temporal_encoder.{i}"] = tmem
-    shape_feat = decoder(
-        np.zeros((B, 1, c)),
-        tmem,
-        scope(p, "temporal_hand_transformer_decoder"),
-        config.temporal_layers,
-        config.num_heads,
-        pos=tpos,
-        query_pos=C.param(p, "temporal_hand_query_embed.weight", (1, c)),
-    )[0, :, 0]
+    tquery_pos = P["temporal_hand_query_embed.weight"]
+    shape_feat = _decoder(np.zeros((B, 1, c)), tmem, P["temporal_decoder"], h, tpos, tquery_pos)[0, :, 0]
     inter["shape_feature"] = shape_feat
 
     # MODEL-6..8: the Dynamic Fusion Module's regressors
     # (B, T, .) arrays: each sequence's GEMMs are its own (per-element matmul, MODEL-15)
-    h = np.concatenate([tmem, joints2d.reshape(B, T, 2 * J)], axis=-1)
-    inter["pose_input"] = h
+    feat = np.concatenate([tmem, joints2d.reshape(B, T, 2 * J)], axis=-1)
+    inter["pose_input"] = feat
     for i in range(len(config.mano_neurons)):
-        h = leaky_relu(
-            linear(
-                h,
-                C.param(p, f"mano_branch.mano_base_layer.{2 * i}.weight"),
-                C.param(p, f"mano_branch.mano_base_layer.{2 * i}.bias"),
-            )
-        )
-    inter["pose_features"] = h
-    head = lambda name, v: linear(v, C.param(p, f"mano_branch.{name}.weight"), C.param(p, f"mano_branch.{name}.bias"))  # noqa: E731
-    pose6d = head("pose_reg", h).reshape(B, T, 96)
-    d_fw = head("fw_dynamic_pose_reg", h).reshape(B, T, 96)
-    d_bw = head("bw_dynamic_pose_reg", h).reshape(B, T, 96)
-    conf_logits = head("confidence_reg", h).reshape(B, T)
+        w, b = (P[f"mano_branch.mano_base_layer.{2 * i}.{n}"] for n in ("weight", "bias"))
+        feat = _leaky_relu(_linear(feat, w, b))
+    inter["pose_features"] = feat
+
+    def head(name, v):
+        return _linear(v, P[f"mano_branch.{name}.weight"], P[f"mano_branch.{name}.bias"])
+
+    pose6d = head("pose_reg", feat).reshape(B, T, 96)
+    d_fw = head("fw_dynamic_pose_reg", feat).reshape(B, T, 96)
+    d_bw = head("bw_dynamic_pose_reg", feat).reshape(B, T, 96)
+    conf_logits = head("confidence_reg", feat).reshape(B, T)
     shape = head("shape_reg", shape_feat[:, None])[:, 0]  # (B, 10)
-    inter.update(
-        pose6d=pose6d, d_fw=d_fw, d_bw=d_bw, confidence_logits=conf_logits, confidences=fusion_weights(conf_logits)
-    )
+    inter.update(pose6d=pose6d, d_fw=d_fw, d_bw=d_bw, confidence_logits=conf_logits, confidences=_softmax(conf_logits))
     shape_bt = np.broadcast_to(shape[:, None], (B, T, 10))
 
     # MODEL-11: centre (official) or every-frame (paper) fusion in 6D, then decode and MANO
     if config.fusion == "center" or mode == "train":
-        fused6d = fuse_center(pose6d, d_fw, d_bw, conf_logits)  # (B, 96)
+        fused6d = _fuse_center(pose6d, d_fw, d_bw, conf_logits)  # (B, 96)
         t_side = side.mean(axis=1)
         if not np.all((t_side == 0) | (t_side == 1)):
             raise ValueError(
@@ -260,10 +288,10 @@ def forward(
             )
         t_side, t_shape = t_side.astype(np.int64), shape
     else:
-        fused6d = fuse(warp_poses(pose6d, d_fw, d_bw), conf_logits)  # (B, T, 96)
+        fused6d = _fuse(_warp(pose6d, d_fw, d_bw), conf_logits)  # (B, T, 96)
         t_side, t_shape = side, shape_bt
     inter["fused_pose6d"] = fused6d
-    t_rot, t_aa = decode_pose6d(fused6d)
+    t_rot, t_aa = _decode_pose6d(fused6d)
     t_verts, t_joints = _run_mano(models, t_side, t_aa, t_shape, config.mano_preset)
     out = {"joints2d": joints2d.reshape(B, T, J, 2)}
 
@@ -282,7 +310,7 @@ def forward(
     else:
         # MODEL-13: per-frame, one-step forward / backward warps, and the centre fusion
         for prefix, six in (("", pose6d), ("fw_", pose6d + d_fw), ("bw_", pose6d + d_bw)):
-            rot, aa = decode_pose6d(six)
+            rot, aa = _decode_pose6d(six)
             v, j = _run_mano(models, side, aa, shape_bt, config.mano_preset)
             out.update(
                 {
@@ -323,11 +351,11 @@ def forward_images(
 
     if not isinstance(config, DeformerConfig):
         raise TypeError(f"config: expected a DeformerConfig, got {type(config).__name__}")
-    imgs = C.as_float(images, "images")
+    imgs = check.as_float(images, "images")
     if imgs.ndim != 5 or imgs.shape[2] != 3 or 0 in imgs.shape:
         raise ValueError(f"images: expected shape (B, T, 3, H, W) with B, T, H, W >= 1, got {tuple(imgs.shape)}")
     B, T = imgs.shape[:2]
-    bx = C.exact(C.as_float(boxes, "boxes"), "boxes", (B, T, 4))
+    bx = check.exact(check.as_float(boxes, "boxes"), "boxes", (B, T, 4))
     if not np.all(np.isfinite(bx)):
         raise ValueError("boxes: expected finite values")
     bb = scope(params, "base_net")

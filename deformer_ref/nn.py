@@ -1,41 +1,39 @@
 """Elementary layers: linear, layer_norm, activations, softmax, DETR's MLP, param scoping.
 
-Spec: spec/nn.md (NN-1 .. NN-6).
+Spec: spec/nn.md (NN-1 .. NN-7). Each public function checks its arguments, then calls the
+private function of the same name (`_linear`, `_layer_norm`, ...) that only computes; other
+modules call those on arrays they have checked.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from . import _checks as C
+from . import _checks as check
 
 __all__ = ["linear", "layer_norm", "relu", "leaky_relu", "softmax", "mlp", "scope"]
 
 
-def linear(x, weight, bias=None):
-    """NN-1. y = x @ W^T + b.  x (..., I), weight (O, I) torch layout, bias (O,) -> (..., O)."""
-    x = C.as_float(x, "x")
-    weight = C.as_float(weight, "weight")
-    if weight.ndim != 2:
-        raise ValueError(f"weight: expected shape (out, in), got {tuple(weight.shape)}")
-    C.tail(x, "x", (weight.shape[1],))
-    y = x @ weight.T
+def _linear(x, weight, bias):  # (..., I), (O, I), (O,) or None -> (..., O)
+    y = x @ weight.T  # x W^T
     if bias is not None:
-        bias = C.exact(C.as_float(bias, "bias"), "bias", (weight.shape[0],))
         y += bias
     return y
 
 
-def layer_norm(x, weight, bias, eps=1e-5):
-    """NN-2. (x - mean) / sqrt(var + eps) * weight + bias over the last axis (biased var).
+def linear(x, weight, bias=None):
+    """NN-1. y = x @ W^T + b.  x (..., I), weight (O, I) torch layout, bias (O,) -> (..., O)."""
+    x = check.as_float(x, "x")
+    weight = check.as_float(weight, "weight")
+    if weight.ndim != 2:
+        raise ValueError(f"weight: expected shape (out, in), got {tuple(weight.shape)}")
+    check.tail(x, "x", (weight.shape[1],))
+    if bias is not None:
+        bias = check.exact(check.as_float(bias, "bias"), "bias", (weight.shape[0],))
+    return _linear(x, weight, bias)
 
-    x (..., E), weight (E,), bias (E,) -> (..., E).
-    """
-    x = C.tail(C.as_float(x, "x"), "x", ("E",))
-    eps = C.real_scalar(eps, "eps")
-    e = x.shape[-1]
-    weight = C.exact(C.as_float(weight, "weight"), "weight", (e,))
-    bias = C.exact(C.as_float(bias, "bias"), "bias", (e,))
+
+def _layer_norm(x, weight, bias, eps=1e-5):  # (..., E), (E,), (E,) -> (..., E)
     y = x - x.mean(axis=-1, keepdims=True)  # x - mean
     var = np.mean(y * y, axis=-1, keepdims=True)  # biased variance
     y /= np.sqrt(var + eps)
@@ -44,16 +42,47 @@ def layer_norm(x, weight, bias, eps=1e-5):
     return y
 
 
+def layer_norm(x, weight, bias, eps=1e-5):
+    """NN-2. (x - mean) / sqrt(var + eps) * weight + bias over the last axis (biased var).
+
+    x (..., E), weight (E,), bias (E,) -> (..., E).
+    """
+    x = check.tail(check.as_float(x, "x"), "x", ("E",))
+    eps = check.real_scalar(eps, "eps")
+    e = x.shape[-1]
+    weight = check.exact(check.as_float(weight, "weight"), "weight", (e,))
+    bias = check.exact(check.as_float(bias, "bias"), "bias", (e,))
+    return _layer_norm(x, weight, bias, eps)
+
+
+def _relu(x):
+    return np.maximum(x, 0.0)  # np.maximum propagates NaN
+
+
 def relu(x):
     """NN-3. max(x, 0) (NaN propagates)."""
-    return np.maximum(C.as_float(x, "x"), 0.0)  # np.maximum propagates NaN
+    return _relu(check.as_float(x, "x"))
+
+
+def _leaky_relu(x, negative_slope=0.01):
+    return np.where(x >= 0, x, negative_slope * x)
 
 
 def leaky_relu(x, negative_slope=0.01):
     """NN-3. x if x >= 0 else negative_slope * x (torch default slope 0.01)."""
-    x = C.as_float(x, "x")
-    negative_slope = C.real_scalar(negative_slope, "negative_slope")
-    return np.where(x >= 0, x, negative_slope * x)
+    x = check.as_float(x, "x")
+    return _leaky_relu(x, check.real_scalar(negative_slope, "negative_slope"))
+
+
+def _softmax(x, axis=-1, out=None):
+    """NN-4: exp(x - m) / sum exp(x - m), m = the max of each slice along `axis`.
+
+    x float64 (...); out=x overwrites x (attention's fresh scores), out=None leaves it alone."""
+    with np.errstate(invalid="ignore"):  # -inf - (-inf) and inf - inf are NaN, as documented
+        e = np.subtract(x, x.max(axis=axis, keepdims=True), out=out)  # x - m
+    np.exp(e, out=e)
+    e /= e.sum(axis=axis, keepdims=True)
+    return e
 
 
 def softmax(x, axis=-1):
@@ -64,28 +93,24 @@ def softmax(x, axis=-1):
     torch does for a fully masked attention row); +inf entries give NaN too.
     x (...) -> (...), same shape.
     """
-    x = C.as_float(x, "x")
-    C.nonempty(x, "x", C.axis_index(axis, x.ndim, "axis"))
-    with np.errstate(invalid="ignore"):  # -inf - (-inf) and inf - inf are NaN, as documented
-        e = x - np.max(x, axis=axis, keepdims=True)  # x - m
-    return _exp_normalise(e, axis)
+    x = check.as_float(x, "x")
+    axis = check.axis_index(axis, x.ndim, "axis")
+    if x.shape[axis] == 0:
+        check.nonempty(x, "x", axis)
+    return _softmax(x, axis)
 
 
-def _softmax_in_place(x, axis=-1):
-    """NN-4 on a float64 array the caller owns (attention's fresh scores), overwritten and returned."""
-    with np.errstate(invalid="ignore"):
-        x -= np.max(x, axis=axis, keepdims=True)  # x - m
-    return _exp_normalise(x, axis)
+_ACTIVATIONS = {"relu": _relu, "leaky_relu": _leaky_relu, "none": lambda x: x}
 
 
-def _exp_normalise(e, axis):
-    """The rest of NN-4, in place on e = x - m: exp(e) / sum exp(e)."""
-    np.exp(e, out=e)
-    e /= np.sum(e, axis=axis, keepdims=True)
-    return e
-
-
-_ACTIVATIONS = {"relu": relu, "leaky_relu": leaky_relu, "none": lambda x: x}
+def _mlp(x, layers, activation="relu"):  # layers: [(W_i, b_i), ...] checked
+    act = _ACTIVATIONS[activation]
+    h = x
+    for i, (w, b) in enumerate(layers):
+        h = _linear(h, w, b)
+        if i < len(layers) - 1:
+            h = act(h)
+    return h
 
 
 def mlp(x, params, num_layers, activation="relu"):
@@ -93,17 +118,15 @@ def mlp(x, params, num_layers, activation="relu"):
 
     params: layers.{i}.weight (O_i, I_i), layers.{i}.bias (O_i,).  x (..., I) -> (..., O_last).
     """
-    num_layers = C.positive_int(num_layers, "num_layers")
-    C.choice(activation, "activation", _ACTIVATIONS)
-    act = _ACTIVATIONS[activation]
-    h = C.as_float(x, "x")
-    for i in range(num_layers):
-        w = C.param(params, f"layers.{i}.weight")
-        b = C.param(params, f"layers.{i}.bias")
-        h = linear(h, w, b)
-        if i < num_layers - 1:
-            h = act(h)
-    return h
+    num_layers = check.positive_int(num_layers, "num_layers")
+    check.choice(activation, "activation", _ACTIVATIONS)
+    shapes, prev = {}, "I"
+    for i in range(num_layers):  # layer i maps the previous width to its own
+        shapes.update({f"layers.{i}.weight": (f"O{i}", prev), f"layers.{i}.bias": (f"O{i}",)})
+        prev = f"O{i}"
+    p = check.param_set(params, shapes)
+    x = check.tail(check.as_float(x, "x"), "x", (p["layers.0.weight"].shape[1],))
+    return _mlp(x, [(p[f"layers.{i}.weight"], p[f"layers.{i}.bias"]) for i in range(num_layers)], activation)
 
 
 def scope(params, prefix):

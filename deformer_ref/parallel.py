@@ -1,4 +1,4 @@
-"""Independent slices of one computation on every core (spec/parallel.md, PAR-1 .. PAR-4).
+"""Independent slices of one computation on every core (spec/parallel.md, PAR-1 .. PAR-6).
 
 `map_slices(fn, items)` is `[fn(x) for x in items]`, run on up to `get_num_threads()` threads.
 numpy releases the GIL inside its ufuncs, reductions and BLAS calls, so slices that are array
@@ -6,6 +6,8 @@ work (one attention head) run side by side. Each slice is computed exactly as th
 compute it, in a copy of the caller's context (numpy's error state included), so the result
 never depends on the number of threads or on the order in which slices finish (PAR-2).
 The thread count and the pool are the package's only process-wide state (PAR-3).
+`map_heads(fn, arrays)` runs a formula written for stacks of matrices (attention) over every
+leading index: one stacked call for small work, one slice per index on the threads otherwise.
 """
 
 from __future__ import annotations
@@ -15,9 +17,11 @@ import os
 import threading
 from concurrent.futures import Future, ThreadPoolExecutor
 
+import numpy as np
+
 from . import _checks as C
 
-__all__ = ["map_slices", "set_num_threads", "get_num_threads", "MAX_THREADS"]
+__all__ = ["map_slices", "map_heads", "set_num_threads", "get_num_threads", "MAX_THREADS"]
 
 _PREFIX = "deformer_ref-slice"  # names of the pool's threads: a slice's own map_slices runs as a loop
 
@@ -114,3 +118,42 @@ def map_slices(fn, items):
         if futures[i].cancel():  # still queued: run it here
             futures[i] = _run_here(fn, items[i])
     return [f.result() for f in futures]
+
+
+MIN_WORK_FOR_THREADS = 2**16  # PAR-6: below this much work in all, one stacked call beats handing slices out
+
+
+def map_heads(fn, arrays, *, work=1, keep=None):
+    """PAR-6. fn over every leading index of `arrays`, each index on its own.
+
+    arrays: ndarrays (or None) of shape (..., m_i, n_i) whose leading dims broadcast together
+    to `lead`; fn(*matrices) -> tuple of arrays (..., a_j, b_j), written for stacks as well as
+    single matrices (matmul, last-axis reductions), so that slice i of fn(stacks) is fn(slice
+    i): numpy's matmul runs one GEMM per slice and reduces each row alone. Returns the tuple of
+    outputs with shape lead + (a_j, b_j) (None where keep[j] is false, or fn gave None).
+    `work` is the cost of one slice (attention: Lq * Lk scores). If len(lead) * work is below
+    MIN_WORK_FOR_THREADS, fn runs once on the broadcast stacks; otherwise one index at a time
+    through map_slices (on every thread, each slice's temporaries alone). Both give the same bits.
+    """
+    lead = np.broadcast_shapes(*(a.shape[:-2] for a in arrays if a is not None))
+    stacks = [None if a is None else np.broadcast_to(a, lead + a.shape[-2:]) for a in arrays]
+    n = int(np.prod(lead, dtype=np.int64))
+    if n < 2 or n * work < MIN_WORK_FOR_THREADS:
+        res = fn(*stacks)
+        return tuple(r if keep is None or keep[j] else None for j, r in enumerate(res))
+    items = list(np.ndindex(*lead))
+    first = fn(*(None if a is None else a[items[0]] for a in stacks))
+    outs = [
+        None if r is None or (keep is not None and not keep[j]) else np.empty(lead + r.shape, r.dtype)
+        for j, r in enumerate(first)
+    ]
+
+    def one(i, res=None):  # writes only index i of each output
+        res = fn(*(None if a is None else a[i] for a in stacks)) if res is None else res
+        for o, r in zip(outs, res):
+            if o is not None:
+                o[i] = r
+
+    one(items[0], first)
+    map_slices(one, items[1:])
+    return tuple(outs)

@@ -7,31 +7,42 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import _checks as C
+from . import _checks as check
 
 __all__ = ["sine_2d", "sine_1d"]
 
 
-def _embed_axis(n, num_pos_feats, temperature, normalize, scale, eps):
+def _embed_axis(n, num_pos_feats, temperature=10000.0, normalize=True, scale=2 * np.pi, eps=1e-6):
     """POS-1/2. (n,) positions 1..n (optionally normalised) -> (n, num_pos_feats), sin/cos interleaved."""
-    n = C.positive_int(n, "length")
-    f = C.positive_int(num_pos_feats, "num_pos_feats")
-    temperature = C.real_scalar(temperature, "temperature", finite_only=True, positive=True)
-    normalize = C.real_bool(normalize, "normalize")
-    scale = C.real_scalar(scale, "scale", finite_only=True)
-    eps = C.real_scalar(eps, "eps", finite_only=True, nonnegative=True)
-    if f % 2:
-        raise ValueError(f"num_pos_feats: expected an even number (sin/cos pairs), got {f}")
     pos = np.arange(1, n + 1, dtype=np.float64)
     if normalize:
         pos = pos / (pos[-1] + eps) * scale
-    i = np.arange(f)
-    dim_t = float(temperature) ** (2.0 * (i // 2) / f)
+    i = np.arange(num_pos_feats)
+    dim_t = float(temperature) ** (2.0 * (i // 2) / num_pos_feats)
     ang = pos[:, None] / dim_t  # (n, f)
     out = np.empty_like(ang)
     out[:, 0::2] = np.sin(ang[:, 0::2])
     out[:, 1::2] = np.cos(ang[:, 1::2])
     return out
+
+
+def _sine_2d(h, w, num_pos_feats=128, *options):  # POS-3 on checked arguments -> (h, w, 2 num_pos_feats)
+    f = num_pos_feats
+    out = np.empty((h, w, 2 * f))
+    out[:, :, :f] = _embed_axis(h, f, *options)[:, None, :]  # the row (y) block first
+    out[:, :, f:] = _embed_axis(w, f, *options)[None, :, :]
+    return out
+
+
+def _options(num_pos_feats, temperature, normalize, scale, eps):  # INPUT-2 / INPUT-8 for POS-1..4
+    f = check.positive_int(num_pos_feats, "num_pos_feats")
+    temperature = check.real_scalar(temperature, "temperature", finite_only=True, positive=True)
+    normalize = check.real_bool(normalize, "normalize")
+    scale = check.real_scalar(scale, "scale", finite_only=True)
+    eps = check.real_scalar(eps, "eps", finite_only=True, nonnegative=True)
+    if f % 2:
+        raise ValueError(f"num_pos_feats: expected an even number (sin/cos pairs), got {f}")
+    return f, temperature, normalize, scale, eps
 
 
 def sine_2d(height, width, num_pos_feats=128, temperature=10000.0, normalize=True, scale=2 * np.pi, eps=1e-6):
@@ -40,17 +51,12 @@ def sine_2d(height, width, num_pos_feats=128, temperature=10000.0, normalize=Tru
     Channels [0, F) encode the row (y), [F, 2F) the column (x); within a block channel 2i is
     sin(p / T^(2i/F)) and 2i+1 is cos(p / T^(2i/F)), p = (row+1)/(H+eps)*scale when normalised.
     """
-    h = C.positive_int(height, "height")
-    w = C.positive_int(width, "width")
-    ey = _embed_axis(h, num_pos_feats, temperature, normalize, scale, eps)  # (H, F)
-    ex = _embed_axis(w, num_pos_feats, temperature, normalize, scale, eps)  # (W, F)
-    f = ey.shape[1]
-    out = np.empty((h, w, 2 * f))
-    out[:, :, :f] = ey[:, None, :]
-    out[:, :, f:] = ex[None, :, :]
-    return out
+    h = check.positive_int(height, "height")
+    w = check.positive_int(width, "width")
+    return _sine_2d(h, w, *_options(num_pos_feats, temperature, normalize, scale, eps))
 
 
 def sine_1d(length, num_pos_feats=256, temperature=10000.0, normalize=True, scale=2 * np.pi, eps=1e-6):
     """POS-4. Deformer's PositionEmbeddingSine1D over `length` steps -> (length, num_pos_feats)."""
-    return _embed_axis(length, num_pos_feats, temperature, normalize, scale, eps)
+    n = check.positive_int(length, "length")
+    return _embed_axis(n, *_options(num_pos_feats, temperature, normalize, scale, eps))

@@ -1,13 +1,14 @@
 """Rotations: axis-angle (Rodrigues), rotation matrices, quaternions (w, x, y, z), 6D (Zhou).
 
-Spec: spec/rotation.md (ROT-1 .. ROT-10).
+Spec: spec/rotation.md (ROT-1 .. ROT-11). Each public function checks its argument once and
+calls the private function that only computes (`_quaternion_to_matrix`, ...).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from . import _checks as C
+from . import _checks as check
 
 __all__ = [
     "axis_angle_to_matrix",
@@ -27,7 +28,7 @@ _NORMALIZE_EPS = 1e-12  # torch.nn.functional.normalize's eps (ROT-7)
 _NORM_SAFE = (1e-150, 1e150)  # |v| inside: squares neither underflow nor overflow (ROT-11)
 
 
-def _norm(v):
+def _vec_norm(v):
     """ROT-11. |v| over the last axis, keepdims, scale-safe: where the plain sqrt(sum v^2) would
     under/overflow (|v| outside [1e-150, 1e150], or inf) it is recomputed as m |v / m|, m = max |v_i|.
     Inside that range the plain norm is kept bit for bit."""
@@ -70,10 +71,14 @@ def axis_angle_to_matrix(aa, *, compat=None):
       R = I + sin(t') [k]x + (1 - cos t') [k]x^2.
     Both compat variants are biased by ~1e-8 and differ from each other.
     """
-    aa = C.tail(C.as_float(aa, "aa"), "aa", (3,))
-    C.choice(compat, "compat", {None, "manopth", "smplx"})
+    aa = check.tail(check.as_float(aa, "aa"), "aa", (3,))
+    check.choice(compat, "compat", {None, "manopth", "smplx"})
+    return _axis_angle_to_matrix(aa, compat)
+
+
+def _axis_angle_to_matrix(aa, compat=None):  # ROT-1..3 on a checked (..., 3) array
     if compat is None:
-        t = _norm(aa)[..., 0]
+        t = _vec_norm(aa)[..., 0]
         a, b = _sinc_terms(t)
         eye = np.broadcast_to(np.eye(3), aa.shape[:-1] + (3, 3))
         big = t > _NORM_SAFE[1]  # ROT-11: r r^T and t^2 would overflow; use the unit axis k = r / t
@@ -87,10 +92,10 @@ def axis_angle_to_matrix(aa, *, compat=None):
             + a[..., None, None] * _skew(aa)
             + b[..., None, None] * (aa[..., :, None] * aa[..., None, :])
         )
-    t = _norm(aa + 1e-8)
+    t = _vec_norm(aa + 1e-8)
     if compat == "manopth":
         q = np.concatenate([np.cos(t / 2), np.sin(t / 2) * (aa / t)], axis=-1)
-        return quaternion_to_matrix(q)
+        return _quaternion_to_matrix(q)
     with np.errstate(divide="ignore", invalid="ignore"):  # NaN at r = -1e-8 (1, 1, 1), as smplx
         k = _skew(aa / t)
         s, c = np.sin(t)[..., None], np.cos(t)[..., None]
@@ -99,8 +104,8 @@ def axis_angle_to_matrix(aa, *, compat=None):
 
 def axis_angle_to_quaternion(aa):
     """ROT-4. aa (..., 3) -> q (..., 4) = (cos(t/2), sin(t/2)/t * r), exact near 0."""
-    aa = C.tail(C.as_float(aa, "aa"), "aa", (3,))
-    t = _norm(aa)
+    aa = check.tail(check.as_float(aa, "aa"), "aa", (3,))
+    t = _vec_norm(aa)
     small = t < _SMALL
     ts = np.where(small, 1.0, t)
     tsm = np.where(small, t, 0.0)
@@ -110,8 +115,11 @@ def axis_angle_to_quaternion(aa):
 
 def quaternion_to_matrix(q):
     """ROT-5. q (..., 4) as (w, x, y, z), normalised first -> R (..., 3, 3)."""
-    q = C.tail(C.as_float(q, "q"), "q", (4,))
-    q = q / _norm(q)
+    return _quaternion_to_matrix(check.tail(check.as_float(q, "q"), "q", (4,)))
+
+
+def _quaternion_to_matrix(q):  # ROT-5 on a checked (..., 4) array
+    q = q / _vec_norm(q)
     w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
     rows = [
         [w * w + x * x - y * y - z * z, 2 * (x * y - w * z), 2 * (w * y + x * z)],
@@ -149,20 +157,26 @@ def matrix_to_quaternion(R):
 
     At exactly pi (w = 0) the sign is the one that makes the largest axis component positive.
     """
-    R = C.tail(C.as_float(R, "R"), "R", (3, 3))
+    return _matrix_to_quaternion(check.tail(check.as_float(R, "R"), "R", (3, 3)))
+
+
+def _matrix_to_quaternion(R):  # ROT-6 on a checked (..., 3, 3) array
     t, cand = _quaternion_candidates(R)
     k = np.argmax(
         np.stack([R[..., 0, 0] + R[..., 1, 1] + R[..., 2, 2], R[..., 0, 0], R[..., 1, 1], R[..., 2, 2]], -1), axis=-1
     )
     q = np.take_along_axis(cand, k[..., None, None], -2)[..., 0, :]
-    q = q / _norm(q)
+    q = q / _vec_norm(q)
     return np.where(q[..., :1] < 0, -q, q)
 
 
 def quaternion_to_axis_angle(q):
     """ROT-8. q (..., 4) (w, x, y, z) -> aa (..., 3) with angle in [0, pi]; Taylor for tiny |v|."""
-    q = C.tail(C.as_float(q, "q"), "q", (4,))
-    q = q / _norm(q)
+    return _quaternion_to_axis_angle(check.tail(check.as_float(q, "q"), "q", (4,)))
+
+
+def _quaternion_to_axis_angle(q):  # ROT-8 on a checked (..., 4) array
+    q = q / _vec_norm(q)
     q = np.where(q[..., :1] < 0, -q, q)
     w, v = q[..., :1], q[..., 1:]
     s = np.linalg.norm(v, axis=-1, keepdims=True)
@@ -200,15 +214,15 @@ def matrix_to_axis_angle(R, *, compat=None):
     compat="kornia": the official Deformer mat2aa (eps=1e-6 branch masks, NaN set to 0); agrees
     with the exact route to ~1e-15 on rotations, differs on non-rotations and in the sign at pi.
     """
-    R = C.tail(C.as_float(R, "R"), "R", (3, 3))
-    C.choice(compat, "compat", {None, "kornia"})
+    R = check.tail(check.as_float(R, "R"), "R", (3, 3))
+    check.choice(compat, "compat", {None, "kornia"})
     if compat == "kornia":
         return _kornia_matrix_to_axis_angle(R)
-    return quaternion_to_axis_angle(matrix_to_quaternion(R))
+    return _quaternion_to_axis_angle(_matrix_to_quaternion(R))
 
 
 def _normalize(v):  # torch.nn.functional.normalize: v / max(|v|, 1e-12)
-    return v / np.maximum(_norm(v), _NORMALIZE_EPS)
+    return v / np.maximum(_vec_norm(v), _NORMALIZE_EPS)
 
 
 def rot6d_to_matrix(x):
@@ -218,7 +232,10 @@ def rot6d_to_matrix(x):
     normalize(v) = v / max(|v|, 1e-12) as torch's F.normalize, so degenerate input
     (a1 = 0, or a2 parallel to a1) gives a finite matrix with zero columns, not NaN.
     """
-    x = C.tail(C.as_float(x, "x"), "x", (6,))
+    return _rot6d_to_matrix(check.tail(check.as_float(x, "x"), "x", (6,)))
+
+
+def _rot6d_to_matrix(x):  # ROT-7 on a checked (..., 6) array
     a1, a2 = x[..., :3], x[..., 3:]
     b1 = _normalize(a1)
     b2 = _normalize(a2 - np.sum(b1 * a2, axis=-1, keepdims=True) * b1)
@@ -228,5 +245,5 @@ def rot6d_to_matrix(x):
 
 def matrix_to_rot6d(R):
     """ROT-10. R (..., 3, 3) -> (..., 6) = [first column, second column]; inverse of ROT-7 on rotations."""
-    R = C.tail(C.as_float(R, "R"), "R", (3, 3))
+    R = check.tail(check.as_float(R, "R"), "R", (3, 3))
     return np.concatenate([R[..., :, 0], R[..., :, 1]], axis=-1)

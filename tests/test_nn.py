@@ -101,12 +101,14 @@ def test_softmax_bits_do_not_depend_on_the_memory_layout(seed, n, length):  # NN
     assert np.array_equal(nn.softmax(wide), np.broadcast_to(rows[0], wide.shape))
 
 
-def test_attention_in_place_softmax_is_softmax(rng):  # NN-4: the private in-place form, same bits
+def test_softmax_out_is_softmax(rng):  # NN-4: out= (attention's in-place use) gives the same bits, in x
     for shape in [(7,), (5, 33), (3, 4, 129)]:
         x = rng.normal(scale=30.0, size=shape)
-        assert np.array_equal(nn._softmax_in_place(x.copy()), nn.softmax(x))
+        buf = x.copy()
+        got = nn._softmax(buf, out=buf)
+        assert got is buf and np.array_equal(got, nn.softmax(x))
     x = np.array([[-np.inf, -np.inf], [0.0, -np.inf]])
-    got = nn._softmax_in_place(x.copy())
+    got = nn._softmax(x.copy(), out=None)
     assert np.isnan(got[0]).all() and np.array_equal(got[1], [1.0, 0.0])
 
 

@@ -143,10 +143,10 @@ def test_small_attention_stays_on_the_calling_thread(monkeypatch, rng):  # PAR-1
     def refuse(*_):
         raise AssertionError("map_slices called for a small attention")
 
-    monkeypatch.setattr(A, "map_slices", refuse)
+    monkeypatch.setattr(parallel, "map_slices", refuse)
     q = rng.normal(size=(2, 3, 16, 8))  # 2 * 3 * 16 * 16 = 1536 scores
     A.scaled_dot_product_attention(q, q, q)
-    big = rng.normal(size=(1, 1, 256, 8))  # 65536 scores: threaded
+    big = rng.normal(size=(2, 1, 256, 8))  # 2 x 65536 scores: threaded
     with pytest.raises(AssertionError, match="small attention"):
         A.scaled_dot_product_attention(big, big, big)
 
@@ -161,7 +161,7 @@ def test_set_num_threads_refuses_bad_counts(bad):  # PAR-3
 
 @pytest.mark.parametrize("masked", [False, True])
 def test_attention_bits_do_not_depend_on_threads(threads, monkeypatch, rng, masked):  # PAR-2
-    monkeypatch.setattr(A, "_MIN_SCORES_FOR_THREADS", 0)  # small inputs take the threaded path too
+    monkeypatch.setattr(parallel, "MIN_WORK_FOR_THREADS", 0)  # small inputs take the threaded path too
     p = mha_params(rng, 16)
     q, kv = rng.normal(size=(5, 7, 16)), rng.normal(size=(5, 9, 16))
     kpm = None
@@ -172,6 +172,8 @@ def test_attention_bits_do_not_depend_on_threads(threads, monkeypatch, rng, mask
     for n in (1, 2, 3):
         threads(n)
         results.append(A.multi_head_attention(q, kv, kv, p, 4, key_padding_mask=kpm))
+    monkeypatch.setattr(parallel, "MIN_WORK_FOR_THREADS", 2**16)  # PAR-6: one stacked call, the same bits
+    results.append(A.multi_head_attention(q, kv, kv, p, 4, key_padding_mask=kpm))
     for out, w in results[1:]:
         assert np.array_equal(out, results[0][0]) and np.array_equal(w, results[0][1])
 
@@ -188,7 +190,7 @@ def test_paper_scale_encoder_layer_bits_do_not_depend_on_threads(threads, rng): 
 
 
 def test_repeated_threaded_runs_agree(threads, monkeypatch, rng):  # PAR-2: no dependence on completion order
-    monkeypatch.setattr(A, "_MIN_SCORES_FOR_THREADS", 0)
+    monkeypatch.setattr(parallel, "MIN_WORK_FOR_THREADS", 0)
     threads(max(2, os.cpu_count() or 1))
     q, k, v = rng.normal(size=(6, 4, 64, 8)), rng.normal(size=(6, 4, 80, 8)), rng.normal(size=(6, 4, 80, 8))
     first = A.scaled_dot_product_attention(q, k, v)
@@ -198,7 +200,7 @@ def test_repeated_threaded_runs_agree(threads, monkeypatch, rng):  # PAR-2: no d
 
 
 def test_user_threads_calling_attention_at_once_get_the_serial_bits(threads, monkeypatch, rng):  # PAR-2
-    monkeypatch.setattr(A, "_MIN_SCORES_FOR_THREADS", 0)
+    monkeypatch.setattr(parallel, "MIN_WORK_FOR_THREADS", 0)
     p = mha_params(rng, 16)
     xs = [rng.normal(size=(3, 40, 16)) for _ in range(4)]
     threads(1)

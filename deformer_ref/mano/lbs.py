@@ -7,8 +7,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .. import _checks as C
-from ..rotation import axis_angle_to_matrix
+from .. import _checks as check
+from ..rotation import _axis_angle_to_matrix
 from .model import NUM_BETAS, NUM_JOINTS, NUM_POSE_FEATURES, NUM_VERTS, MANOModel
 
 __all__ = [
@@ -64,22 +64,22 @@ class MANOConfig:
     coord_change: tuple | None = None
 
     def __post_init__(self):
-        C.choice(self.pose_space, "MANOConfig.pose_space", {"axis_angle", "pca", "rotmat"})  # INPUT-8: every field
-        C.real_bool(self.flat_hand_mean, "MANOConfig.flat_hand_mean")
-        C.real_bool(self.fix_left_shapedirs, "MANOConfig.fix_left_shapedirs")
+        check.choice(self.pose_space, "MANOConfig.pose_space", {"axis_angle", "pca", "rotmat"})  # INPUT-8: every field
+        check.real_bool(self.flat_hand_mean, "MANOConfig.flat_hand_mean")
+        check.real_bool(self.fix_left_shapedirs, "MANOConfig.fix_left_shapedirs")
         if (
             isinstance(self.ncomps, bool)
             or not isinstance(self.ncomps, (int, np.integer))
             or not 1 <= self.ncomps <= 45
         ):
             raise ValueError(f"MANOConfig.ncomps: expected an int in 1..45, got {self.ncomps!r}")
-        C.choice(self.tips, "MANOConfig.tips", {None, *TIPS})
-        C.choice(self.joint_order, "MANOConfig.joint_order", {"mano16", "manopth21"})
+        check.choice(self.tips, "MANOConfig.tips", {None, *TIPS})
+        check.choice(self.joint_order, "MANOConfig.joint_order", {"mano16", "manopth21"})
         if self.joint_order == "manopth21" and self.tips is None:
             raise ValueError("MANOConfig.joint_order: 'manopth21' needs tips (got tips=None)")
-        C.choice(self.center_mode, "MANOConfig.center_mode", {"manopth", "always"})
-        C.choice(self.units, "MANOConfig.units", {"m", "mm"})
-        C.choice(self.rodrigues, "MANOConfig.rodrigues", set(_RODRIGUES))
+        check.choice(self.center_mode, "MANOConfig.center_mode", {"manopth", "always"})
+        check.choice(self.units, "MANOConfig.units", {"m", "mm"})
+        check.choice(self.rodrigues, "MANOConfig.rodrigues", set(_RODRIGUES))
         njoints = 16 if self.tips is None else 21
         if self.center_idx is not None and (
             isinstance(self.center_idx, (bool, np.bool_))
@@ -88,7 +88,7 @@ class MANOConfig:
         ):
             raise ValueError(f"MANOConfig.center_idx: expected None or 0..{njoints - 1}, got {self.center_idx!r}")
         if self.coord_change is not None:
-            m = C.finite_matrix(self.coord_change, "MANOConfig.coord_change", (3, 3))
+            m = check.finite_matrix(self.coord_change, "MANOConfig.coord_change", (3, 3))
             object.__setattr__(self, "coord_change", tuple(map(tuple, m.tolist())))
 
 
@@ -163,16 +163,16 @@ def _finger_mean(model, config):
 def _rotations(model, pose, config):
     """MANO-6. pose -> (batch dims, rotations (..., 16, 3, 3))."""
     if config.pose_space == "rotmat":
-        pose = C.tail(pose, "pose", (NUM_JOINTS, 3, 3))
+        pose = check.tail(pose, "pose", (NUM_JOINTS, 3, 3))
         return pose.shape[:-3], pose
     if config.pose_space == "axis_angle":
-        pose = C.tail(pose, "pose", (48,))
+        pose = check.tail(pose, "pose", (48,))
         hand = pose[..., 3:] + _finger_mean(model, config)
     else:
-        pose = C.tail(pose, "pose", (3 + config.ncomps,))
+        pose = check.tail(pose, "pose", (3 + config.ncomps,))
         hand = pose[..., 3:] @ model.hands_components[: config.ncomps] + _finger_mean(model, config)
     aa = np.concatenate([pose[..., :3], hand], axis=-1).reshape(pose.shape[:-1] + (NUM_JOINTS, 3))
-    return pose.shape[:-1], axis_angle_to_matrix(aa, compat=_RODRIGUES[config.rodrigues])
+    return pose.shape[:-1], _axis_angle_to_matrix(aa, _RODRIGUES[config.rodrigues])
 
 
 # ---- MANO-7/8 as the paper's numbered steps (n = flattened batch, V = 778 vertices, K = 16 joints)
@@ -276,16 +276,16 @@ def forward(model: MANOModel, pose, betas=None, trans=None, config: MANOConfig =
         raise TypeError(f"model: expected a MANOModel, got {type(model).__name__}")
     if not isinstance(config, MANOConfig):
         raise TypeError(f"config: expected a MANOConfig, got {type(config).__name__}")
-    batch, rots = _rotations(model, C.as_float(pose, "pose"), config)
+    batch, rots = _rotations(model, check.as_float(pose, "pose"), config)
     if betas is None:
         betas = np.zeros(NUM_BETAS)
-    betas = C.tail(C.as_float(betas, "betas"), "betas", (NUM_BETAS,))
+    betas = check.tail(check.as_float(betas, "betas"), "betas", (NUM_BETAS,))
     try:
         batch = np.broadcast_shapes(batch, betas.shape[:-1])
     except ValueError:
         raise ValueError(f"betas: batch dims {betas.shape[:-1]} do not broadcast against the pose's {batch}") from None
     if trans is not None:
-        trans = C.tail(C.as_float(trans, "trans"), "trans", (3,))
+        trans = check.tail(check.as_float(trans, "trans"), "trans", (3,))
         try:
             batch = np.broadcast_shapes(batch, trans.shape[:-1])
         except ValueError:
@@ -337,20 +337,20 @@ def pca_coefficients(model: MANOModel, hand_pose, ncomps=45, flat_hand_mean=Fals
     Solves c @ comps[:ncomps] = hand_pose - mean (a solve / pinv, not a transpose: the MANO basis
     is not orthonormal); exact for ncomps = 45.
     """
-    hand_pose = C.tail(C.as_float(hand_pose, "hand_pose"), "hand_pose", (45,))
+    hand_pose = check.tail(check.as_float(hand_pose, "hand_pose"), "hand_pose", (45,))
     if not isinstance(model, MANOModel):
         raise TypeError(f"model: expected a MANOModel, got {type(model).__name__}")
-    if C.positive_int(ncomps, "ncomps") > 45:
+    if check.positive_int(ncomps, "ncomps") > 45:
         raise ValueError(f"ncomps: expected an int in 1..45, got {ncomps}")
     comps = model.hands_components[:ncomps]
-    flat_hand_mean = C.real_bool(flat_hand_mean, "flat_hand_mean")
+    flat_hand_mean = check.real_bool(flat_hand_mean, "flat_hand_mean")
     target = hand_pose - (0.0 if flat_hand_mean else model.hands_mean)
     return target @ np.linalg.pinv(comps)
 
 
 def mirror_pose(pose):
     """MANO-16. Mirror an axis-angle pose (..., 3k) between left and right: negate y and z."""
-    pose = C.as_float(pose, "pose")
+    pose = check.as_float(pose, "pose")
     if pose.ndim < 1 or pose.shape[-1] % 3:
         raise ValueError(f"pose: expected shape (..., 3k), got {tuple(pose.shape)}")
     return pose * np.tile([1.0, -1.0, -1.0], pose.shape[-1] // 3)

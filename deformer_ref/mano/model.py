@@ -6,7 +6,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from .. import _checks as C
+from .. import _checks as check
 
 NUM_VERTS, NUM_FACES, NUM_JOINTS, NUM_BETAS = 778, 1538, 16, 10
 NUM_POSE_FEATURES = 9 * (NUM_JOINTS - 1)  # 135: vec(R_k - I) of the 15 non-root joints (MANO-7)
@@ -53,13 +53,13 @@ class MANOModel:
 
     def __post_init__(self):
         for name, shape in _FLOAT_SHAPES.items():
-            arr = C.finite_matrix(getattr(self, name), f"MANOModel.{name}", shape)  # INPUT-1, INPUT-6
+            arr = check.finite_matrix(getattr(self, name), f"MANOModel.{name}", shape)  # INPUT-1, INPUT-6
             object.__setattr__(self, name, _frozen(arr))
         rows = self.weights.sum(axis=1)
         if np.max(np.abs(rows - 1.0)) > 1e-6:
             i = int(np.argmax(np.abs(rows - 1.0)))
             raise ValueError(f"MANOModel.weights: rows must sum to 1, row {i} sums to {rows[i]!r}")
-        parents = C.as_array(self.parents, "MANOModel.parents")
+        parents = check.as_array(self.parents, "MANOModel.parents")
         if (
             parents.shape != (NUM_JOINTS,)
             or not np.issubdtype(parents.dtype, np.integer)
@@ -74,7 +74,7 @@ class MANOModel:
         if parents[0] != -1 or np.any(parents[1:] < 0) or np.any(parents[1:] >= np.arange(1, NUM_JOINTS)):
             raise ValueError(f"MANOModel.parents: expected root -1 and parent < child, got {parents.tolist()}")
         object.__setattr__(self, "parents", _frozen(parents))
-        faces = C.as_array(self.faces, "MANOModel.faces")
+        faces = check.as_array(self.faces, "MANOModel.faces")
         if (
             faces.shape != (NUM_FACES, 3)
             or not np.issubdtype(faces.dtype, np.integer)
@@ -89,7 +89,7 @@ class MANOModel:
                 f"MANOModel.faces: indices must lie in [0, {NUM_VERTS}), got [{faces.min()}, {faces.max()}]"
             )
         object.__setattr__(self, "faces", _frozen(faces))
-        C.choice(self.side, "MANOModel.side", {"right", "left"})
+        check.choice(self.side, "MANOModel.side", {"right", "left"})
         object.__setattr__(self, "side", str(self.side))
 
     def arrays(self) -> dict:
