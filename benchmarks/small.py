@@ -13,7 +13,7 @@ overhead (argument checks, dispatch) shows there. Pairs timed:
 Each pair is timed in alternating rounds (oracle, torch, oracle, ...); a round is the mean of
 `--calls` calls. Printed: the median over rounds of oracle / torch (< 1: the oracle is faster).
 BLAS, OpenMP and torch run one thread; so do the oracle's attention slices.
-Run: python benchmarks/small.py [--rounds 21]
+Run: python benchmarks/small.py [--rounds 21] [--only softmax]
 """
 
 import os
@@ -135,6 +135,7 @@ def _model_pair():
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--rounds", type=int, default=21)
+    ap.add_argument("--only", default="", help="time only the pairs whose name contains this")
     args = ap.parse_args()
     import torch
 
@@ -148,7 +149,7 @@ def main():
     ]
     print(f"threads: 1 (torch, BLAS, oracle slices); {args.rounds} alternating rounds per pair", flush=True)
     with torch.no_grad():
-        for name, make, calls in cases:
+        for name, make, calls in [c for c in cases if args.only in c[0]]:
             r, ta, tb = ratio(*make(), args.rounds, calls)
             print(f"{name:<42} oracle / torch = {r:5.2f}  ({1e6 * ta:8.1f} us vs {1e6 * tb:8.1f} us)", flush=True)
 

@@ -179,10 +179,9 @@ def param_set(params, shapes: dict, where: str = "params") -> dict:
         arr = params[name]
         if type(arr) is not np.ndarray or arr.dtype != np.float64:
             arr = as_float(arr, f"{where}['{name}']")
-        if shape is not None:
+        if shape is not None and arr.shape != shape:  # equal int shapes need no more (the common case)
             want = tuple(sizes.get(s, s) for s in shape)
-            ok = arr.ndim == len(want) and all(isinstance(w, str) or w == g for w, g in zip(want, arr.shape))
-            if not ok:
+            if arr.ndim != len(want) or any(not isinstance(w, str) and w != g for w, g in zip(want, arr.shape)):
                 shown = fmt_shape(want) if any(isinstance(w, str) for w in want) else want
                 raise ValueError(f"{where}['{name}']: expected shape {shown}, got {tuple(arr.shape)}")
             sizes.update((w, g) for w, g in zip(want, arr.shape) if isinstance(w, str))

@@ -51,7 +51,8 @@ def _mha(query, key, value, p, num_heads, mask=None, need_weights=True):
     lq, lk = query.shape[-2], key.shape[-2]
     out, w = map_heads(_attend, (*heads, mask), work=lq * lk, keep=(True, need_weights))
     out = np.swapaxes(out, -2, -3).reshape(query.shape)  # heads concatenated in order
-    return _linear(out, p["out_proj.weight"], p["out_proj.bias"]), (w.mean(axis=-3) if need_weights else None)
+    mean_w = np.add.reduce(w, axis=-3) / num_heads if need_weights else None  # = w.mean(axis=-3), bit for bit
+    return _linear(out, p["out_proj.weight"], p["out_proj.bias"]), mean_w
 
 
 def _mha_params(params, e):  # ATTN-2's four parameters, checked

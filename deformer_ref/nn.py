@@ -79,9 +79,9 @@ def _softmax(x, axis=-1, out=None):
 
     x float64 (...); out=x overwrites x (attention's fresh scores), out=None leaves it alone."""
     with np.errstate(invalid="ignore"):  # -inf - (-inf) and inf - inf are NaN, as documented
-        e = np.subtract(x, x.max(axis=axis, keepdims=True), out=out)  # x - m
+        e = np.subtract(x, np.maximum.reduce(x, axis=axis, keepdims=True), out=out)  # x - m
     np.exp(e, out=e)
-    e /= e.sum(axis=axis, keepdims=True)
+    e /= np.add.reduce(e, axis=axis, keepdims=True)  # / sum exp(x - m)
     return e
 
 

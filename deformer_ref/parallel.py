@@ -13,6 +13,7 @@ leading index: one stacked call for small work, one slice per index on the threa
 from __future__ import annotations
 
 import contextvars
+import math
 import os
 import threading
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -135,12 +136,13 @@ def map_heads(fn, arrays, *, work=1, keep=None):
     MIN_WORK_FOR_THREADS, fn runs once on the broadcast stacks; otherwise one index at a time
     through map_slices (on every thread, each slice's temporaries alone). Both give the same bits.
     """
-    lead = np.broadcast_shapes(*(a.shape[:-2] for a in arrays if a is not None))
+    leads = [a.shape[:-2] for a in arrays if a is not None]
+    lead = leads[0] if all(s == leads[0] for s in leads) else np.broadcast_shapes(*leads)
+    n = math.prod(lead)
+    if n < 2 or n * work < MIN_WORK_FOR_THREADS:  # one stacked call; matmul broadcasts the stacks itself
+        res = fn(*(a if a is None or a.shape[:-2] == lead else np.broadcast_to(a, lead + a.shape[-2:]) for a in arrays))
+        return res if keep is None else tuple(r if k else None for r, k in zip(res, keep))
     stacks = [None if a is None else np.broadcast_to(a, lead + a.shape[-2:]) for a in arrays]
-    n = int(np.prod(lead, dtype=np.int64))
-    if n < 2 or n * work < MIN_WORK_FOR_THREADS:
-        res = fn(*stacks)
-        return tuple(r if keep is None or keep[j] else None for j, r in enumerate(res))
     items = list(np.ndindex(*lead))
     first = fn(*(None if a is None else a[items[0]] for a in stacks))
     outs = [
