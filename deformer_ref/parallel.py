@@ -1,4 +1,6 @@
-"""Independent slices of one computation on every core (spec/parallel.md, PAR-1 .. PAR-6).
+"""Independent slices of one computation on every core.
+
+Spec: spec/parallel.md (PAR-1 .. PAR-6).
 
 `map_slices(fn, items)` is `[fn(x) for x in items]`, run on up to `get_num_threads()` threads.
 numpy releases the GIL inside its ufuncs, reductions and BLAS calls, so slices that are array

@@ -1,4 +1,7 @@
-"""MANO forward pass (linear blend skinning) with every convention in circulation (MANO-5..MANO-14)."""
+"""MANO forward pass (linear blend skinning) with every convention in circulation.
+
+Spec: spec/mano.md (MANO-1 .. MANO-22); this file: MANO-5 .. MANO-16.
+"""
 
 from __future__ import annotations
 
