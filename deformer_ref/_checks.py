@@ -151,6 +151,18 @@ def exact(x: np.ndarray, name: str, shape: tuple) -> np.ndarray:
     return x
 
 
+def dims(x: np.ndarray, name: str, spec: tuple, nonempty: tuple = ()) -> np.ndarray:
+    """Check that x has exactly len(spec) dims, the int entries of `spec` match and the named
+    axes in `nonempty` are >= 1 ("features: expected shape (N, C, H, W) with H, W >= 1, got ...")."""
+    ok = x.ndim == len(spec) and all(
+        (s not in nonempty or g >= 1) if isinstance(s, str) else s == g for s, g in zip(spec, x.shape)
+    )
+    if not ok:
+        cond = f" with {', '.join(nonempty)} >= 1" if nonempty else ""
+        raise ValueError(f"{name}: expected shape {fmt_shape(spec)}{cond}, got {tuple(x.shape)}")
+    return x
+
+
 def same_shape(a: np.ndarray, b: np.ndarray, name_a: str, name_b: str) -> None:
     if a.shape != b.shape:
         raise ValueError(f"{name_a} and {name_b} must have the same shape, got {tuple(a.shape)} and {tuple(b.shape)}")
@@ -221,6 +233,13 @@ def int_pair(value, name: str, minimum: int) -> tuple:
         if isinstance(u, (bool, np.bool_)) or not isinstance(u, (int, np.integer)) or u < minimum:
             raise ValueError(f"{name}[{i}]: expected an int >= {minimum}, got {u!r:.60} (from {value!r:.60})")
     return int(a), int(b)
+
+
+def integer(value, name: str) -> int:
+    """INPUT-8. A Python or NumPy int of any sign (bool and integral floats are refused)."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+        raise TypeError(f"{name}: expected an int, got {value!r:.60}")
+    return int(value)
 
 
 def real_bool(value, name: str) -> bool:

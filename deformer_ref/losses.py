@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import _checks as C
+from . import _checks as check
 
 __all__ = [
     "max_mse",
@@ -26,11 +26,9 @@ __all__ = [
 
 
 def _errors(pred, target):  # (..., N, 3) -> e (..., N) = squared distance per point
-    pred = C.tail(C.as_float(pred, "pred"), "pred", ("N", 3))
-    target = C.as_float(target, "target")
-    C.same_shape(pred, target, "pred", "target")
-    if pred.shape[-2] == 0:
-        raise ValueError(f"pred: expected at least one point, got shape {tuple(pred.shape)}")
+    pred = check.tail(check.as_float(pred, "pred"), "pred", ("N", 3))
+    target = check.as_float(target, "target")
+    check.same_shape(pred, target, "pred", "target")
     d = pred - target
     return np.sum(d * d, axis=-1)
 
@@ -53,7 +51,7 @@ def max_mse(pred, target, reduction="mean"):
     limit; the official code gives NaN). Computed as M * sum (e/M)^2 / sum (e/M), M = max e,
     so neither e^2 overflows nor underflows.
     """
-    C.choice(reduction, "reduction", {"mean", "none"})
+    check.choice(reduction, "reduction", {"mean", "none"})
     e = _errors(pred, target)
     m = e.max(axis=-1, keepdims=True)
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -65,8 +63,8 @@ def max_mse(pred, target, reduction="mean"):
 
 def mse(pred, target):
     """LOSS-3. torch F.mse_loss(reduction="mean"): mean of (pred - target)^2; shapes must match."""
-    pred, target = C.as_float(pred, "pred"), C.as_float(target, "target")
-    C.same_shape(pred, target, "pred", "target")
+    pred, target = check.as_float(pred, "pred"), check.as_float(target, "target")
+    check.same_shape(pred, target, "pred", "target")
     if pred.size == 0:
         raise ValueError(f"pred: expected a non-empty array, got shape {tuple(pred.shape)}")
     d = pred - target
@@ -76,9 +74,9 @@ def mse(pred, target):
 def joint2d_loss(pred, gt, weight=1.0):
     """LOSS-4. Official Joint2DLoss: mask = gt > 0 elementwise; weight * mse(pred[mask], gt[mask]);
     0 if no entry is valid. The official weight is lambda_joints2d = 100."""
-    pred, gt = C.as_float(pred, "pred"), C.as_float(gt, "gt")
-    C.same_shape(pred, gt, "pred", "gt")
-    weight = C.real_scalar(weight, "weight")
+    pred, gt = check.as_float(pred, "pred"), check.as_float(gt, "gt")
+    check.same_shape(pred, gt, "pred", "gt")
+    weight = check.real_scalar(weight, "weight")
     mask = gt > 0
     if not mask.any():
         return 0.0
@@ -87,8 +85,8 @@ def joint2d_loss(pred, gt, weight=1.0):
 
 def lsgan_generator_loss(d_fake, weight=1.0):
     """LOSS-5. weight * sum((d_fake - 1)^2) / batch, batch = d_fake.shape[0] (official weight 10)."""
-    d = C.as_float(d_fake, "d_fake")
-    weight = C.real_scalar(weight, "weight")
+    d = check.as_float(d_fake, "d_fake")
+    weight = check.real_scalar(weight, "weight")
     if d.ndim < 1 or d.shape[0] == 0:
         raise ValueError(f"d_fake: expected shape (B, ...), B >= 1, got {tuple(d.shape)}")
     return float(weight) * float(np.sum((d - 1.0) ** 2) / d.shape[0])
@@ -96,7 +94,7 @@ def lsgan_generator_loss(d_fake, weight=1.0):
 
 def lsgan_discriminator_loss(d_real, d_fake):
     """LOSS-6. (sum((d_real - 1)^2)/B_real, sum(d_fake^2)/B_fake, their sum)."""
-    r, f = C.as_float(d_real, "d_real"), C.as_float(d_fake, "d_fake")
+    r, f = check.as_float(d_real, "d_real"), check.as_float(d_fake, "d_fake")
     for name, a in (("d_real", r), ("d_fake", f)):
         if a.ndim < 1 or a.shape[0] == 0:
             raise ValueError(f"{name}: expected shape (B, ...), B >= 1, got {tuple(a.shape)}")
@@ -109,9 +107,9 @@ def smooth_loss(theta, lambda_vel=1.0, lambda_acc=1.0):
     """LOSS-7. Paper L_smooth (not in the official code): theta (..., T, D) ->
     lambda_vel * mean_t |theta_{t+1} - theta_t|^2 + lambda_acc * mean_t |theta_{t+2} - 2 theta_{t+1} + theta_t|^2,
     means over t and the leading dims, squared norms over D. A term with too few frames is 0."""
-    theta = C.tail(C.as_float(theta, "theta"), "theta", ("T", "D"))
-    lambda_vel = C.real_scalar(lambda_vel, "lambda_vel")
-    lambda_acc = C.real_scalar(lambda_acc, "lambda_acc")
+    theta = check.tail(check.as_float(theta, "theta"), "theta", ("T", "D"))
+    lambda_vel = check.real_scalar(lambda_vel, "lambda_vel")
+    lambda_acc = check.real_scalar(lambda_acc, "lambda_acc")
     vel = np.diff(theta, n=1, axis=-2)
     acc = np.diff(theta, n=2, axis=-2)
     v = float(np.mean(np.sum(vel * vel, -1))) if vel.shape[-2] else 0.0
@@ -149,7 +147,7 @@ def _lambdas(defaults, given):
     unknown = set(given) - set(defaults)
     if unknown:
         raise ValueError(f"lambdas: unknown names {sorted(map(str, unknown))}; expected a subset of {sorted(defaults)}")
-    return {**defaults, **{k: None if v is None else C.real_scalar(v, f"lambdas['{k}']") for k, v in given.items()}}
+    return {**defaults, **{k: None if v is None else check.real_scalar(v, f"lambdas['{k}']") for k, v in given.items()}}
 
 
 def _get(d, key, where):  # d[key] of a pred/gt dict, a ValueError naming it if absent
@@ -174,7 +172,7 @@ def _dicts(pred, gt):  # INPUT-9: pred a dict or a non-empty list of dicts, gt a
 
 
 def _base(loss_base):
-    C.choice(loss_base, "loss_base", {"maxmse", "mse"})
+    check.choice(loss_base, "loss_base", {"maxmse", "mse"})
     return max_mse if loss_base == "maxmse" else mse
 
 
@@ -200,10 +198,10 @@ def mano_loss(pred, gt, *, lambdas=None, loss_base="maxmse"):
         if lam["manoshape"] is not None and "mano_shape" in gt:
             cur["manoshape_loss"] = lam["manoshape"] * mse(_get(p, "mano_shape", "pred"), gt["mano_shape"])
         if lam["regulshape"]:
-            s = C.as_float(_get(p, "mano_shape", "pred"), "pred['mano_shape']")
+            s = check.as_float(_get(p, "mano_shape", "pred"), "pred['mano_shape']")
             cur["regul_manoshape_loss"] = lam["regulshape"] * mse(s, np.zeros_like(s))
         if lam["regulpose"]:
-            q = C.as_float(_get(p, "mano_pose", "pred"), "pred['mano_pose']")
+            q = check.as_float(_get(p, "mano_pose", "pred"), "pred['mano_pose']")
             if q.ndim < 2:
                 raise ValueError(f"pred['mano_pose']: expected shape (B, 16, ...) , got {tuple(q.shape)}")
             q = q[:, 3:]
@@ -230,7 +228,7 @@ _DYNAMIC_TERMS = [
 
 
 def _seq(x, batch, T, name):  # (B*T, ...) or (B, T, ...) -> (B, T, ...)
-    x = C.as_float(x, name)
+    x = check.as_float(x, name)
     if x.ndim < 1:
         raise ValueError(f"{name}: expected shape ({batch}, {T}, ...) or ({batch * T}, ...), got ()")
     if x.shape[:2] == (batch, T):
@@ -251,8 +249,8 @@ def dynamic_mano_loss(pred, gt, batch, T, *, lambdas=None, loss_base="maxmse", t
     dynamic_end2end_mesh3d_loss, dynamic_end2end_joints3d_loss, dynamic_end2end_manopose_loss
     (those that are on) and dynamic_mano_total_loss.
     """
-    batch, T = C.positive_int(batch, "batch"), C.positive_int(T, "T")
-    temporal_constrained = C.real_bool(temporal_constrained, "temporal_constrained")
+    batch, T = check.positive_int(batch, "batch"), check.positive_int(T, "T")
+    temporal_constrained = check.real_bool(temporal_constrained, "temporal_constrained")
     lam = _lambdas(DYNAMIC_LOSS_LAMBDAS, lambdas)
     if not temporal_constrained:
         lam.update(temporal_verts3d=None, temporal_joints3d=None, temporal_manopose=None)

@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from . import _checks as C
+from . import _checks as check
 
 __all__ = ["roi_align"]
 
@@ -20,36 +20,30 @@ _CHUNK_VALUES = 1 << 20
 _MAX_SAMPLES = 1 << 22  # ROI-7: samples per box beyond which a box is refused (memory of the taps)
 
 
-def _sample_coords(start, bin_size, bins, grid, dtype, taken, pure):
+def _sample_coords(start, bin_size, bins, grid, dtype, taken):
     """ROI-3 along one axis: (bins, taken) sample coordinates start + p * bin + (i + 0.5) * bin / grid,
-    evaluated left to right as the kernel does (ROI-10: pure-torch order (i + 0.5) * (bin / grid))."""
+    evaluated left to right as the kernels do."""
     p = np.arange(bins, dtype=dtype)[:, None]
     i = np.arange(taken, dtype=dtype)[None, :]
-    if pure:
-        return start + p * bin_size + (i + 0.5) * (bin_size / dtype.type(grid))
     return start + p * bin_size + (i + 0.5) * bin_size / dtype.type(grid)
 
 
-def _axis_stencil(coord, size, pure):
-    """ROI-4 along one axis: coord (...) -> (in_range, low, high, w_low, w_high).
+def _axis_stencil(coord, size):
+    """ROI-4 along one axis: coord (...) -> (low, high, w_low, w_high).
 
-    in_range = -1 <= coord <= size (always true for ROI-10's pure-torch route); the coordinate is
-    clamped below at 0; at or past size - 1 it snaps to size - 1 (both taps there); weights
-    1 - l and l with l = coord - low."""
-    in_range = np.ones(coord.shape, bool) if pure else (coord >= -1.0) & (coord <= size)
+    The coordinate is clamped below at 0; at or past size - 1 it snaps to size - 1 (both taps
+    there); weights 1 - l and l with l = coord - low."""
     c = np.maximum(coord, 0.0)
     low = np.floor(c).astype(np.int64)
     end = low >= size - 1
     low = np.where(end, size - 1, low)
     high = np.where(end, size - 1, low + 1)
     frac = np.where(end, 0.0, c - low).astype(coord.dtype)  # c - low = 0 when snapped
-    return in_range, low, high, (1.0 - frac).astype(coord.dtype), frac
+    return low, high, (1.0 - frac).astype(coord.dtype), frac
 
 
-def _one_box(fmap, box, oh, ow, spatial_scale, sampling_ratio, aligned, pure):
-    """ROI-2..6 for one box: fmap (C, H, W), box (4,) x1 y1 x2 y2 -> (C, oh, ow)."""
-    dt = fmap.dtype
-    Cn, H, W = fmap.shape
+def _geometry(box, oh, ow, spatial_scale, sampling_ratio, aligned, dt):
+    """ROI-2/3: box (4,) x1 y1 x2 y2 -> (y_s, x_s, bin_h, bin_w, g_h, g_w) in dtype dt."""
     scale = dt.type(spatial_scale)
     offset = dt.type(0.5 if aligned else 0.0)
     x1, y1, x2, y2 = (b * scale - offset for b in box.astype(dt))  # ROI-2
@@ -61,39 +55,67 @@ def _one_box(fmap, box, oh, ow, spatial_scale, sampling_ratio, aligned, pure):
         gh = gw = int(sampling_ratio)
     else:
         gh, gw = int(math.ceil(roi_h / dt.type(oh))), int(math.ceil(roi_w / dt.type(ow)))
-    out = np.zeros((Cn, oh, ow), dtype=dt)
-    if gh <= 0 or gw <= 0:  # ROI-6: empty grid
-        return out
-    if gh * gw * oh * ow > _MAX_SAMPLES:  # ROI-7
+    if gh > 0 and gw > 0 and gh * gw * oh * ow > _MAX_SAMPLES:  # ROI-7 (an empty grid is ROI-6)
         raise ValueError(
             f"boxes: a {float(roi_h):.3g} x {float(roi_w):.3g} ROI needs a {gh} x {gw} sampling grid per "
             f"bin, more than {_MAX_SAMPLES:,} samples per box (pass a sampling_ratio > 0)"
         )
-    count = dt.type(gh * gw)
-    # ROI-10: the pure-torch route takes at most H (W) of an adaptive grid's samples per bin axis
-    th, tw = (min(gh, H), min(gw, W)) if pure and sampling_ratio <= 0 else (gh, gw)
-    vy, y0, y1_, hy, ly = _axis_stencil(_sample_coords(y1, bin_h, oh, gh, dt, th, pure), H, pure)  # (oh, th)
-    vx, x0, x1_, hx, lx = _axis_stencil(_sample_coords(x1, bin_w, ow, gw, dt, tw, pure), W, pure)  # (ow, tw)
-    # ROI-4/5 on the (oh, gh, ow, gw) sample grid; an out-of-range sample has weights 0 and
-    # reads cell (0, 0), as the kernel does (so it counts in the mean and contributes 0)
-    ok = vy[:, :, None, None] & vx[None, None, :, :]
-    Y = lambda a: a[:, :, None, None]  # noqa: E731
-    X = lambda a: a[None, None, :, :]  # noqa: E731
-    taps = [
-        (np.where(ok, Y(yi) * W + X(xi), 0), np.where(ok, Y(wy) * X(wx), 0.0).astype(dt))
-        for yi, wy in ((y0, hy), (y1_, ly))
-        for xi, wx in ((x0, hx), (x1_, lx))
-    ]
-    flat = fmap.reshape(Cn, H * W)
-    step = max(1, _CHUNK_VALUES // ok.size)
-    for c0 in range(0, Cn, step):
-        f = flat[c0 : c0 + step]
-        acc = None
-        for pos, w in taps:  # w1 v1 + w2 v2 + w3 v3 + w4 v4 per sample
-            term = f[:, pos] * w
-            acc = term if acc is None else acc + term
-        out[c0 : c0 + step] = acc.sum(axis=(2, 4)) / count
+    return y1, x1, bin_h, bin_w, gh, gw
+
+
+def _bilinear_mean(fmap, ys, xs, inside, count):
+    """ROI-4/5: the mean over each bin's samples of w1 v1 + w2 v2 + w3 v3 + w4 v4.
+
+    fmap (C, H, W); ys (oh, gh), xs (ow, gw) sample coordinates; inside (oh, gh, ow, gw) bool
+    (an outside sample has weights 0 and reads cell (0, 0), as the kernel does: it counts in the
+    mean and contributes 0); count: the divisor. -> (C, oh, ow)."""
+    n_ch, H, W = fmap.shape
+    y_lo, y_hi, wy_lo, wy_hi = (a[:, :, None, None] for a in _axis_stencil(ys, H))  # (oh, gh, 1, 1)
+    x_lo, x_hi, wx_lo, wx_hi = (a[None, None] for a in _axis_stencil(xs, W))  # (1, 1, ow, gw)
+
+    def tap(yi, xi, wy, wx):  # flat index and weight of one of the four neighbours
+        return np.where(inside, yi * W + xi, 0), np.where(inside, wy * wx, 0.0).astype(fmap.dtype)
+
+    (p1, w1), (p2, w2) = tap(y_lo, x_lo, wy_lo, wx_lo), tap(y_lo, x_hi, wy_lo, wx_hi)
+    (p3, w3), (p4, w4) = tap(y_hi, x_lo, wy_hi, wx_lo), tap(y_hi, x_hi, wy_hi, wx_hi)
+    flat = fmap.reshape(n_ch, H * W)
+    out = np.empty((n_ch,) + inside.shape[::2], dtype=fmap.dtype)
+    step = max(1, _CHUNK_VALUES // inside.size)
+    for c0 in range(0, n_ch, step):  # channel chunks bound the temporaries (results unchanged)
+        v = flat[c0 : c0 + step]
+        value = v[:, p1] * w1 + v[:, p2] * w2 + v[:, p3] * w3 + v[:, p4] * w4  # w1 v1 + ... + w4 v4
+        out[c0 : c0 + step] = value.sum(axis=(2, 4)) / count
     return out
+
+
+def _one_box(fmap, box, oh, ow, spatial_scale, sampling_ratio, aligned):
+    """ROI-2..6 (torchvision's kernels) for one box: fmap (C, H, W), box (4,) -> (C, oh, ow)."""
+    dt = fmap.dtype
+    H, W = fmap.shape[1:]
+    y_s, x_s, bin_h, bin_w, gh, gw = _geometry(box, oh, ow, spatial_scale, sampling_ratio, aligned, dt)
+    if gh <= 0 or gw <= 0:  # ROI-6: empty grid
+        return np.zeros((fmap.shape[0], oh, ow), dtype=dt)
+    ys = _sample_coords(y_s, bin_h, oh, gh, dt, gh)  # (oh, gh)
+    xs = _sample_coords(x_s, bin_w, ow, gw, dt, gw)  # (ow, gw)
+    inside_y, inside_x = (ys >= -1.0) & (ys <= H), (xs >= -1.0) & (xs <= W)  # ROI-4: else the sample is 0
+    inside = inside_y[:, :, None, None] & inside_x[None, None, :, :]
+    return _bilinear_mean(fmap, ys, xs, inside, dt.type(gh * gw))
+
+
+def _one_box_pure_torch(fmap, box, oh, ow, spatial_scale, sampling_ratio, aligned):
+    """ROI-10 (torchvision's pure-PyTorch `_roi_align`) for one box: no out-of-range rule, an
+    adaptive grid truncated to H (W) samples per bin axis, offsets rounded as (i + 0.5) * (bin / g)."""
+    dt = fmap.dtype
+    H, W = fmap.shape[1:]
+    y_s, x_s, bin_h, bin_w, gh, gw = _geometry(box, oh, ow, spatial_scale, sampling_ratio, aligned, dt)
+    if gh <= 0 or gw <= 0:  # ROI-6: empty grid
+        return np.zeros((fmap.shape[0], oh, ow), dtype=dt)
+    th, tw = (min(gh, H), min(gw, W)) if sampling_ratio <= 0 else (gh, gw)
+    i, j = np.arange(th, dtype=dt)[None, :], np.arange(tw, dtype=dt)[None, :]
+    ys = y_s + np.arange(oh, dtype=dt)[:, None] * bin_h + (i + 0.5) * (bin_h / dt.type(gh))  # (oh, th)
+    xs = x_s + np.arange(ow, dtype=dt)[:, None] * bin_w + (j + 0.5) * (bin_w / dt.type(gw))  # (ow, tw)
+    inside = np.ones((oh, th, ow, tw), bool)  # every sample is clamped, none is 0
+    return _bilinear_mean(fmap, ys, xs, inside, dt.type(gh * gw))
 
 
 def roi_align(features, boxes, output_size, spatial_scale=1.0, sampling_ratio=-1, aligned=False, *, compat=None):
@@ -109,26 +131,15 @@ def roi_align(features, boxes, output_size, spatial_scale=1.0, sampling_ratio=-1
     compat="pure_torch" reproduces torchvision's pure-PyTorch `_roi_align` instead (ROI-10: no
     out-of-range rule, adaptive grids truncated to H x W samples); None = the kernels.
     """
-    C.choice(compat, "compat", {None, "pure_torch"})
-    x = C.as_float(features, "features")
-    if x.ndim != 4 or x.shape[2] < 1 or x.shape[3] < 1:
-        raise ValueError(f"features: expected shape (N, C, H, W) with H, W >= 1, got {tuple(x.shape)}")
-    b = C.as_float(boxes, "boxes")
-    if b.ndim != 2 or b.shape[1] != 5:
-        raise ValueError(f"boxes: expected shape (K, 5) rows [batch index, x1, y1, x2, y2], got {tuple(b.shape)}")
+    check.choice(compat, "compat", {None, "pure_torch"})
+    x = check.dims(check.as_float(features, "features"), "features", ("N", "C", "H", "W"), nonempty=("H", "W"))
+    b = check.dims(check.as_float(boxes, "boxes"), "boxes", ("K", 5))
     if not np.all(np.isfinite(b)):
         raise ValueError("boxes: expected finite values")
-    oh, ow = C.int_pair(output_size, "output_size", 1)
-    if isinstance(sampling_ratio, bool) or not isinstance(sampling_ratio, (int, np.integer)):
-        raise TypeError(f"sampling_ratio: expected an int (<= 0 for the adaptive grid), got {sampling_ratio!r}")
-    if not isinstance(aligned, (bool, np.bool_)):
-        raise TypeError(f"aligned: expected a bool, got {aligned!r}")
-    try:
-        spatial_scale = float(spatial_scale)
-    except (TypeError, ValueError):
-        raise TypeError(f"spatial_scale: expected a real number, got {spatial_scale!r}") from None
-    if not math.isfinite(spatial_scale):
-        raise ValueError(f"spatial_scale: expected a finite number, got {spatial_scale!r}")
+    oh, ow = check.int_pair(output_size, "output_size", 1)
+    sampling_ratio = check.integer(sampling_ratio, "sampling_ratio")  # <= 0: the adaptive grid
+    aligned = check.real_bool(aligned, "aligned")
+    spatial_scale = check.real_scalar(spatial_scale, "spatial_scale", finite_only=True)
     idx = b[:, 0]
     bad = (idx != np.floor(idx)) | (idx < 0) | (idx >= x.shape[0])
     if np.any(bad):
@@ -136,9 +147,8 @@ def roi_align(features, boxes, output_size, spatial_scale=1.0, sampling_ratio=-1
         raise ValueError(
             f"boxes[:, 0]: expected integer batch indices in [0, {x.shape[0] - 1}], got {idx[k]!r} at row {k}"
         )
+    one_box = _one_box if compat is None else _one_box_pure_torch
     out = np.empty((b.shape[0], x.shape[1], oh, ow), dtype=x.dtype)
     for k in range(b.shape[0]):
-        out[k] = _one_box(
-            x[int(idx[k])], b[k, 1:], oh, ow, spatial_scale, int(sampling_ratio), bool(aligned), compat == "pure_torch"
-        )
+        out[k] = one_box(x[int(idx[k])], b[k, 1:], oh, ow, spatial_scale, sampling_ratio, aligned)
     return out
