@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import _checks as C
+from . import _checks as check
 from .nn import scope
 
 __all__ = ["conv2d", "batch_norm", "max_pool2d", "resize_bilinear", "bottleneck", "fpn"]
@@ -19,10 +19,10 @@ _COLS_BUDGET = 1 << 23  # im2col values per GEMM (64 MB in float64): output rows
 
 
 def _nchw(x, name):
-    x = C.as_float(x, name)
+    x = check.as_float(x, name)
     if x.ndim != 4:
         raise ValueError(f"{name}: expected shape (N, C, H, W), got {tuple(x.shape)}")
-    return C.nonempty(x, name, (0, 1, 2, 3))  # INPUT-7: N, C, H and W at least 1
+    return check.nonempty(x, name, (0, 1, 2, 3))  # INPUT-7: N, C, H and W at least 1
 
 
 def _conv_stride1(x, wm, bias, k, pad, out):
@@ -85,12 +85,12 @@ def conv2d(x, weight, bias=None, stride=1, padding=0):
     (h, w) -> (N, Cout, Ho, Wo), Ho = floor((H + 2 p_h - kh) / s_h) + 1.
     """
     x = _nchw(x, "x")
-    w = C.as_float(weight, "weight")
+    w = check.as_float(weight, "weight")
     if w.ndim != 4 or w.shape[1] != x.shape[1]:
         raise ValueError(
             f"weight: expected shape (Cout, {x.shape[1]}, kh, kw) for x {tuple(x.shape)}, got {tuple(w.shape)}"
         )
-    (sh, sw), (ph, pw) = C.int_pair(stride, "stride", 1), C.int_pair(padding, "padding", 0)
+    (sh, sw), (ph, pw) = check.int_pair(stride, "stride", 1), check.int_pair(padding, "padding", 0)
     N, cin, H, W = x.shape
     cout, _, kh, kw = w.shape
     if kh < 1 or kw < 1:
@@ -99,7 +99,15 @@ def conv2d(x, weight, bias=None, stride=1, padding=0):
     if Ho < 1 or Wo < 1:
         raise ValueError(f"x: spatial size {(H, W)} with padding {(ph, pw)} is smaller than the kernel {(kh, kw)}")
     if bias is not None:
-        bias = C.exact(C.as_float(bias, "bias"), "bias", (cout,))
+        bias = check.exact(check.as_float(bias, "bias"), "bias", (cout,))
+    return _conv2d(x, w, bias, (sh, sw), (ph, pw))
+
+
+def _conv2d(x, w, bias, stride, padding):  # BB-1 on checked arrays; stride, padding (h, w) pairs
+    (sh, sw), (ph, pw) = stride, padding
+    N, cin, H, W = x.shape
+    cout, _, kh, kw = w.shape
+    Ho, Wo = (H + 2 * ph - kh) // sh + 1, (W + 2 * pw - kw) // sw + 1
     wm = w.reshape(cout, cin * kh * kw)
     y = np.empty((N, cout, Ho, Wo), dtype=x.dtype)
     for n in range(N):
@@ -117,7 +125,7 @@ def conv2d(x, weight, bias=None, stride=1, padding=0):
 
 
 def _slope(negative_slope):  # BB-12: a real number in [0, 1]
-    v = C.real_scalar(negative_slope, "negative_slope")
+    v = check.real_scalar(negative_slope, "negative_slope")
     if not 0.0 <= v <= 1.0:
         raise ValueError(f"negative_slope: expected a value in [0, 1], got {negative_slope!r}")
     return v
@@ -126,7 +134,7 @@ def _slope(negative_slope):  # BB-12: a real number in [0, 1]
 def _bn_affine(running_mean, running_var, weight, bias, eps, c):
     """BB-2 as a per-channel affine map: scale = weight / sqrt(var + eps), shift = bias - mean * scale."""
     m, v, g, b = (
-        C.exact(C.as_float(a, n), n, (c,))
+        check.exact(check.as_float(a, n), n, (c,))
         for a, n in ((running_mean, "running_mean"), (running_var, "running_var"), (weight, "weight"), (bias, "bias"))
     )
     scale = g / np.sqrt(v + eps)
@@ -139,10 +147,10 @@ def batch_norm(x, running_mean, running_var, weight, bias, eps=1e-5):
     as torch's CPU kernel does. x (N, C, ...) with the channel on axis 1; the four vectors (C,)
     -> same shape as x.
     """
-    x = C.as_float(x, "x")
+    x = check.as_float(x, "x")
     if x.ndim < 2:
         raise ValueError(f"x: expected shape (N, C, ...), got {tuple(x.shape)}")
-    eps = C.real_scalar(eps, "eps", finite_only=True, nonnegative=True)
+    eps = check.real_scalar(eps, "eps", finite_only=True, nonnegative=True)
     scale, shift = _bn_affine(running_mean, running_var, weight, bias, eps, x.shape[1])
     shape = (x.shape[1],) + (1,) * (x.ndim - 2)
     y = x * scale.reshape(shape)
@@ -158,9 +166,9 @@ def max_pool2d(x, kernel_size=3, stride=2, padding=1):
     """
     x = _nchw(x, "x")
     (kh, kw), (sh, sw), (ph, pw) = (
-        C.int_pair(kernel_size, "kernel_size", 1),
-        C.int_pair(stride, "stride", 1),
-        C.int_pair(padding, "padding", 0),
+        check.int_pair(kernel_size, "kernel_size", 1),
+        check.int_pair(stride, "stride", 1),
+        check.int_pair(padding, "padding", 0),
     )
     if ph > kh // 2 or pw > kw // 2:
         raise ValueError(f"padding: expected at most half the kernel size {(kh, kw)}, got {(ph, pw)}")
@@ -168,6 +176,13 @@ def max_pool2d(x, kernel_size=3, stride=2, padding=1):
     Ho, Wo = (H + 2 * ph - kh) // sh + 1, (W + 2 * pw - kw) // sw + 1
     if Ho < 1 or Wo < 1:
         raise ValueError(f"x: spatial size {(H, W)} is smaller than the kernel {(kh, kw)}")
+    return _max_pool2d(x, (kh, kw), (sh, sw), (ph, pw))
+
+
+def _max_pool2d(x, kernel, stride, padding):  # BB-3 on a checked (N, C, H, W) array; (h, w) pairs
+    (kh, kw), (sh, sw), (ph, pw) = kernel, stride, padding
+    H, W = x.shape[2:]
+    Ho, Wo = (H + 2 * ph - kh) // sh + 1, (W + 2 * pw - kw) // sw + 1
     xp = np.pad(x, ((0, 0), (0, 0), (ph, ph), (pw, pw)), constant_values=-np.inf)
     out = None
     for u in range(kh):
@@ -194,8 +209,11 @@ def resize_bilinear(x, size):
     y = l0_h (l0_w x[i0_h, i0_w] + l1_w x[i0_h, i1_w]) + l1_h (l0_w x[i1_h, i0_w] + l1_w x[i1_h, i1_w]).
     x (N, C, H, W), size int or (oh, ow) -> (N, C, oh, ow).
     """
-    x = _nchw(x, "x")
-    oh, ow = C.int_pair(size, "size", 1)
+    return _resize_bilinear(_nchw(x, "x"), check.int_pair(size, "size", 1))
+
+
+def _resize_bilinear(x, size):  # BB-4 on a checked (N, C, H, W) array, size (oh, ow)
+    oh, ow = size
     dt = x.dtype
     h0, h1, a0, a1 = _linear_taps(x.shape[2], oh)
     w0, w1, b0, b1 = _linear_taps(x.shape[3], ow)
@@ -208,11 +226,15 @@ def _conv_bn(x, p, conv, bn, stride=1, padding=0):
     """BB-5: conv (no bias) then eval BatchNorm = the conv with weight W * scale, plus shift per
     channel (BB-2's affine folded into the GEMM; the same map, rounded differently by ~1 ulp).
     -> (conv output without the shift (N, Cout, Ho, Wo), shift (Cout,)): `_finish_` adds it."""
-    w = C.param(p, f"{conv}.weight")
-    scale, shift = _bn_affine(
-        *(C.param(p, f"{bn}.{k}") for k in ("running_mean", "running_var", "weight", "bias")), 1e-5, w.shape[0]
-    )
-    return conv2d(x, w * scale[:, None, None, None], None, stride, padding), shift
+    names = [f"{conv}.weight"] + [f"{bn}.{k}" for k in ("running_mean", "running_var", "weight", "bias")]
+    w, *stats = check.param_set(p, dict.fromkeys(names)).values()
+    if w.ndim != 4 or w.shape[1] != x.shape[1] or 0 in w.shape[2:]:
+        raise ValueError(
+            f"params['{conv}.weight']: expected shape (Cout, {x.shape[1]}, kh >= 1, kw >= 1) for x {tuple(x.shape)}, "
+            f"got {tuple(w.shape)}"
+        )
+    scale, shift = _bn_affine(*stats, 1e-5, w.shape[0])
+    return _conv2d(x, w * scale[:, None, None, None], None, (stride, stride), (padding, padding)), shift
 
 
 def _finish_(y, shift, slope=None, residual=None):
@@ -243,9 +265,12 @@ def bottleneck(x, params, stride, negative_slope=0.01):
     conv3.weight (4P, P, 1, 1), bn1..3.*, optional downsample.0.weight (4P, Cin, 1, 1) and
     downsample.1.* -> (N, 4P, Ho, Wo).
     """
-    s = C.positive_int(stride, "stride")
+    s = check.positive_int(stride, "stride")
     negative_slope = _slope(negative_slope)
-    x = _nchw(x, "x")
+    return _bottleneck(_nchw(x, "x"), params, s, negative_slope)
+
+
+def _bottleneck(x, params, s, negative_slope):  # BB-5 on a checked x; params checked conv by conv
     h = _finish_(*_conv_bn(x, params, "conv1", "bn1"), negative_slope)
     h = _finish_(*_conv_bn(h, params, "conv2", "bn2", stride=s, padding=1), negative_slope)
     h, shift = _conv_bn(h, params, "conv3", "bn3")
@@ -274,20 +299,24 @@ def _blocks(params, layer):  # number of Bottlenecks under layer{N}.0.{b} (conti
 
 
 def _fpn_one(x, params, slope):  # (1, 3, H, W) -> P2 (1, C_out, ceil(H/4), ceil(W/4))
-    h = max_pool2d(_finish_(*_conv_bn(x, params, "layer0.0", "layer0.1", stride=2, padding=3), slope), 3, 2, 1)  # BB-6
+    h = _finish_(*_conv_bn(x, params, "layer0.0", "layer0.1", stride=2, padding=3), slope)  # BB-6
+    h = _max_pool2d(h, (3, 3), (2, 2), (1, 1))
     c = []
     for i in range(1, 5):  # BB-7 stages
         for b in range(_blocks(params, f"layer{i}")):
-            h = bottleneck(h, scope(params, f"layer{i}.0.{b}"), 2 if (b == 0 and i > 1) else 1, slope)
+            h = _bottleneck(h, scope(params, f"layer{i}.0.{b}"), 2 if (b == 0 and i > 1) else 1, slope)
         c.append(h)
 
     def conv(v, name, pad=0):
-        return conv2d(v, C.param(params, f"{name}.weight"), C.param(params, f"{name}.bias"), padding=pad)
+        w, b = check.param_set(
+            params, {f"{name}.weight": ("Cout", v.shape[1], "kh", "kw"), f"{name}.bias": ("Cout",)}
+        ).values()
+        return _conv2d(v, w, b, (1, 1), (pad, pad))
 
     p = conv(c[3], "toplayer")  # BB-8 top-down
     for lat, ci in (("latlayer1", c[2]), ("latlayer2", c[1]), ("latlayer3", c[0])):
         lateral = conv(ci, lat)
-        p = resize_bilinear(p, lateral.shape[2:])
+        p = _resize_bilinear(p, lateral.shape[2:])
         p += lateral
     return conv(p, "smooth3", 1)  # BB-9
 

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import _checks as C
+from . import _checks as check
 from .mano.lbs import MANOPTH21_FROM_MANO
 
 __all__ = [
@@ -24,9 +24,9 @@ __all__ = [
 
 
 def _pair(pred, gt, name_p="pred", name_g="gt"):
-    pred = C.tail(C.as_float(pred, name_p), name_p, ("N", 3))
-    gt = C.as_float(gt, name_g)
-    C.same_shape(pred, gt, name_p, name_g)
+    pred = check.tail(check.as_float(pred, name_p), name_p, ("N", 3))
+    gt = check.as_float(gt, name_g)
+    check.same_shape(pred, gt, name_p, name_g)
     if pred.shape[-2] == 0:
         raise ValueError(f"{name_p}: expected at least one point, got shape {tuple(pred.shape)}")
     return pred, gt
@@ -42,8 +42,12 @@ def procrustes_align(pred, gt, *, scale=True, allow_reflection=True):
     value sign-flipped in s; no 1e-8). scale=False: rigid, aligned = (pred - mean) R^T + mean(gt).
     """
     pred, gt = _pair(pred, gt)
-    scale = C.real_bool(scale, "scale")
-    allow_reflection = C.real_bool(allow_reflection, "allow_reflection")
+    scale = check.real_bool(scale, "scale")
+    allow_reflection = check.real_bool(allow_reflection, "allow_reflection")
+    return _procrustes_align(pred, gt, scale, allow_reflection)
+
+
+def _procrustes_align(pred, gt, scale=True, allow_reflection=True):  # MET-1 on checked (..., N, 3) arrays
     eps = 1e-8 if allow_reflection else 0.0
     mg, mp = gt.mean(axis=-2, keepdims=True), pred.mean(axis=-2, keepdims=True)
     g, p = gt - mg, pred - mp
@@ -76,13 +80,17 @@ def procrustes_align(pred, gt, *, scale=True, allow_reflection=True):
 
 def mpjpe(pred, gt):
     """MET-2. Mean over the N points of |pred - gt| (Euclidean): (..., N, 3) -> (...)."""
-    pred, gt = _pair(pred, gt)
+    return _mpjpe(*_pair(pred, gt))
+
+
+def _mpjpe(pred, gt):  # MET-2 on checked arrays
     return np.linalg.norm(pred - gt, axis=-1).mean(axis=-1)
 
 
 def pa_mpjpe(pred, gt):
     """MET-2. mpjpe after procrustes_align (defaults: with scale, reflection allowed)."""
-    return mpjpe(procrustes_align(pred, gt), gt)
+    pred, gt = _pair(pred, gt)
+    return _mpjpe(_procrustes_align(pred, gt), gt)
 
 
 def root_aligned_mpjpe(pred, gt, root=0):
@@ -93,24 +101,23 @@ def root_aligned_mpjpe(pred, gt, root=0):
     root = int(root) % pred.shape[-2] if -pred.shape[-2] <= root < pred.shape[-2] else root
     if not 0 <= root < pred.shape[-2]:
         raise ValueError(f"root: expected an index into {pred.shape[-2]} joints, got {root}")
-    return mpjpe(pred - pred[..., root : root + 1, :], gt - gt[..., root : root + 1, :])
+    return _mpjpe(pred - pred[..., root : root + 1, :], gt - gt[..., root : root + 1, :])
 
 
 def pck_auc(pred, gt, thresholds=None, visible=None):
-    """MET-3. EvalUtil PCK/AUC. pred, gt (S, J, 3) sample sets -> (auc, curve (len(thresholds),)).
+    """MET-3. EvalUtil PCK/AUcheck. pred, gt (S, J, 3) sample sets -> (auc, curve (len(thresholds),)).
 
     Per keypoint j: d = distances over its (visible) samples, pck_j(th) = mean(d <= th),
     auc_j = trapezoid(pck_j, th) / trapezoid(1, th); auc = mean_j auc_j, curve = mean_j pck_j.
     Keypoints without any visible sample are left out. Default thresholds linspace(0, 0.05, 100) (m).
     """
     pred, gt = _pair(pred, gt)
-    if pred.ndim != 3:
-        raise ValueError(f"pred: expected shape (S, J, 3), got {tuple(pred.shape)}")
-    th = np.linspace(0.0, 0.05, 100) if thresholds is None else C.as_float(thresholds, "thresholds")
+    check.dims(pred, "pred", ("S", "J", 3))
+    th = np.linspace(0.0, 0.05, 100) if thresholds is None else check.as_float(thresholds, "thresholds")
     if th.ndim != 1 or th.size < 2:
         raise ValueError(f"thresholds: expected at least 2 values (1-D), got shape {tuple(th.shape)}")
     d = np.linalg.norm(pred - gt, axis=-1)  # (S, J)
-    vis = np.ones(d.shape, bool) if visible is None else C.as_bool_mask(visible, "visible", d.shape)
+    vis = np.ones(d.shape, bool) if visible is None else check.as_bool_mask(visible, "visible", d.shape)
     aucs, curves = [], []
     norm = np.trapezoid(np.ones_like(th), th)
     for j in range(d.shape[1]):
@@ -134,12 +141,12 @@ def f_score(pred_verts, gt_verts, threshold):
     """
     from scipy.spatial import cKDTree
 
-    p = C.as_float(pred_verts, "pred_verts")
-    g = C.as_float(gt_verts, "gt_verts")
+    p = check.as_float(pred_verts, "pred_verts")
+    g = check.as_float(gt_verts, "gt_verts")
     for name, a in (("pred_verts", p), ("gt_verts", g)):
         if a.ndim != 2 or a.shape[1] != 3 or a.shape[0] == 0:
             raise ValueError(f"{name}: expected shape (N >= 1, 3), got {tuple(a.shape)}")
-    threshold = C.real_scalar(threshold, "threshold")
+    threshold = check.real_scalar(threshold, "threshold")
     if not (np.all(np.isfinite(p)) and np.all(np.isfinite(g))) or np.isnan(threshold):
         return np.nan, np.nan, np.nan  # INPUT-5: NaN propagates (the k-d tree needs finite points)
     d_pg = cKDTree(g).query(p, k=1)[0]
@@ -163,7 +170,7 @@ def accel_error(pred, gt, visible=None):
     err = np.linalg.norm(acc(pred) - acc(gt), axis=-1).mean(axis=-1)
     if visible is None:
         return err
-    inv = ~C.as_bool_mask(visible, "visible", (pred.shape[0],))
+    inv = ~check.as_bool_mask(visible, "visible", (pred.shape[0],))
     keep = ~(inv[:-2] | inv[1:-1] | inv[2:])
     return err[keep]
 
@@ -175,8 +182,8 @@ JOINT_ORDERS = {"ho3d": tuple(range(21)), "manopth21": MANOPTH21_FROM_MANO, "dex
 def reorder_joints(joints, src, dst):
     """MET-6. Reorder joints (..., 21, D) from order `src` to `dst` ("ho3d" = MANO order + tips
     (thumb, index, middle, ring, pinky), "manopth21", "dexycb" = the DexYCB toolkit order = manopth21)."""
-    C.choice(src, "src", set(JOINT_ORDERS))
-    C.choice(dst, "dst", set(JOINT_ORDERS))
-    joints = C.tail(C.as_float(joints, "joints"), "joints", (21, "D"))
+    check.choice(src, "src", set(JOINT_ORDERS))
+    check.choice(dst, "dst", set(JOINT_ORDERS))
+    joints = check.tail(check.as_float(joints, "joints"), "joints", (21, "D"))
     to_canon = np.argsort(JOINT_ORDERS[src])
     return joints[..., to_canon, :][..., list(JOINT_ORDERS[dst]), :]

@@ -17,7 +17,7 @@ from .mano import PRESETS, MANOModel
 from .mano import forward as mano_forward
 from .nn import _leaky_relu, _linear, _mlp, _softmax, scope
 from .posenc import _embed_axis, _sine_2d
-from .roi import roi_align
+from .roi import _one_box
 from .rotation import _kornia_matrix_to_axis_angle, _rot6d_to_matrix
 from .transformer import _decoder, _encoder_layer, _layer_params, _stack_params
 
@@ -347,7 +347,7 @@ def forward_images(
     aligned=False); the ROI features (B, T, C, roi_res, roi_res) then go through `forward`
     unchanged. return_intermediates: `p2` (B, T, C, h, w) and `rois` come first.
     """
-    from .backbone import fpn  # local: the backbone is only needed from pixels
+    from .backbone import _fpn_one  # local: the backbone is only needed from pixels
 
     if not isinstance(config, DeformerConfig):
         raise TypeError(f"config: expected a DeformerConfig, got {type(config).__name__}")
@@ -364,12 +364,10 @@ def forward_images(
     p2s = []
     frames, fboxes = imgs.reshape((B * T,) + imgs.shape[2:]), bx.reshape(B * T, 4)
     for f in range(B * T):  # MODEL-18: one frame at a time (bounded memory; frames are independent)
-        p2 = fpn(frames[f : f + 1], bb)
+        p2 = _fpn_one(frames[f : f + 1], bb, 0.01)  # BB-6..9, the official LeakyReLU slope
         if p2.shape[1] != config.channels:
             raise ValueError(f"params: the backbone gives {p2.shape[1]} channels, the config expects {config.channels}")
-        rois[f] = roi_align(
-            p2, np.concatenate([[0.0], fboxes[f]])[None], (r, r), spatial_scale=0.25, sampling_ratio=-1, aligned=False
-        )[0]
+        rois[f] = _one_box(p2[0], fboxes[f], r, r, 0.25, -1, False)  # ROI-2..6: spatial_scale 1/4, adaptive grid
         if return_intermediates:
             p2s.append(p2[0])
     rois = rois.reshape(B, T, config.channels, r, r)
