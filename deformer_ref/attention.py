@@ -1,8 +1,8 @@
 """Scaled dot-product and multi-head attention with torch.nn.MultiheadAttention's layout.
 
-Spec: spec/attention.md (ATTN-1 .. ATTN-8). The formula is `_attend`; `_mha` projects, splits
+Spec: spec/attention.md (ATTN-1 .. ATTN-8). The formula is `_attend`; `_multi_head_attention` projects, splits
 the heads and hands every (batch element, head) to `parallel.map_heads`. The public functions
-check their arguments once and call these; the transformer layers call `_mha` directly.
+check their arguments once and call these; the transformer layers call `_multi_head_attention` directly.
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ def _split_heads(y, num_heads):  # (..., L, E) -> (..., h, L, E / h): head j = f
     return np.swapaxes(y.reshape(y.shape[:-1] + (num_heads, y.shape[-1] // num_heads)), -2, -3)
 
 
-def _mha(query, key, value, p, num_heads, mask=None, need_weights=True):
+def _multi_head_attention(query, key, value, p, num_heads, mask=None, need_weights=True):
     """ATTN-2/3 on checked arrays. query (..., Lq, E), key / value (..., Lk, E), p the four
     checked params, mask additive, broadcastable to (..., h, Lq, Lk), or None.
     -> (out (..., Lq, E), weights averaged over heads (..., Lq, Lk) or None)."""
@@ -55,7 +55,7 @@ def _mha(query, key, value, p, num_heads, mask=None, need_weights=True):
     return _linear(out, p["out_proj.weight"], p["out_proj.bias"]), mean_w
 
 
-def _mha_params(params, e):  # ATTN-2's four parameters, checked
+def _attention_params(params, e):  # ATTN-2's four parameters, checked
     return check.param_set(
         params,
         {"in_proj_weight": (3 * e, e), "in_proj_bias": (3 * e,), "out_proj.weight": (e, e), "out_proj.bias": (e,)},
@@ -132,7 +132,7 @@ def multi_head_attention(
     if key.shape[-2] != value.shape[-2]:
         raise ValueError(f"key and value: sequence lengths differ, got {tuple(key.shape)} and {tuple(value.shape)}")
     lq, lk = query.shape[-2], key.shape[-2]
-    p = _mha_params(params, e)
+    p = _attention_params(params, e)
     mask = None
     if attn_mask is not None:
         mask = check.additive_mask(attn_mask, "attn_mask")
@@ -148,4 +148,4 @@ def multi_head_attention(
         kp = check.additive_mask(key_padding_mask, "key_padding_mask")
         kp = check.exact(kp, "key_padding_mask", batch + (lk,))[..., None, None, :]  # (..., 1, 1, Lk)
         mask = kp if mask is None else mask + kp
-    return _mha(query, key, value, p, num_heads, mask, need_weights)
+    return _multi_head_attention(query, key, value, p, num_heads, mask, need_weights)

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import _checks as check
-from .attention import _heads, _mha, _mha_params
+from .attention import _attention_params, _heads, _multi_head_attention
 from .nn import _layer_norm, _linear, _relu, scope
 
 __all__ = ["encoder_layer", "decoder_layer", "encoder", "decoder"]
@@ -35,7 +35,7 @@ def _ffn(x, p):  # TF-2: linear2(relu(linear1(x)))
 
 def _self_attn(x, pos, p, h, mask=None):  # q = k = x + pos, v = x; the output only
     qk = _with_pos(x, pos)
-    return _mha(qk, qk, x, p["self_attn"], h, mask, need_weights=False)[0]
+    return _multi_head_attention(qk, qk, x, p["self_attn"], h, mask, need_weights=False)[0]
 
 
 def _encoder_layer(x, p, h, pos=None, mask=None, normalize_before=False):
@@ -52,7 +52,9 @@ def _decoder_layer(x, memory, p, h, pos=None, query_pos=None, mask=None, normali
     kmem = _with_pos(memory, pos)
 
     def cross(y):  # q = y + query_pos, k = memory + pos, v = memory
-        return _mha(_with_pos(y, query_pos), kmem, memory, p["multihead_attn"], h, mask, need_weights=False)[0]
+        return _multi_head_attention(
+            _with_pos(y, query_pos), kmem, memory, p["multihead_attn"], h, mask, need_weights=False
+        )[0]
 
     if normalize_before:
         x = x + _self_attn(_norm(x, p, "norm1"), query_pos, p, h)
@@ -93,7 +95,7 @@ def _layer_params(params, e, decoder):
     shapes.update({f"{n}.{w}": (e,) for n in norms for w in ("weight", "bias")})
     p = check.param_set(params, shapes)
     for name in ("self_attn", "multihead_attn") if decoder else ("self_attn",):
-        p[name] = _mha_params(scope(params, name), e)
+        p[name] = _attention_params(scope(params, name), e)
     return p
 
 
