@@ -22,7 +22,7 @@ from concurrent.futures import Future, ThreadPoolExecutor
 
 import numpy as np
 
-from . import _checks as C
+from . import _checks as check
 
 __all__ = ["map_slices", "map_heads", "set_num_threads", "get_num_threads", "MAX_THREADS"]
 
@@ -50,7 +50,7 @@ def set_num_threads(n):
     threads map: their slices finish on the pool they started on.
     """
     global _threads, _pool
-    n = C.positive_int(n, "n")
+    n = check.positive_int(n, "n")
     if n > MAX_THREADS:
         raise ValueError(
             f"n: expected at most {MAX_THREADS} threads (numpy's OpenBLAS corrupts memory with more than"
