@@ -68,7 +68,25 @@ def multi_head_attention(query, key, value, params, num_heads, *, key_padding_ma
     )
 
 
-attention = types.SimpleNamespace(multi_head_attention=multi_head_attention)
+def scaled_dot_product_attention(q, k, v, mask=None):
+    """torch's F.scaled_dot_product_attention, whose bool masks mean the opposite (True = may attend),
+    and the weights as torch.softmax of the same scores (F.scaled_dot_product_attention returns none)."""
+    qt, kt, vt = _t(q), _t(k), _t(v)
+    m = None
+    if mask is not None:
+        m = np.asarray(mask)
+        m = torch.as_tensor(~m) if m.dtype == bool else _t(m)
+    with torch.no_grad():
+        out = F.scaled_dot_product_attention(qt, kt, vt, attn_mask=m)
+        scores = (qt * (1.0 / qt.shape[-1]) ** 0.5) @ kt.transpose(-1, -2)
+        if m is not None:
+            scores = scores.masked_fill(~m, float("-inf")) if m.dtype == torch.bool else scores + m
+        return _n(out), _n(torch.softmax(scores, dim=-1))
+
+
+attention = types.SimpleNamespace(
+    multi_head_attention=multi_head_attention, scaled_dot_product_attention=scaled_dot_product_attention
+)
 
 
 # --------------------------------------------------------------------------------- transformer
