@@ -9,6 +9,8 @@ import numbers
 
 import numpy as np
 
+_F64 = np.dtype(np.float64)  # native float64: the dtype object numpy gives such arrays
+
 
 def fmt_shape(spec) -> str:
     """Render a shape spec like ('...', 'L', 3) as '(..., L, 3)'."""
@@ -43,7 +45,7 @@ def as_float(x, name: str) -> np.ndarray:
     """INPUT-1. x as a float64 ndarray: real floats and integers are cast; complex, bool, object,
     string, bytes, datetime and structured dtypes, None and Python strings raise TypeError naming
     `name`. NaN and inf pass through unchanged (NaN propagates, INPUT-5)."""
-    if type(x) is np.ndarray and x.dtype == np.float64:  # the common case, no copy
+    if type(x) is np.ndarray and x.dtype is _F64:  # the common case, no copy
         return x
     arr = as_array(x, name)
     kind = arr.dtype.kind
@@ -189,7 +191,7 @@ def param_set(params, shapes: dict, where: str = "params") -> dict:
             more = "" if len(params) <= 12 else f", ... ({len(params)} names)"
             raise ValueError(f"{where}: missing parameter '{name}' (have: {have}{more})")
         arr = params[name]
-        if type(arr) is not np.ndarray or arr.dtype != np.float64:
+        if type(arr) is not np.ndarray or arr.dtype is not _F64:
             arr = as_float(arr, f"{where}['{name}']")
         if shape is not None and arr.shape != shape:  # equal int shapes need no more (the common case)
             want = tuple(sizes.get(s, s) for s in shape)
@@ -271,7 +273,7 @@ def real_scalar(
 
 def axis_index(axis, ndim: int, name: str = "axis") -> int:
     """INPUT-8. An int axis valid for `ndim` dimensions (negative counts from the end)."""
-    if isinstance(axis, (bool, np.bool_)) or not isinstance(axis, (int, np.integer)):
+    if type(axis) is not int and (isinstance(axis, (bool, np.bool_)) or not isinstance(axis, (int, np.integer))):
         raise TypeError(f"{name}: expected an int, got {axis!r:.60}")
     if not -ndim <= axis < ndim:
         raise ValueError(f"{name}: {axis} is out of range for an array of {ndim} dimensions")
