@@ -218,14 +218,14 @@ def test_model_case_names_first_failing_intermediate():
 
     def fwd(*a, **k):  # a model whose pose features go wrong: LeakyReLU 0.2 inside the MANO head
         import deformer_ref.model as M
-        from deformer_ref.nn import leaky_relu
+        from deformer_ref.nn import _leaky_relu
 
-        orig = M.leaky_relu
-        M.leaky_relu = lambda x, s=0.2: leaky_relu(x, 0.2)
+        orig = M._leaky_relu  # the model runs the pure layer functions (checked once at its face)
+        M._leaky_relu = lambda x, s=0.2: _leaky_relu(x, 0.2)
         try:
             return deformer_ref.model.forward(*a, **k)
         finally:
-            M.leaky_relu = orig
+            M._leaky_relu = orig
 
     be = types.SimpleNamespace(model=types.SimpleNamespace(forward=fwd))
     rep = golden.check(be, profile="float32", only="model/tiny_eval_intermediates")
