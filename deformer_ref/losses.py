@@ -67,6 +67,10 @@ def mse(pred, target):
     check.same_shape(pred, target, "pred", "target")
     if pred.size == 0:
         raise ValueError(f"pred: expected a non-empty array, got shape {tuple(pred.shape)}")
+    return _mse(pred, target)
+
+
+def _mse(pred, target):  # LOSS-3 on checked arrays of one shape
     d = pred - target
     return float(np.mean(d * d))
 
@@ -80,7 +84,7 @@ def joint2d_loss(pred, gt, weight=1.0):
     mask = gt > 0
     if not mask.any():
         return 0.0
-    return float(weight) * mse(pred[mask], gt[mask])
+    return float(weight) * _mse(pred[mask], gt[mask])
 
 
 def lsgan_generator_loss(d_fake, weight=1.0):
@@ -199,7 +203,7 @@ def mano_loss(pred, gt, *, lambdas=None, loss_base="maxmse"):
             cur["manoshape_loss"] = lam["manoshape"] * mse(_get(p, "mano_shape", "pred"), gt["mano_shape"])
         if lam["regulshape"]:
             s = check.as_float(_get(p, "mano_shape", "pred"), "pred['mano_shape']")
-            cur["regul_manoshape_loss"] = lam["regulshape"] * mse(s, np.zeros_like(s))
+            cur["regul_manoshape_loss"] = lam["regulshape"] * mse(s, np.zeros_like(s))  # mse: refuses an empty s
         if lam["regulpose"]:
             q = check.as_float(_get(p, "mano_pose", "pred"), "pred['mano_pose']")
             if q.ndim < 2:
