@@ -9,6 +9,8 @@ import numbers
 
 import numpy as np
 
+_F64 = np.dtype(np.float64)  # native float64: the dtype object numpy gives such arrays
+
 
 def fmt_shape(spec) -> str:
     """Render a shape spec like ('...', 'L', 3) as '(..., L, 3)'."""
@@ -43,7 +45,7 @@ def as_float(x, name: str) -> np.ndarray:
     """INPUT-1. x as a float64 ndarray: real floats and integers are cast; complex, bool, object,
     string, bytes, datetime and structured dtypes, None and Python strings raise TypeError naming
     `name`. NaN and inf pass through unchanged (NaN propagates, INPUT-5)."""
-    if type(x) is np.ndarray and x.dtype == np.float64:  # the common case, no copy
+    if type(x) is np.ndarray and x.dtype is _F64:  # the common case, no copy
         return x
     arr = as_array(x, name)
     kind = arr.dtype.kind
@@ -151,6 +153,18 @@ def exact(x: np.ndarray, name: str, shape: tuple) -> np.ndarray:
     return x
 
 
+def dims(x: np.ndarray, name: str, spec: tuple, nonempty: tuple = ()) -> np.ndarray:
+    """Check that x has exactly len(spec) dims, the int entries of `spec` match and the named
+    axes in `nonempty` are >= 1 ("features: expected shape (N, C, H, W) with H, W >= 1, got ...")."""
+    ok = x.ndim == len(spec) and all(
+        (s not in nonempty or g >= 1) if isinstance(s, str) else s == g for s, g in zip(spec, x.shape)
+    )
+    if not ok:
+        cond = f" with {', '.join(nonempty)} >= 1" if nonempty else ""
+        raise ValueError(f"{name}: expected shape {fmt_shape(spec)}{cond}, got {tuple(x.shape)}")
+    return x
+
+
 def same_shape(a: np.ndarray, b: np.ndarray, name_a: str, name_b: str) -> None:
     if a.shape != b.shape:
         raise ValueError(f"{name_a} and {name_b} must have the same shape, got {tuple(a.shape)} and {tuple(b.shape)}")
@@ -158,16 +172,35 @@ def same_shape(a: np.ndarray, b: np.ndarray, name_a: str, name_b: str) -> None:
 
 def param(params, name: str, shape: tuple | None = None, where: str = "params") -> np.ndarray:
     """Fetch params[name] as float64, checking its shape if given."""
+    return param_set(params, {name: shape}, where)[name]
+
+
+def param_set(params, shapes: dict, where: str = "params") -> dict:
+    """Fetch every params[name] of `shapes` ({name: shape or None}) as float64, in one pass.
+
+    A shape may name an axis with a str ("FF"): its first occurrence fixes the size, every later
+    one must match (linear1.weight ("FF", E) then linear2.weight (E, "FF")). Errors as `param`:
+    a missing name lists the names present; a wrong shape names params['name'].
+    """
     if not hasattr(params, "keys"):
         raise TypeError(f"{where}: expected a dict of arrays, got {type(params).__name__}")
-    if name not in params:
-        have = ", ".join(sorted(map(str, params.keys()))[:12])
-        more = "" if len(params) <= 12 else f", ... ({len(params)} names)"
-        raise ValueError(f"{where}: missing parameter '{name}' (have: {have}{more})")
-    arr = as_float(params[name], f"{where}['{name}']")
-    if shape is not None:
-        exact(arr, f"{where}['{name}']", shape)
-    return arr
+    out, sizes = {}, {}
+    for name, shape in shapes.items():
+        if name not in params:
+            have = ", ".join(sorted(map(str, params.keys()))[:12])
+            more = "" if len(params) <= 12 else f", ... ({len(params)} names)"
+            raise ValueError(f"{where}: missing parameter '{name}' (have: {have}{more})")
+        arr = params[name]
+        if type(arr) is not np.ndarray or arr.dtype is not _F64:
+            arr = as_float(arr, f"{where}['{name}']")
+        if shape is not None and arr.shape != shape:  # equal int shapes need no more (the common case)
+            want = tuple(sizes.get(s, s) for s in shape)
+            if arr.ndim != len(want) or any(not isinstance(w, str) and w != g for w, g in zip(want, arr.shape)):
+                shown = fmt_shape(want) if any(isinstance(w, str) for w in want) else want
+                raise ValueError(f"{where}['{name}']: expected shape {shown}, got {tuple(arr.shape)}")
+            sizes.update((w, g) for w, g in zip(want, arr.shape) if isinstance(w, str))
+        out[name] = arr
+    return out
 
 
 def choice(value, name: str, options) -> None:
@@ -204,6 +237,13 @@ def int_pair(value, name: str, minimum: int) -> tuple:
     return int(a), int(b)
 
 
+def integer(value, name: str) -> int:
+    """INPUT-8. A Python or NumPy int of any sign (bool and integral floats are refused)."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+        raise TypeError(f"{name}: expected an int, got {value!r:.60}")
+    return int(value)
+
+
 def real_bool(value, name: str) -> bool:
     """INPUT-8. A real bool (Python or NumPy): 0, 1, None and strings are refused."""
     if not isinstance(value, (bool, np.bool_)):
@@ -233,7 +273,7 @@ def real_scalar(
 
 def axis_index(axis, ndim: int, name: str = "axis") -> int:
     """INPUT-8. An int axis valid for `ndim` dimensions (negative counts from the end)."""
-    if isinstance(axis, (bool, np.bool_)) or not isinstance(axis, (int, np.integer)):
+    if type(axis) is not int and (isinstance(axis, (bool, np.bool_)) or not isinstance(axis, (int, np.integer))):
         raise TypeError(f"{name}: expected an int, got {axis!r:.60}")
     if not -ndim <= axis < ndim:
         raise ValueError(f"{name}: {axis} is out of range for an array of {ndim} dimensions")

@@ -1,4 +1,6 @@
-"""Independent slices of one computation on every core (spec/parallel.md, PAR-1 .. PAR-5).
+"""Independent slices of one computation on every core.
+
+Spec: spec/parallel.md (PAR-1 .. PAR-6).
 
 `map_slices(fn, items)` is `[fn(x) for x in items]`, run on up to `get_num_threads()` threads.
 numpy releases the GIL inside its ufuncs, reductions and BLAS calls, so slices that are array
@@ -6,18 +8,23 @@ work (one attention head) run side by side. Each slice is computed exactly as th
 compute it, in a copy of the caller's context (numpy's error state included), so the result
 never depends on the number of threads or on the order in which slices finish (PAR-2).
 The thread count and the pool are the package's only process-wide state (PAR-3).
+`map_heads(fn, arrays)` runs a formula written for stacks of matrices (attention) over every
+leading index: one stacked call for small work, one slice per index on the threads otherwise.
 """
 
 from __future__ import annotations
 
 import contextvars
+import math
 import os
 import threading
 from concurrent.futures import Future, ThreadPoolExecutor, wait
 
-from . import _checks as C
+import numpy as np
 
-__all__ = ["map_slices", "set_num_threads", "get_num_threads", "MAX_THREADS"]
+from . import _checks as check
+
+__all__ = ["map_slices", "map_heads", "set_num_threads", "get_num_threads", "MAX_THREADS"]
 
 _PREFIX = "deformer_ref-slice"  # names of the pool's threads: a slice's own map_slices runs as a loop
 
@@ -43,7 +50,7 @@ def set_num_threads(n):
     threads map: their slices finish on the pool they started on.
     """
     global _threads, _pool
-    n = C.positive_int(n, "n")
+    n = check.positive_int(n, "n")
     if n > MAX_THREADS:
         raise ValueError(
             f"n: expected at most {MAX_THREADS} threads (numpy's OpenBLAS corrupts memory with more than"
@@ -125,3 +132,43 @@ def map_slices(fn, items):
             f.cancel()
         raise
     return [f.result() for f in futures]
+
+
+MIN_WORK_FOR_THREADS = 2**16  # PAR-6: below this much work in all, one stacked call beats handing slices out
+
+
+def map_heads(fn, arrays, *, work=1, keep=None):
+    """PAR-6. fn over every leading index of `arrays`, each index on its own.
+
+    arrays: ndarrays (or None) of shape (..., m_i, n_i) whose leading dims broadcast together
+    to `lead`; fn(*matrices) -> tuple of arrays (..., a_j, b_j), written for stacks as well as
+    single matrices (matmul, last-axis reductions), so that slice i of fn(stacks) is fn(slice
+    i): numpy's matmul runs one GEMM per slice and reduces each row alone. Returns the tuple of
+    outputs with shape lead + (a_j, b_j) (None where keep[j] is false, or fn gave None).
+    `work` is the cost of one slice (attention: Lq * Lk scores). If len(lead) * work is below
+    MIN_WORK_FOR_THREADS, fn runs once on the broadcast stacks; otherwise one index at a time
+    through map_slices (on every thread, each slice's temporaries alone). Both give the same bits.
+    """
+    leads = [a.shape[:-2] for a in arrays if a is not None]
+    lead = leads[0] if all(s == leads[0] for s in leads) else np.broadcast_shapes(*leads)
+    n = math.prod(lead)
+    if n < 2 or n * work < MIN_WORK_FOR_THREADS:  # one stacked call; matmul broadcasts the stacks itself
+        res = fn(*(a if a is None or a.shape[:-2] == lead else np.broadcast_to(a, lead + a.shape[-2:]) for a in arrays))
+        return res if keep is None else tuple(r if k else None for r, k in zip(res, keep))
+    stacks = [None if a is None else np.broadcast_to(a, lead + a.shape[-2:]) for a in arrays]
+    items = list(np.ndindex(*lead))
+    first = fn(*(None if a is None else a[items[0]] for a in stacks))
+    outs = [
+        None if r is None or (keep is not None and not keep[j]) else np.empty(lead + r.shape, r.dtype)
+        for j, r in enumerate(first)
+    ]
+
+    def one(i, res=None):  # writes only index i of each output
+        res = fn(*(None if a is None else a[i] for a in stacks)) if res is None else res
+        for o, r in zip(outs, res):
+            if o is not None:
+                o[i] = r
+
+    one(items[0], first)
+    map_slices(one, items[1:])
+    return tuple(outs)
