@@ -1,6 +1,6 @@
 """The image backbone: the official FPN on its own ResNet-50 (LeakyReLU everywhere), to P2.
 
-Spec: spec/backbone.md (BB-1 .. BB-13). Params are keyed by the official FPN state_dict names
+Spec: spec/backbone.md (BB-1 .. BB-17). Params are keyed by the official FPN state_dict names
 (the `base_net.*` of a DeformerNet checkpoint, with that prefix stripped): `layer0.0.weight`,
 `layer0.1.*`, `layer{1..4}.0.{block}.{conv1,bn1,conv2,bn2,conv3,bn3,downsample.0,downsample.1}.*`,
 `toplayer.*`, `latlayer{1,2,3}.*`, `smooth3.*`. Widths and block counts are read from the shapes.

@@ -1,6 +1,6 @@
 """The full Deformer forward from ROI features to meshes, composed of the public components.
 
-Spec: spec/model.md (MODEL-1 .. MODEL-18). `forward` checks its arguments and every parameter
+Spec: spec/model.md (MODEL-1 .. MODEL-19). `forward` checks its arguments and every parameter
 once (`_checked_params`), then runs the components' pure functions on the checked arrays.
 """
 

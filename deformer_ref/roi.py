@@ -1,6 +1,6 @@
 """ROIAlign (Mask R-CNN) with torchvision's semantics: the crop of each hand box out of P2.
 
-Spec: spec/roi.md (ROI-1 .. ROI-10). The arithmetic follows torchvision's roi_align kernels
+Spec: spec/roi.md (ROI-1 .. ROI-12). The arithmetic follows torchvision's roi_align kernels
 (CPU and CUDA share it): sample coordinates, the out-of-range rule, the clamps, the adaptive
 sampling grid and the mean over the grid, evaluated in the same order.
 """

@@ -1,6 +1,6 @@
 """MANO hand model: container, safe loader, synthetic model, forward pass and conventions.
 
-Spec: spec/mano.md (MANO-1 .. MANO-22).
+Spec: spec/mano.md (MANO-1 .. MANO-23).
 """
 
 from .io import MANOLoadError, load, save_npz

@@ -1,6 +1,6 @@
 """MANO forward pass (linear blend skinning) with every convention in circulation.
 
-Spec: spec/mano.md (MANO-1 .. MANO-22); this file: MANO-5 .. MANO-16.
+Spec: spec/mano.md (MANO-1 .. MANO-23); this file: MANO-5 .. MANO-16.
 """
 
 from __future__ import annotations

@@ -77,10 +77,9 @@ def _roi_align_float32(
     f, b = _in(np.asarray(features)), _in(np.asarray(boxes))
     shaped = _roi.roi_align(f, b, output_size, spatial_scale, sampling_ratio, aligned, compat=compat)
     oh, ow = shaped.shape[2:]
+    one_box = _roi._one_box_pure_torch if compat == "pure_torch" else _roi._one_box
     for k, row in enumerate(b):
-        shaped[k] = _roi._one_box(
-            f[int(row[0])], row[1:], oh, ow, spatial_scale, int(sampling_ratio), bool(aligned), compat == "pure_torch"
-        )
+        shaped[k] = one_box(f[int(row[0])], row[1:], oh, ow, spatial_scale, int(sampling_ratio), bool(aligned))
     return _out(shaped)
 
 
