@@ -425,3 +425,22 @@ def test_declare_writes_the_structure_regenerate_built(tmp_path, monkeypatch):
     exec(out.read_text(), ns)  # the generated module is plain data
     assert ns["DECLARED"]["nn/relu"] == storeview.structure(changed) != storeview.structure(entry)
     assert set(ns["DECLARED"]) == {c.id for c in registry.CASES if c.id in ns["DECLARED"]}
+
+
+def test_the_plugin_runs_a_user_stores_own_cases(tmp_path):
+    # one pytest item per case of the store it is pointed at, a user store's included (GOLD-20)
+    import subprocess
+    import sys
+
+    d = tmp_path / "mine"
+    golden.write_store(d, {"small": ("nn.relu", [np.array([-1.0, 2.0])], {})})
+    (tmp_path / "test_empty.py").write_text("")
+    run = subprocess.run(
+        [sys.executable, "-m", "pytest", "-p", "no:cacheprovider", str(tmp_path / "test_empty.py"), "-v"]
+        + ["--deformer-backend=deformer_ref", f"--deformer-golden-dir={d}", "--rootdir", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+    )
+    assert run.returncode == 0 and "golden[nn/small] PASSED" in run.stdout, run.stdout[-2000:]
+    assert "golden[nn/relu]" not in run.stdout  # the registry's cases are not this store's

@@ -90,7 +90,7 @@ class InvariantItem(pytest.Item):
     def __init__(self, *, inv, backend, profile, hypothesis_profile, **kw):
         super().__init__(**kw)
         self.inv, self.backend, self.profile, self.hypothesis_profile = inv, backend, profile, hypothesis_profile
-        self.extra_keyword_matches.update({inv.id, inv.name, inv.component, "invariants"})
+        self.extra_keyword_matches.update({inv.id, inv.spec, inv.name, inv.component, "invariants"} - {""})
 
     def runtest(self):
         from .invariants import _core
@@ -124,8 +124,8 @@ def pytest_collection_modifyitems(session, config, items):
     spec = config.getoption("deformer_backend")
     if not spec:
         return
-    from .cases import registry
     from .runner.backends import BackendLoadError, load_backend
+    from .runner.commands import case_ids
 
     try:
         backend = load_backend(spec)
@@ -135,9 +135,9 @@ def pytest_collection_modifyitems(session, config, items):
     gdir = config.getoption("deformer_golden_dir")
     new = [
         GoldenItem.from_parent(
-            session, name=f"golden[{c.id}]", case_id=c.id, backend=backend, profile=profile, golden_dir=gdir
+            session, name=f"golden[{cid}]", case_id=cid, backend=backend, profile=profile, golden_dir=gdir
         )
-        for c in registry.select()
+        for cid in case_ids(gdir)  # the store's cases: large ones once generated, a user store's own (GOLD-18, GOLD-20)
     ]
     if config.getoption("deformer_invariants"):
         from . import invariants  # needs hypothesis (the `test` extra)
