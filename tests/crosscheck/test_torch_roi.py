@@ -49,8 +49,10 @@ def test_paper_scale_crop_vs_grid_sample():  # ROI at the model's settings: P2 o
 
 # ------------------------------------------- the adapter's torch roi_align (PORT-17) against the oracle
 from deformer_ref.adapters import torch as A  # noqa: E402
-from deformer_ref.golden.cases import registry  # noqa: E402
-from deformer_ref.golden.cases import tolerances  # noqa: E402
+from deformer_ref.golden.cases import (
+    registry,  # noqa: E402
+    tolerances,  # noqa: E402
+)
 
 
 @pytest.mark.parametrize("compat", [None, "pure_torch"])
