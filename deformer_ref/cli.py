@@ -10,6 +10,7 @@ import sys
 import time
 
 from . import __version__
+from .golden.console import _done, _print_failures, _progress
 
 _ID = re.compile(r"^\s*([A-Z0-9]+-\d+(?:\s*\.\.\s*[A-Z0-9]+-\d+|\.\.\d+|/\d+)*)")
 _SPEC_FILE = {"params": "model"}
@@ -19,17 +20,6 @@ def spec_ids(obj) -> str:
     """The spec ID(s) a public function's docstring starts with ('' if none)."""
     m = _ID.match(obj.__doc__ or "")
     return m.group(1) if m else ""
-
-
-def _progress(quiet):
-    if quiet or not sys.stderr.isatty():
-        return None
-    return lambda msg: print(f"\r\033[K{msg}", end="", file=sys.stderr, flush=True)
-
-
-def _done(progress):
-    if progress:
-        print("\r\033[K", end="", file=sys.stderr, flush=True)
 
 
 def _cmd_list(args) -> int:
@@ -60,33 +50,6 @@ def _cmd_regenerate(args) -> int:
         f"regenerated {len(ids)} cases in {time.perf_counter() - t:.1f} s into {runner.store.resolve_dir(args.golden_dir)}"
     )
     return 0
-
-
-def _say(text, file=None):
-    """print() of text that may come from a backend or a file: printable only (GOLD-26)."""
-    from .golden.report.text import printable
-
-    print("\n".join(printable(line) for line in str(text).split("\n")), file=file)
-
-
-def _print_failures(rep):
-    for r in rep.results:
-        if r.status in ("fail", "error", "known"):
-            head = "KNOWN" if r.status == "known" else "FAIL"
-            _say(f"{head} {r.id}: " + "; ".join(x for x in (r.first_failure, r.message) if x))
-            if r.repro:
-                _say(f"     repro: {r.repro}")
-
-
-def _print_skips(rep):
-    """One line per distinct skip reason, with how many cases and the first few ids."""
-    by_reason = {}
-    for r in rep.results:
-        if r.status == "skip":
-            by_reason.setdefault(r.message or "no reason given", []).append(r.id)
-    for reason, ids in by_reason.items():
-        more = f", ... (+{len(ids) - 3})" if len(ids) > 3 else ""
-        _say(f"SKIP {len(ids)} case{'s' * (len(ids) > 1)} ({', '.join(ids[:3])}{more}): {reason}")
 
 
 def _cmd_verify(args) -> int:

@@ -7,8 +7,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import _checks as C
-from . import _guard as G
+from . import _checks as check
+from . import _guard as guard
 from . import _io
 
 __all__ = ["param_shapes", "init_params", "load_params", "save_params", "from_state_dict", "IGNORED_PREFIXES"]
@@ -72,14 +72,14 @@ def backbone_shapes(base=64, out_channels=256, blocks=RESNET50_BLOCKS) -> dict:
     shape, in the official order: toplayer, layer0 (conv1, bn1), layer1..4 (`layer{i}.0.{b}.*`,
     planes base * 2^(i-1), expansion 4, downsample on block 0), smooth3, latlayer1..3.
     ResNet-50 widths: base 64; Deformer: out_channels 256."""
-    base, out = C.positive_int(base, "base"), C.positive_int(out_channels, "out_channels")
+    base, out = check.positive_int(base, "base"), check.positive_int(out_channels, "out_channels")
     bn = lambda name, c: {f"{name}.{k}": (c,) for k in _BN}  # noqa: E731
     s = {"toplayer.weight": (out, 32 * base, 1, 1), "toplayer.bias": (out,), "layer0.0.weight": (base, 3, 7, 7)}
     s.update(bn("layer0.1", base))
     cin = base
     for i, n in enumerate(blocks, start=1):
         planes = base * 2 ** (i - 1)
-        for b in range(C.positive_int(n, "blocks")):
+        for b in range(check.positive_int(n, "blocks")):
             pre = f"layer{i}.0.{b}"
             s[f"{pre}.conv1.weight"] = (planes, cin, 1, 1)
             s.update(bn(f"{pre}.bn1", planes))
@@ -225,7 +225,7 @@ def _checked(params, config, where, backbone=None, keys=None):
         if k not in params:
             continue
         label = f"{where}['{keys.get(k, k)}']"
-        declared = G.declared_shape(params[k], label)
+        declared = guard.declared_shape(params[k], label)
         if declared is not None and declared != tuple(shape):
             bad.append(f"{k}: expected {tuple(shape)}, got {declared}")
             continue
@@ -269,20 +269,20 @@ def _as_float(v, where):
     floats of at most 16 bits (float16, bfloat16, float8) widened to float32 first, which holds
     every one of their values exactly; anything raised but KeyboardInterrupt is a TypeError
     naming `where`."""
-    with G.named(where, "converting it to an array"):
+    with guard.named(where, "converting it to an array"):
         if hasattr(v, "detach") and hasattr(v, "numpy"):  # a torch tensor, without importing torch
             t = v.detach()
             if getattr(t.dtype, "is_floating_point", False) and t.dtype.itemsize <= 2:
                 t = t.float()
             v = t.cpu().resolve_conj().resolve_neg().numpy()
-        return C.as_float(v, where)
+        return check.as_float(v, where)
 
 
 def _bounded(arrays, where):
     """INPUT-16. The size limits load_params enforces, checked on the declared shapes first."""
     total = 0
     for k, v in arrays:
-        shape = G.declared_shape(v, f"{where}['{k}']")
+        shape = guard.declared_shape(v, f"{where}['{k}']")
         n = int(np.prod(shape, dtype=object)) if shape is not None else 0
         if n > MAX_PARAM_ELEMENTS:
             raise ValueError(f"{where}['{k}']: {n} elements, more than the limit of {MAX_PARAM_ELEMENTS}")
@@ -297,23 +297,23 @@ def save_params(params, path) -> None:
     Sizes above load_params' limits are refused before anything is converted (INPUT-16)."""
     if not hasattr(params, "items"):
         raise TypeError(f"params: expected a dict of arrays, got {type(params).__name__}")
-    pairs = G.str_items(params, "params")
+    pairs = guard.str_items(params, "params")
     if any(not k for k, _ in pairs):
         raise TypeError("params: names must be non-empty strings, got ''")
     _bounded(pairs, "params")
     arrays = {k: _as_float(v, f"params['{k}']") for k, v in pairs}
     _bounded(arrays.items(), "params")  # a value that did not declare its shape
-    _io.save_npz_exact(C.as_path(path, "path"), arrays)
+    _io.save_npz_exact(check.as_path(path, "path"), arrays)
 
 
 def load_params(path, config=None) -> dict:
     """PARAM-3. Read params from .npz: a regular file only, no pickles, every member's header and
     size checked before it is read (INPUT-11); checked against config if given."""
-    path = C.as_path(path, "path")
+    path = check.as_path(path, "path")
     params = _io.read_npz(
         path, ValueError, max_bytes=MAX_PARAMS_FILE_BYTES, max_elements=MAX_PARAM_ELEMENTS, max_total=MAX_PARAMS_TOTAL
     )
-    params = {k: C.as_float(v, f"params file {path}: member '{k}'") for k, v in params.items()}
+    params = {k: check.as_float(v, f"params file {path}: member '{k}'") for k, v in params.items()}
     return params if config is None else _checked(params, config, f"params file {path}")
 
 
@@ -358,10 +358,10 @@ def from_state_dict(state_dict, config, backbone=None) -> dict:
     """
     if backbone not in (None, True, False):
         raise TypeError(f"backbone: expected None, True or False, got {backbone!r}")
-    with G.named("state_dict", "looking up 'state_dict' in it"):
+    with guard.named("state_dict", "looking up 'state_dict' in it"):
         if hasattr(state_dict, "keys") and "state_dict" in state_dict and hasattr(state_dict["state_dict"], "keys"):
             state_dict = state_dict["state_dict"]
     if not hasattr(state_dict, "items"):
         raise TypeError(f"state_dict: expected a mapping of names to arrays, got {type(state_dict).__name__}")
-    params, keys = _official_names(G.str_items(state_dict, "state_dict"), backbone)
+    params, keys = _official_names(guard.str_items(state_dict, "state_dict"), backbone)
     return _checked(params, config, "state_dict", backbone, keys)

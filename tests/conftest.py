@@ -1,8 +1,15 @@
 import os
+import pathlib
+import shutil
+import types as _types
 
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, settings
+
+from deformer_ref import cli as _cli
+from deformer_ref.golden import store as _golden_store
+from deformer_ref.golden.store import view as _golden_view
 
 settings.register_profile(
     "ci", derandomize=True, max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow]
@@ -31,5 +38,29 @@ def oracle_holds():
         ran = {inv.spec for inv in invariants.select(",".join(ids))} | set(rep.passed)
         assert set(ids) <= ran, f"no invariant checks {set(ids) - ran}"
         return rep.passed
+
+    return run
+
+
+# ---- the store tests' fixtures (tests/test_store_integrity.py, tests/test_user_store.py)
+@pytest.fixture
+def copy(tmp_path):
+    d = tmp_path / "store"
+    shutil.copytree(_golden_store.default_dir(), d, ignore=shutil.ignore_patterns("large"))
+    _golden_view._OPEN.clear()
+    return d
+
+
+@pytest.fixture
+def cli_run(capsys, monkeypatch):
+    """deformer-ref in this process: (exit code, stdout, stderr); cwd= is where backends load from."""
+
+    def run(*args, cwd=pathlib.Path(__file__).resolve().parents[1]):
+        monkeypatch.chdir(cwd)
+        capsys.readouterr()
+        _golden_view._OPEN.clear()
+        rc = _cli.main(list(args))
+        out, err = capsys.readouterr()
+        return _types.SimpleNamespace(returncode=rc, stdout=out, stderr=err)
 
     return run

@@ -129,7 +129,9 @@ def test_random_manifest_edits_are_harmless_or_reported(small_store, tmp_path_fa
         assert r.status in ("pass", "error", "fail"), r
         assert r.status == "pass" or r.message, r
     ours = [r for r in rep.results if r.id in ids]
-    assert all(r.status == "pass" for r in ours) or not rep.ok
+    assert {r.id for r in ours if r.status != "pass"} <= set(rep.failed) and rep.ok == all(
+        r.status == "pass" for r in rep.results
+    )
     wrong = commands.check(Wrong(), profile="float32", golden_dir=d, only=only)
     assert not [r.id for r in wrong.results if r.status in ("pass", "partial")], (path, op)  # never a wrong pass
     right = commands.check(deformer_ref, profile="float64", golden_dir=d, only=only)

@@ -13,7 +13,7 @@ import contextlib
 import numpy as np
 import torch
 
-from .. import _guard as G
+from .. import _guard as guard
 
 # PORT-3: the torch dtype a backend runs in for each checker profile
 PROFILE_DTYPES = {"float64": torch.float64, "float32": torch.float32, "bfloat16": torch.bfloat16}
@@ -40,7 +40,7 @@ def to_torch(x, dtype) -> "torch.Tensor":
 def _native(x, name):
     """x as a new numpy array of a real dtype in native byte order (a big-endian '>f8' is
     converted exactly; torch reads native order only); anything raised is named (INPUT-15)."""
-    with G.named(name, "converting it to an array"):
+    with guard.named(name, "converting it to an array"):
         a = to_numpy(x) if isinstance(x, torch.Tensor) else np.asarray(x)
     if a.dtype.kind not in "biuf":
         raise TypeError(f"{name}: expected a numeric array, got dtype {a.dtype} ({type(x).__name__})")
@@ -117,7 +117,7 @@ def _mismatch(module, state, own, allow_missing):
     unexpected = sorted(names - set(own))
     shapes = []
     for k, v in state:
-        given = G.declared_shape(v, f"state['{k}']") if k in own else None
+        given = guard.declared_shape(v, f"state['{k}']") if k in own else None
         if given is not None and given != tuple(own[k].shape):
             shapes.append(f"{k}: given {given}, module {tuple(own[k].shape)}")
     parts = [f"missing {missing}" if missing else "", f"unexpected {unexpected}" if unexpected else ""]
@@ -147,7 +147,7 @@ def load_state_dict(module, state, dtype, *, allow_missing=()):
         raise TypeError(f"allow_missing: expected a tuple of name prefixes, got {type(allow_missing).__name__}")
     if not hasattr(state, "items"):
         raise TypeError(f"state: expected a mapping of names to arrays or tensors, got {type(state).__name__}")
-    pairs = G.str_items(state, "state")
+    pairs = guard.str_items(state, "state")
     own = module.state_dict()
     _mismatch(module, pairs, own, tuple(allow_missing))
     converted = _checked_values(own, pairs, dtype)

@@ -7,10 +7,47 @@ from __future__ import annotations
 
 import sys
 
-from ..cli import _done, _print_failures, _print_skips, _progress, _say
 from .cases import registry
 from .report import file as reportfile
+from .report.text import printable
 from .runner import backends, commands
+
+
+# ---- terminal output, shared with deformer_ref.cli (strings from backends and files: printable only)
+def _progress(quiet):
+    if quiet or not sys.stderr.isatty():
+        return None
+    return lambda msg: print(f"\r\033[K{msg}", end="", file=sys.stderr, flush=True)
+
+
+def _done(progress):
+    if progress:
+        print("\r\033[K", end="", file=sys.stderr, flush=True)
+
+
+def _say(text, file=None):
+    """print() of text that may come from a backend or a file: printable only (GOLD-26)."""
+    print("\n".join(printable(line) for line in str(text).split("\n")), file=file)
+
+
+def _print_failures(rep):
+    for r in rep.results:
+        if r.status in ("fail", "error", "known"):
+            head = "KNOWN" if r.status == "known" else "FAIL"
+            _say(f"{head} {r.id}: " + "; ".join(x for x in (r.first_failure, r.message) if x))
+            if r.repro:
+                _say(f"     repro: {r.repro}")
+
+
+def _print_skips(rep):
+    """One line per distinct skip reason, with how many cases and the first few ids."""
+    by_reason = {}
+    for r in rep.results:
+        if r.status == "skip":
+            by_reason.setdefault(r.message or "no reason given", []).append(r.id)
+    for reason, ids in by_reason.items():
+        more = f", ... (+{len(ids) - 3})" if len(ids) > 3 else ""
+        _say(f"SKIP {len(ids)} case{'s' * (len(ids) > 1)} ({', '.join(ids[:3])}{more}): {reason}")
 
 
 def _refused(args, extensions) -> bool:

@@ -15,8 +15,8 @@ import struct
 
 import numpy as np
 
-from .. import _checks as C
-from .. import _guard as G
+from .. import _checks as check
+from .. import _guard as guard
 from .. import _io
 from ._limits import (
     MAX_ARRAY_ELEMENTS,
@@ -161,7 +161,7 @@ def _load_pkl(path, raw, side):
         except MANOLoadError:
             raise
         except Exception as exc:  # MANO-23: whatever a value does, the error names the file and field
-            raise MANOLoadError(f"{path}: {k}: {G.why(exc)}") from None
+            raise MANOLoadError(f"{path}: {k}: {guard.why(exc)}") from None
     return _model(vals, path, _side(path, side, None))
 
 
@@ -200,7 +200,7 @@ def load(path, side=None) -> MANOModel:
     pkl does not record it, so it needs side=. Every failure is a MANOLoadError naming the file.
     """
     try:
-        path = C.as_path(path, "path")
+        path = check.as_path(path, "path")
     except (TypeError, ValueError) as exc:
         raise MANOLoadError(str(exc)) from None
     if side is not None and side not in ("right", "left"):
@@ -222,7 +222,7 @@ def load(path, side=None) -> MANOModel:
         except MANOLoadError:
             raise
         except Exception as exc:  # MANO-23: a failure nothing above foresaw still names the file
-            raise MANOLoadError(f"{path}: could not be read ({G.why(exc)})") from None
+            raise MANOLoadError(f"{path}: could not be read ({guard.why(exc)})") from None
 
 
 def save_npz(model: MANOModel, path) -> None:
@@ -231,4 +231,4 @@ def save_npz(model: MANOModel, path) -> None:
     bit-exact, side included."""
     if not isinstance(model, MANOModel):
         raise TypeError(f"model: expected a MANOModel, got {type(model).__name__}")
-    _io.save_npz_exact(C.as_path(path, "path"), {"side": np.array(model.side), **model.arrays()})
+    _io.save_npz_exact(check.as_path(path, "path"), {"side": np.array(model.side), **model.arrays()})

@@ -1,5 +1,5 @@
 """The structure every golden case declares (spec/golden-format.md GOLD-15), keyed by case id:
-(inputs digest, outputs digest) as storeview.structure computes them from a manifest entry.
+(inputs digest, outputs digest) as store.view.structure computes them from a manifest entry.
 
 Generated: `deformer-ref golden regenerate` in a source checkout (the default store) rewrites the
 lines of the cases it builds; do not edit by hand. verify, check, show and the pytest plugin

@@ -46,7 +46,7 @@ def number(x, where) -> float:
     raise TypeError(f"{where}: expected a number, got {_kind(x)}")
 
 
-def _text(d, keys, where):
+def _check_text(d, keys, where):
     for k in keys:
         if d.get(k) is not None and not isinstance(d[k], str):
             raise TypeError(f"{where}[{k!r}]: expected a str, got {_kind(d[k])}")
@@ -64,7 +64,7 @@ def _output(o, where) -> dict:
     if not isinstance(o, dict):
         raise TypeError(f"{where}: expected an output dict, got {_kind(o)}")
     o = dict(o)
-    _text(o, _OUT_TEXT, where)
+    _check_text(o, _OUT_TEXT, where)
     if "passed" in o and not isinstance(o["passed"], bool):
         raise TypeError(f"{where}['passed']: expected a bool, got {_kind(o['passed'])}")
     for k in _OUT_NUM:
@@ -81,7 +81,7 @@ def _case(r, where) -> dict:
     if not isinstance(r, dict):
         raise TypeError(f"{where}: expected a case dict, got {_kind(r)}")
     r = dict(r)
-    _text(r, _CASE_TEXT, where)
+    _check_text(r, _CASE_TEXT, where)
     if r.get("status") is not None and r["status"] not in STATUSES:
         raise ValueError(f"{where}['status']: expected one of {', '.join(STATUSES)}, got {r['status'][:40]!r}")
     for k in _CASE_NUM:
@@ -101,7 +101,7 @@ def validated(report) -> dict:
     if not isinstance(report, dict):
         raise TypeError(f"report: expected the report's JSON dict (Report.to_dict()) or a Report, got {_kind(report)}")
     rep = dict(report)
-    _text(rep, _TOP_TEXT, "report")
+    _check_text(rep, _TOP_TEXT, "report")
     res = _list(rep.get("results"), "report['results']", "case dicts")
     rep["results"] = [_case(r, f"report['results'][{i}]") for i, r in enumerate(res)]
     return rep

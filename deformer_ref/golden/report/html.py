@@ -13,7 +13,7 @@ Report object is accepted through its to_dict() / to_json()):
 "atol", "rtol", "erratum", "not_provided", "outputs": [{"name", "passed", "max_abs", "max_rel",
 "headroom", "worst_index", "got", "expected", "message"}]}]}. Optional fields may be missing;
 non-finite numbers may be floats or the strings "NaN", "Infinity", "-Infinity"; any float or int
-renders (1e308, inf, NaN, 10**400). Every string is shown through _text.printable and XML-escaped.
+renders (1e308, inf, NaN, 10**400). Every string is shown through report.text.printable and XML-escaped.
 """
 
 from __future__ import annotations

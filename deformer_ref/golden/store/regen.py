@@ -192,7 +192,7 @@ def regenerate(only=None, include_large=False, golden_dir=None, progress=None):
 
 DECLARED_FILE = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "cases", "declared.py")
 _DECLARED_HEAD = '''"""The structure every golden case declares (spec/golden-format.md GOLD-15), keyed by case id:
-(inputs digest, outputs digest) as storeview.structure computes them from a manifest entry.
+(inputs digest, outputs digest) as store.view.structure computes them from a manifest entry.
 
 Generated: `deformer-ref golden regenerate` in a source checkout (the default store) rewrites the
 lines of the cases it builds; do not edit by hand. verify, check, show and the pytest plugin
