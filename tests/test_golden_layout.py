@@ -8,6 +8,7 @@ import deformer_ref.golden as golden
 
 GOLDEN = pathlib.Path(golden.__file__).parent
 ORDER = ["cases", "report", "store", "runner"]  # a job may import only jobs before it
+TOP = ["invariants", "mutants", "plugin", "console"]  # on top: no job imports them
 
 
 def _imported_jobs(path: pathlib.Path, job: str, root: pathlib.Path = GOLDEN) -> set:
@@ -19,6 +20,18 @@ def _imported_jobs(path: pathlib.Path, job: str, root: pathlib.Path = GOLDEN) ->
         here = here[:-1]  # a module's package
     got = set()
     for node in ast.walk(ast.parse(path.read_text())):
+        absolute = [a.name for a in node.names] if isinstance(node, ast.Import) else []
+        if isinstance(node, ast.ImportFrom) and not node.level and node.module:
+            absolute = [node.module + "." + a.name for a in node.names]
+        for name in absolute:  # deformer_ref.golden.<job>... written out
+            parts = name.split(".")
+            if (
+                parts[:2] == ["deformer_ref", "golden"]
+                and len(parts) > 2
+                and parts[2] in ORDER + TOP
+                and parts[2] != job
+            ):
+                got.add(parts[2])
         if isinstance(node, ast.ImportFrom) and node.level:
             base = here[: len(here) - (node.level - 1)] if node.level > 1 else here
             if not base or base[0] != "golden":
@@ -26,7 +39,7 @@ def _imported_jobs(path: pathlib.Path, job: str, root: pathlib.Path = GOLDEN) ->
             target = base[1:] + (node.module.split(".") if node.module else [])
             names = [a.name for a in node.names] if not node.module and len(base) == 1 else []
             for t in [target[:1]] if target else [[n] for n in names]:
-                if t and t[0] in ORDER and t[0] != job:
+                if t and t[0] in ORDER + TOP and t[0] != job:
                     got.add(t[0])
     return got
 
@@ -48,6 +61,10 @@ def test_the_order_check_sees_a_backward_import(tmp_path):
     probe.mkdir(parents=True)
     (probe / "view.py").write_text(text)
     assert "runner" in _imported_jobs(probe / "view.py", "store", tmp_path / "golden")
+    (probe / "view.py").write_text(fake.read_text() + "\nimport deformer_ref.golden.plugin\n")
+    assert "plugin" in _imported_jobs(probe / "view.py", "store", tmp_path / "golden")
+    (probe / "view.py").write_text(fake.read_text() + "\nfrom deformer_ref.golden.invariants import run\n")
+    assert "invariants" in _imported_jobs(probe / "view.py", "store", tmp_path / "golden")
     assert "runner" not in _imported_jobs(fake, "store")
 
 
