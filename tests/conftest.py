@@ -47,7 +47,7 @@ def oracle_holds():
 def copy(tmp_path):
     d = tmp_path / "store"
     shutil.copytree(_golden_store.default_dir(), d, ignore=shutil.ignore_patterns("large"))
-    _golden_view._OPEN.clear()
+    _golden_view.forget()
     return d
 
 
@@ -58,7 +58,7 @@ def cli_run(capsys, monkeypatch):
     def run(*args, cwd=pathlib.Path(__file__).resolve().parents[1]):
         monkeypatch.chdir(cwd)
         capsys.readouterr()
-        _golden_view._OPEN.clear()
+        _golden_view.forget()
         rc = _cli.main(list(args))
         out, err = capsys.readouterr()
         return _types.SimpleNamespace(returncode=rc, stdout=out, stderr=err)

@@ -122,7 +122,7 @@ def test_random_manifest_edits_are_harmless_or_reported(small_store, tmp_path_fa
     d = tmp_path_factory.mktemp("edit") / "store"
     shutil.copytree(src, d)
     (d / "manifest.json").write_text(json.dumps(m))
-    commands._OPEN.clear()
+    commands.forget()
     only = ",".join(ids)
     rep = commands.verify(golden_dir=d)  # never raises
     for r in rep.results:
@@ -147,7 +147,7 @@ def test_random_manifest_edits_are_harmless_or_reported(small_store, tmp_path_fa
 
 def test_the_wrong_backend_fails_the_unedited_store(small_store):
     src, ids = small_store
-    commands._OPEN.clear()
+    commands.forget()
     rep = commands.check(Wrong(), profile="float32", golden_dir=src, only=",".join(ids))
     assert sorted(rep.failed) == sorted(ids)
     assert commands.check(deformer_ref, profile="float64", golden_dir=src, only=",".join(ids)).ok

@@ -54,7 +54,7 @@ def _edit(d, fn):
     m = json.loads((d / "manifest.json").read_text())
     fn(m["cases"])
     (d / "manifest.json").write_text(json.dumps(m))
-    commands._OPEN.clear()
+    commands.forget()
 
 
 def _drop_members(path, prefix_names):
@@ -127,7 +127,7 @@ def test_check_runs_the_unnamed_member_test_on_what_it_reads(copy):
         arrays = {i.filename[:-4]: np.lib.format.read_array(io.BytesIO(zf.read(i))) for i in zf.infolist()}
     arrays["relu/out/out.hidden"] = np.zeros(3)
     path.write_bytes(store.npz_bytes(arrays))
-    commands._OPEN.clear()
+    commands.forget()
     rep = golden.check(deformer_ref, profile="float64", golden_dir=copy, only="nn/relu")
     (r,) = rep.results
     assert r.status == "error" and "out.hidden" in r.message and "no manifest entry" in r.message
@@ -177,7 +177,7 @@ def test_a_json_size_edit_is_refused_before_anything_runs(copy, cid, edit, monke
         edit(m["cases"][cid])
         hit = [cid]
     (copy / "manifest.json").write_text(json.dumps(m))
-    commands._OPEN.clear()
+    commands.forget()
     called = []
     monkeypatch.setattr(registry, "oracle_function", lambda c: lambda *a, **k: called.append(c.id))
     rep = golden.verify(golden_dir=copy)
@@ -280,7 +280,7 @@ def test_regenerate_verify_check_past_the_old_64_mib_limit(tmp_path, monkeypatch
     assert size > 64 << 20  # crosses the old fixed limit
     entry = store.read_manifest(d / "large")["cases"][c.id]
     assert declared.DECLARED[c.id] == storeview.structure(entry)  # regenerate built it: the process's declaration
-    commands._OPEN.clear()
+    commands.forget()
     rep = golden.verify(golden_dir=d)
     assert rep.ok and c.id in rep.passed, [r.message for r in rep.results if r.status != "pass"][:3]
     rep = golden.check(deformer_ref, profile="float64", golden_dir=d, only=c.id)
@@ -290,7 +290,7 @@ def test_regenerate_verify_check_past_the_old_64_mib_limit(tmp_path, monkeypatch
     # the limit is the declared size: a file grown beyond what the manifest declares is refused
     with open(d / "large" / "nn.npz", "ab") as fh:
         fh.truncate(size + (65 << 20))
-    commands._OPEN.clear()
+    commands.forget()
     rep = golden.check(deformer_ref, profile="float64", golden_dir=d, only=c.id)
     assert rep.results[0].status == "error" and "exceeds the limit" in rep.results[0].message
 

@@ -65,7 +65,7 @@ def test_verify_and_check_never_rebuild_an_input(monkeypatch):
     monkeypatch.setattr(builders, "synthetic_model", boom)
     monkeypatch.setattr(builders, "normal", boom)
     monkeypatch.setattr(registry, "CASES", [dataclasses.replace(c, build=boom) for c in registry.CASES])
-    commands._OPEN.clear()
+    commands.forget()
     rep = golden.verify()
     assert rep.ok and len(rep.passed) == len([c for c in registry.CASES if not c.large]), rep.failed
     assert golden.check(deformer_ref, profile="float64", only="mano/*,model/*").ok
@@ -84,7 +84,7 @@ def test_verify_ignores_a_synthetic_model_one_ulp_off(monkeypatch):
     monkeypatch.setattr(builders, "synthetic", off)
     builders.synthetic_model.cache_clear()
     try:
-        commands._OPEN.clear()
+        commands.forget()
         rep = golden.verify()
         assert rep.ok, rep.failed
     finally:

@@ -95,7 +95,7 @@ def test_a_user_store_is_refused_where_the_shipped_one_belongs(copy, monkeypatch
     m["user"] = True  # the shipped store turned into a "user store" to skip its declarations
     (copy / "manifest.json").write_text(json.dumps(m))
     monkeypatch.setattr(store, "default_dir", lambda: copy)
-    commands._OPEN.clear()
+    commands.forget()
     rep = golden.check(deformer_ref, profile="float64", only="attention/mha_self")
     assert not rep.ok and "a user store where the shipped one belongs" in rep.results[0].message
     rep = golden.verify(golden_dir=copy)  # and elsewhere its registry ids are not user cases

@@ -30,10 +30,10 @@ from ..store.show import (
     stored_inputs,  # noqa: F401 (re-exported: golden.commands.show)
 )
 from ..store.view import (
-    _OPEN,  # noqa: F401 (re-exported: the tests clear _OPEN)
-    Store,  # noqa: F401 (re-exported: the tests clear _OPEN)
-    open_store,  # noqa: F401 (re-exported: the tests clear _OPEN)
-    user_cases,  # noqa: F401 (re-exported: the tests clear _OPEN)
+    Store,  # noqa: F401 (re-exported: commands.Store)
+    forget,  # noqa: F401 (re-exported: commands.forget, for tests that edit a store)
+    open_store,
+    user_cases,
 )
 from . import backends
 from . import user as userstore

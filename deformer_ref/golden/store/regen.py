@@ -15,7 +15,7 @@ from .. import store
 from ..cases import registry
 from ..cases.tolerances import TOLERANCES, tolerance
 from . import StoreDamaged, codec
-from .view import _OPEN, Store, structure
+from .view import Store, forget, structure
 
 
 class RefusedWrite(Exception):
@@ -179,7 +179,7 @@ def regenerate(only=None, include_large=False, golden_dir=None, progress=None):
             if c in group:
                 written.append(c.id)
         write_files(d, entries, files, models, old_manifest)
-        _OPEN.pop(str(d), None)
+        forget(d)
         built = {c.id: entries[c.id] for c in rebuild}
         if golden_dir is None and store.default_dir().parent.joinpath("pyproject.toml").exists():
             declare(built)  # a source checkout's own store: declared.py follows the code

@@ -16,7 +16,7 @@ from .. import store
 from ..cases import registry
 from . import StoreDamaged
 from .regen import RefusedWrite, _built, _entry, write_files
-from .view import _OPEN, Store
+from .view import Store, forget
 
 __all__ = ["write_store"]
 
@@ -86,5 +86,5 @@ def write_store(directory, cases, *, progress=None) -> list:
         f.update({f"{c.local}/{k}": v for k, v in arrays.items()})
         f.update({f"{c.local}/out/{n}": a for n, _, a in outs})
     write_files(d, entries, files, models, old_manifest, user=True)
-    _OPEN.pop(str(d), None)
+    forget(d)
     return ids

@@ -341,6 +341,14 @@ class Store:
 _OPEN: dict = {}
 
 
+def forget(directory=None) -> None:
+    """Drop the reused Store of `directory` (all of them when None): after a write, or a test's edit."""
+    if directory is None:
+        _OPEN.clear()
+    else:
+        _OPEN.pop(str(directory), None)
+
+
 def open_store(directory):
     """A Store for `directory`, reused while its manifest file is unchanged (the plugin checks per case)."""
     path = directory / store.MANIFEST
