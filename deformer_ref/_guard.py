@@ -13,12 +13,19 @@ import contextlib
 import numpy as np
 
 
-def why(exc) -> str:
-    """'Type: message' of an exception (at most 200 characters of message), whatever its __str__ does."""
+def text_of(exc) -> str:
+    """str(exc), or '(unprintable)' when its __str__ raises or returns no str (the one wording,
+    here and in the golden reports: spec/golden-format.md GOLD-28)."""
     try:
         msg = str(exc)
     except BaseException:  # noqa: BLE001 - a hostile __str__
-        msg = "(unprintable)"
+        return "(unprintable)"
+    return msg if isinstance(msg, str) else "(unprintable)"
+
+
+def why(exc) -> str:
+    """'Type: message' of an exception (at most 200 characters of message), whatever its __str__ does."""
+    msg = text_of(exc)
     return f"{type(exc).__name__}: {msg:.200}" if msg else type(exc).__name__
 
 

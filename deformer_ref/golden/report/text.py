@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import re
 
+from ..._guard import text_of  # noqa: F401 (report.text.text_of: the one unprintable wording)
+
 __all__ = ["printable", "md_escape"]
 
 # a backslash that would read as one of the escapes printable() writes
@@ -71,15 +73,6 @@ def one_line(text, limit=500) -> str:
     controls, lone surrogates) shown as a visible escape (printable), at most `limit` characters."""
     text = printable(text)
     return text if len(text) <= limit else text[: limit - 3] + "..."
-
-
-def text_of(exc) -> str:
-    """str(exc), or '(unprintable)' when its __str__ raises or returns no str (GOLD-28)."""
-    try:
-        msg = str(exc)
-    except BaseException:  # a hostile __str__
-        return "(unprintable)"
-    return msg if isinstance(msg, str) else "(unprintable)"
 
 
 def describe(exc, where="") -> str:
