@@ -1,6 +1,7 @@
 import os
 import pathlib
 import shutil
+import sys
 import types as _types
 
 import numpy as np
@@ -64,3 +65,18 @@ def cli_run(capsys, monkeypatch):
         return _types.SimpleNamespace(returncode=rc, stdout=out, stderr=err)
 
     return run
+
+
+@pytest.fixture(autouse=True, scope="session")
+def _torch_float64_default():
+    """The cross-checks make their torch tensors in float64 by default. They used to set torch's
+    process-wide default when imported, which leaked into anything importing them (the porting
+    template tests/crosscheck/official_layout.py); now only the test session sets it, and puts it back."""
+    torch = sys.modules.get("torch")  # collected cross-check modules imported it; otherwise nothing to set
+    if torch is None:
+        yield
+        return
+    old = torch.get_default_dtype()
+    torch.set_default_dtype(torch.float64)
+    yield
+    torch.set_default_dtype(old)

@@ -19,9 +19,9 @@ from torch.nn import functional as F
 
 from deformer_ref import mano as M
 from deformer_ref.adapters import torch as A
-from tests.crosscheck.test_smplx_mano import _torch_quat_rodrigues
 from tests.crosscheck.torch_deformer import mat2aa, rot6d2mat
 from tests.crosscheck.torch_fpn import ListFPN
+from tests.crosscheck.torch_ref import quat_rodrigues as _torch_quat_rodrigues
 
 ops = types.SimpleNamespace(roi_align=A.roi_align)  # the torchvision.ops stand-in (PORT-16)
 

@@ -11,8 +11,7 @@ smplx = pytest.importorskip("smplx")
 from deformer_ref import mano
 from deformer_ref.adapters.torch import write_smplx_pkl
 from deformer_ref.mano import PRESETS
-
-torch.set_default_dtype(torch.float64)
+from tests.crosscheck.torch_ref import quat_rodrigues as _torch_quat_rodrigues
 
 
 def _rounded(model):
@@ -55,27 +54,6 @@ def test_smplx_preset_vs_smplx(tmp_path, side, flat, ncomps):
     exact = mano.forward(model, pose, b, tr, config=cfg)
     err = np.abs(exact.vertices - o.vertices.numpy()).max()
     assert 1e-10 < err <= 1e-7, err
-
-
-def _torch_quat_rodrigues(aa):
-    t = torch.norm(aa + 1e-8, dim=1, keepdim=True)
-    q = torch.cat([torch.cos(t / 2), torch.sin(t / 2) * aa / t], 1)
-    q = q / q.norm(dim=1, keepdim=True)
-    w, x, y, z = q.unbind(1)
-    return torch.stack(
-        [
-            w * w + x * x - y * y - z * z,
-            2 * (x * y - w * z),
-            2 * (w * y + x * z),
-            2 * (w * z + x * y),
-            w * w - x * x + y * y - z * z,
-            2 * (y * z - w * x),
-            2 * (x * z - w * y),
-            2 * (w * x + y * z),
-            w * w - x * x - y * y + z * z,
-        ],
-        1,
-    ).view(-1, 3, 3)
 
 
 def _torch_manopth_layer(model, coeffs, betas, trans, ncomps, flat, tips, units_mm, center_idx, return_frames=False):

@@ -10,7 +10,6 @@ def load_torch():
     import torch as _t
 
     torch = _t
-    torch.set_default_dtype(torch.float64)
     return torch
 
 
@@ -89,3 +88,25 @@ class DecLayer:
         tgt = m.norm1(tgt + m.self_attn(P(tgt, qpos), P(tgt, qpos), tgt)[0])
         tgt = m.norm2(tgt + m.multihead_attn(P(tgt, qpos), P(mem, pos), mem, key_padding_mask=kpm)[0])
         return m.norm3(tgt + ffn(tgt))
+
+
+def quat_rodrigues(aa):
+    """manopth's +1e-8 quaternion route to rotation matrices, in torch ops: (N, 3) -> (N, 3, 3)."""
+    t = torch.norm(aa + 1e-8, dim=1, keepdim=True)
+    q = torch.cat([torch.cos(t / 2), torch.sin(t / 2) * aa / t], 1)
+    q = q / q.norm(dim=1, keepdim=True)
+    w, x, y, z = q.unbind(1)
+    return torch.stack(
+        [
+            w * w + x * x - y * y - z * z,
+            2 * (x * y - w * z),
+            2 * (w * y + x * z),
+            2 * (w * z + x * y),
+            w * w - x * x + y * y - z * z,
+            2 * (y * z - w * x),
+            2 * (x * z - w * y),
+            2 * (w * x + y * z),
+            w * w - x * x - y * y + z * z,
+        ],
+        1,
+    ).view(-1, 3, 3)
