@@ -24,7 +24,7 @@ from ..golden.store.codec import flatten
 from ._official import side_tensor
 from ._onnx_model import Flat, no_backbone, oracle_dict
 from ._onnx_session import Route
-from ._torch_model import _mapping
+from ._torch_model import _defaults, _mapping, _models
 
 MAX_BYTES = 1 << 31  # 2 GiB: protobuf's own limit for one ONNX file
 CASE_ID = "model/artifact"
@@ -34,7 +34,7 @@ class ArtifactError(ValueError):
     """The .onnx file cannot be read or does not have the artifact layout (DEPLOY-11)."""
 
 
-def _example(inputs, B=None):
+def _example(inputs, models):
     if not hasattr(inputs, "keys") or "features" not in inputs:
         raise TypeError(
             "inputs: expected a dict with 'features' (B, T, C, H, W), optional 'side' (B, T), 'roots3d' (B, T, 3)"
@@ -46,11 +46,10 @@ def _example(inputs, B=None):
     if feats.ndim != 5:
         raise ValueError(f"inputs['features']: expected shape (B, T, C, H, W), got {feats.shape}")
     B, T = feats.shape[:2]
-    roots3d = np.zeros((B, T, 3)) if inputs.get("roots3d") is None else np.asarray(inputs["roots3d"], dtype=np.float64)
+    side, roots3d = _defaults(B, T, models, inputs.get("side"), inputs.get("roots3d"), "eval")
+    side, roots3d = np.asarray(side), np.asarray(roots3d, dtype=np.float64)
     if roots3d.shape != (B, T, 3):
         raise ValueError(f"inputs['roots3d']: expected shape ({B}, {T}, 3), got {roots3d.shape}")
-    side = inputs.get("side")
-    side = np.zeros((B, T), dtype=np.int64) if side is None else np.asarray(side)  # absent: all right
     feeds = {
         "rois": feats.astype(np.float32),
         "side": side_tensor(side, B, T, torch.float32).numpy(),
@@ -63,12 +62,13 @@ def export_artifact(net, path, config, inputs, *, exporter="dynamo", opset=18) -
     """Write `net` (a DeformerNet, official or a rewrite, loaded with its weights) as an .onnx file
     in the DEPLOY-11 layout, traced on `inputs` (as check_artifact takes them; eval path):
     inputs rois (B, T, C, H, W), side (B, T) float, roots3d (B, T, 3); outputs joints2d, pred.KEY
-    per tensor of the pred dict, tap.MODULE per PORT-7 submodule, input.mano_branch. Returns path."""
-    _, _, _, feeds = _example(inputs)
+    per tensor of the pred dict, tap.MODULE per PORT-7 submodule, input.mano_branch. An absent
+    side is traced as right hands (no mano here: give it for a left-hand net). The net is left as
+    it was given (its capture hooks are removed, also on an error). Returns path."""
+    _, _, _, feeds = _example(inputs, ("right",))
     B, T = feeds["rois"].shape[:2]
-    flat = Flat(net.eval(), list(_mapping(config, B, T))).eval()
     args = [torch.from_numpy(v) for v in feeds.values()]
-    with no_backbone(net), torch.no_grad():
+    with no_backbone(net.eval()), Flat(net, list(_mapping(config, B, T))).eval() as flat, torch.no_grad():
         flat(*args)
         data = Route(exporter, opset).export(flat, args, list(feeds), flat.names)
     write_atomic(path, lambda fh: fh.write(data))
@@ -110,7 +110,10 @@ def check_artifact(
     golden Report with one case, "model/artifact" (to_markdown / to_html with the divergence chart).
     The file is refused before reading if it is not a regular file of at most max_bytes bytes."""
     params = P.from_state_dict(state_dict, config, backbone=False)
-    feats, side, roots3d, feeds = _example(inputs)
+    models = _models(mano)
+    feats, side, roots3d, feeds = _example(inputs, models)
+    # DEPLOY-3: with both hands possible the side must reach the graph (else a traced branch answers)
+    both = len(models) > 1 or np.unique(side).size > 1
     B, T = feats.shape[:2]
     with open_regular(path, ArtifactError, max_bytes) as fh:
         data = read_bounded(fh, path, ArtifactError, max_bytes)
@@ -128,6 +131,8 @@ def check_artifact(
         missing = [n for n in have if n not in feeds]
         if missing:
             raise ArtifactError(f"{path}: graph inputs {missing} are not rois, side or roots3d (DEPLOY-11)")
+        if both:
+            route.check_inputs(sess, ["side"], f"{path} (mano {sorted(models)}, sides {np.unique(side).tolist()})")
         names = [o.name for o in sess.get_outputs()]
         if "joints2d" not in names:
             raise ArtifactError(f"{path}: no graph output 'joints2d' (outputs {names[:8]}; DEPLOY-11)")

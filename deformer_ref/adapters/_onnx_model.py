@@ -17,7 +17,7 @@ import numpy as np
 import torch
 
 from ._official import ROIForward, side_tensor
-from ._torch_model import ModelBackend, _mapping, _models, default_dtype
+from ._torch_model import ModelBackend, _defaults, _mapping, _models, _outputs, default_dtype
 from ._torch_tensors import Captured, load_state_dict, to_torch
 
 _INPUT = "mano_branch"  # its first positional input is the oracle's pose_input (PORT-7)
@@ -40,13 +40,26 @@ class Flat(torch.nn.Module):
         super().__init__()
         self.fwd, self.names, self._seen = ROIForward(net), None, {}
         mods = dict(net.named_modules())
-        self._hooks = [n for n in hooks if n in mods]
-        for n in self._hooks:
+        self._handles = [
             mods[n].register_forward_hook(lambda m, a, out, n=n: self._seen.setdefault("tap." + n, []).append(out))
+            for n in hooks
+            if n in mods
+        ]
         if _INPUT in mods:
-            mods[_INPUT].register_forward_hook(
-                lambda m, a, out: self._seen.setdefault("input." + _INPUT, []).append(a[0] if a else None)
+            self._handles.append(
+                mods[_INPUT].register_forward_hook(
+                    lambda m, a, out: self._seen.setdefault("input." + _INPUT, []).append(a[0] if a else None)
+                )
             )
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        """The hooks come off the wrapped net (it may be the caller's own)."""
+        for h in self._handles:
+            h.remove()
+        self._handles = []
 
     def forward(self, rois, side, roots3d=None):
         self._seen.clear()
@@ -78,13 +91,7 @@ def no_backbone(net):
 def oracle_dict(names, arrays, config, B, T, mode, return_intermediates):
     """The flat outputs (names as Flat gives them) -> the oracle's model.forward dict (PORT-8)."""
     flat = dict(zip(names, arrays))
-    out = {"joints2d": np.asarray(flat["joints2d"]).reshape(B, T, -1, 2)}
-    for n, a in flat.items():
-        if not n.startswith("pred."):
-            continue
-        k, a = n[5:], np.asarray(a)
-        per_frame = mode == "train" and not k.startswith(("t_", "expanded_")) and a.ndim and a.shape[0] == B * T
-        out[k] = a.reshape((B, T) + a.shape[1:]) if per_frame else a
+    out = _outputs(flat["joints2d"], {n[5:]: a for n, a in flat.items() if n.startswith("pred.")}, mode, B, T)
     if return_intermediates:
         got = Captured()
         for n, a in flat.items():
@@ -100,22 +107,15 @@ def model_forward(
     backend, features, params, config, mano, *, side=None, roots3d=None, mode="eval", return_intermediates=False
 ):
     """model.forward's signature (spec/model.md) through the exported graph of backend.build's net."""
-    if mode not in ("eval", "train"):
-        raise ValueError(f"mode: expected 'eval' or 'train', got {mode!r}")
-    backend._refuse()
     feats = np.asarray(features)
     B, T = feats.shape[:2]
     models = _models(mano)
-    side = np.full((B, T), 0 if "right" in models else 1) if side is None else np.asarray(side)
-    if mode == "eval":  # the official DynamicFusionModule takes the eval path iff roots3d is given
-        roots3d = np.zeros((B, T, 3)) if roots3d is None else np.asarray(roots3d)
-    else:
-        roots3d = None
+    side, roots3d = _defaults(B, T, models, side, roots3d, mode)
+    backend._refuse()
     with default_dtype(torch.float32):
         net = backend.build(config, models)
     load_state_dict(net, params, torch.float32, allow_missing=backend.allow_missing)
     net.eval()
-    flat = Flat(net, list(_mapping(config, B, T))).eval()
     feeds = {
         "rois": feats.astype(np.float32),
         "side": side_tensor(side, B, T, torch.float32).numpy(),
@@ -123,6 +123,6 @@ def model_forward(
     }
     feeds = {k: v for k, v in feeds.items() if v is not None}
     second = backend.second_input(feeds, both_hands=set(models) == {"right", "left"})
-    with no_backbone(net):
+    with no_backbone(net), Flat(net, list(_mapping(config, B, T))).eval() as flat:
         arrays = backend.deploy(flat, feeds, "model", "model.forward", names=lambda: flat.names, second=second)
     return oracle_dict(flat.names, arrays, config, B, T, mode, return_intermediates)

@@ -109,6 +109,31 @@ def _models(mano):
     )
 
 
+def _defaults(B, T, models, side, roots3d, mode):
+    """model.forward's defaults (spec/model.md), shared by the torch and ONNX adapters: mode is
+    'eval' or 'train'; an absent side is the hand of the only model (right when `models` holds
+    both); roots3d is zeros when absent on the eval path and None on the train path (the official
+    DynamicFusionModule takes the eval path iff roots3d is given). -> (side, roots3d)."""
+    if mode not in ("eval", "train"):
+        raise ValueError(f"mode: expected 'eval' or 'train', got {mode!r}")
+    if side is None:
+        side = np.full((B, T), 0 if "right" in models else 1)
+    if mode == "eval":
+        return side, np.zeros((B, T, 3)) if roots3d is None else roots3d
+    return side, None
+
+
+def _outputs(joints2d, preds, mode, B, T):
+    """joints2d and the pred dict (numpy arrays) -> the oracle's output dict (PORT-8): joints2d
+    (B, T, 21, 2); in train mode a per-frame pred (leading B*T, not t_* / expanded_*) as (B, T, ...)."""
+    out = {"joints2d": np.asarray(joints2d).reshape(B, T, -1, 2)}
+    for k, a in preds.items():
+        a = np.asarray(a)
+        per_frame = mode == "train" and not k.startswith(("t_", "expanded_")) and a.ndim and a.shape[0] == B * T
+        out[k] = a.reshape((B, T) + a.shape[1:]) if per_frame else a
+    return out
+
+
 def _backbone_widths_differ(net, params):
     """Names under base_net. whose golden shape differs from the module's (the official FPN
     hard-codes ResNet-50 widths, so a narrow-backbone case cannot be loaded into it)."""
@@ -154,19 +179,11 @@ class ModelBackend:
 
     def _setup(self, x, params, config, mano, side, roots3d, mode, images):
         """-> (dtype, x as numpy, B, T, side tensor, roots3d tensor or None, loaded net, hooks)."""
-        if mode not in ("eval", "train"):
-            raise ValueError(f"mode: expected 'eval' or 'train', got {mode!r}")
         dtype = self.dtype  # read once: a later set_profile never reaches a running call
         x = np.asarray(x)
         B, T = x.shape[:2]
         models = _models(mano)
-        if side is None:
-            side = np.full((B, T), 0 if "right" in models else 1)
-        # the official DynamicFusionModule takes the eval path iff roots3d is given
-        if mode == "eval":
-            roots3d = np.zeros((B, T, 3)) if roots3d is None else roots3d
-        else:
-            roots3d = None
+        side, roots3d = _defaults(B, T, models, side, roots3d, mode)
         side_t, roots_t = side_tensor(side, B, T, dtype), None if roots3d is None else to_torch(roots3d, dtype)
         net = self._net(config, models, params, dtype, images)
         return dtype, x, B, T, side_t, roots_t, net, _mapping(config, B, T)
@@ -216,11 +233,7 @@ class ModelBackend:
     def _result(self, res, got, hooks, mode, B, T, return_intermediates):
         joints2d, preds = res[0], res[1]
         preds = preds[-1] if isinstance(preds, (list, tuple)) else preds
-        out = {"joints2d": to_numpy(joints2d).reshape(B, T, -1, 2)}
-        for k, v in preds.items():
-            a = to_numpy(v)
-            per_frame = mode == "train" and not k.startswith(("t_", "expanded_")) and a.ndim and a.shape[0] == B * T
-            out[k] = a.reshape((B, T) + a.shape[1:]) if per_frame else a
+        out = _outputs(to_numpy(joints2d), {k: to_numpy(v) for k, v in preds.items()}, mode, B, T)
         if return_intermediates:
             out["intermediates"] = self._intermediates(got, hooks, out, B, T)
         return out

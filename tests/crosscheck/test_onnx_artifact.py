@@ -8,6 +8,7 @@ torch = pytest.importorskip("torch")
 pytest.importorskip("onnx")
 pytest.importorskip("onnxruntime")
 
+from deformer_ref import mano as M
 from deformer_ref.adapters import onnx as O
 from deformer_ref.adapters import torch as A
 from deformer_ref.golden.report.html import render
@@ -18,7 +19,7 @@ CASE = "model/tiny_eval_T1_left"  # one left hand, T = 1: the smallest model cas
 
 
 @pytest.fixture(scope="module")
-def shipped(tmp_path_factory):
+def exported(tmp_path_factory):
     (feats, params, cfg, mano), kw = stored_inputs(CASE)
     state = {f"honet.module.{k}": v for k, v in params.items()}  # a checkpoint's names
     rng = np.random.default_rng(5)
@@ -32,7 +33,37 @@ def shipped(tmp_path_factory):
     A.load_state_dict(net, params, torch.float32, allow_missing=("base_net.",))
     path = tmp_path_factory.mktemp("onnx") / "deformer.onnx"
     O.export_artifact(net, path, cfg, inputs, exporter="torchscript")
-    return path, state, cfg, mano, inputs
+    return net, (path, state, cfg, mano, inputs)
+
+
+@pytest.fixture(scope="module")
+def shipped(exported):
+    return exported[1]
+
+
+def test_export_leaves_no_hook_on_the_callers_net(exported):
+    net, _ = exported
+    hooked = [n for n, m in net.named_modules() if m._forward_hooks or m._forward_pre_hooks]
+    assert hooked == []
+
+
+def test_an_absent_side_is_the_only_models_hand(shipped):
+    """As model.forward: a single left model, no side -> left hands (not right, which has no model)."""
+    path, state, cfg, mano, inputs = shipped
+    assert set(mano) == {"left"}
+    no_side = {k: v for k, v in inputs.items() if k != "side"}
+    for m in (mano, mano["left"]):
+        (r,) = O.check_artifact(path, state, cfg, m, no_side).results
+        assert r.status == "partial" and all(o.passed for o in r.outputs), r.message
+
+
+def test_a_dropped_side_fails_when_both_hands_are_possible(shipped):
+    """DEPLOY-3: the TorchScript file traced on left hands has no side input; with both MANO models
+    it would answer right hands as left ones, so it fails naming the input."""
+    path, state, cfg, mano, inputs = shipped
+    both = {"right": M.synthetic("right"), "left": mano["left"]}
+    (r,) = O.check_artifact(path, state, cfg, both, inputs).results
+    assert r.status == "error" and "['side']" in r.message and "DEPLOY-3" in r.message, r.message
 
 
 def test_a_shipped_file_passes_against_the_oracle_on_its_own_weights(shipped):
