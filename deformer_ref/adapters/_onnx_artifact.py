@@ -131,8 +131,9 @@ def check_artifact(
         missing = [n for n in have if n not in feeds]
         if missing:
             raise ArtifactError(f"{path}: graph inputs {missing} are not rois, side or roots3d (DEPLOY-11)")
-        if both:
-            route.check_inputs(sess, ["side"], f"{path} (mano {sorted(models)}, sides {np.unique(side).tolist()})")
+        # DEPLOY-3: the features and the roots always reach the graph; the side when both hands are possible
+        declared = ["rois", "roots3d"] + (["side"] if both else [])
+        route.check_inputs(sess, declared, f"{path} (mano {sorted(models)}, sides {np.unique(side).tolist()})")
         names = [o.name for o in sess.get_outputs()]
         if "joints2d" not in names:
             raise ArtifactError(f"{path}: no graph output 'joints2d' (outputs {names[:8]}; DEPLOY-11)")

@@ -36,6 +36,9 @@ class DeployCheckError(Exception):
     or the route cannot export it at all."""
 
 
+MAX_THREADS = 64  # intra-op threads one session may ask for (DEPLOY-2); thousands hang or crash onnxruntime
+
+
 def _one_line(text, limit=400):
     text = " ".join(str(text).split())
     return text if len(text) <= limit else text[: limit - 3] + "..."
@@ -84,8 +87,10 @@ class Route:
             raise ValueError(f"opset: expected an int in 10..23, got {opset!r}")
         if optimization not in LEVELS:
             raise ValueError(f"optimization: expected one of {sorted(LEVELS)}, got {optimization!r}")
-        if isinstance(threads, bool) or not isinstance(threads, int) or threads < 0:
-            raise ValueError(f"threads: expected an int >= 0 (0 = onnxruntime's choice), got {threads!r}")
+        if isinstance(threads, bool) or not isinstance(threads, int) or not 0 <= threads <= MAX_THREADS:
+            raise ValueError(
+                f"threads: expected an int from 0 to {MAX_THREADS} (0 = onnxruntime's choice), got {threads!r}"
+            )
         providers = ("CPUExecutionProvider",) if providers is None else tuple(providers)
         absent = [p for p in providers if p not in ort.get_available_providers()]
         if not providers or absent:

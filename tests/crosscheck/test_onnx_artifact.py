@@ -94,3 +94,31 @@ def test_the_file_is_refused_before_reading_when_too_large_or_not_a_file(shipped
     junk.write_bytes(b"not a model")
     (r,) = O.check_artifact(junk, state, cfg, mano, inputs).results
     assert r.status == "error" and "cannot load" in r.message
+
+
+def test_a_graph_that_ignores_its_inputs_is_refused(shipped, tmp_path):
+    """DEPLOY-3 for files: a graph of constants (the oracle's answers for one input baked in, no
+    graph input at all) must not pass: rois and roots3d are declared inputs of every artifact."""
+    import onnx
+    from onnx import helper, numpy_helper
+
+    path, state, cfg, mano, inputs = shipped
+    import onnxruntime as ort
+
+    sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    feeds = {i.name: None for i in sess.get_inputs()}
+    feeds = {"rois": inputs["features"].astype(np.float32), "roots3d": inputs["roots3d"].astype(np.float32)}
+    names = [o.name for o in sess.get_outputs()]
+    got = sess.run(None, {k: v for k, v in feeds.items() if k in {i.name for i in sess.get_inputs()}})
+    nodes = [
+        helper.make_node("Constant", [], [n], value=numpy_helper.from_array(np.asarray(v), name=f"c{i}"))
+        for i, (n, v) in enumerate(zip(names, got))
+    ]
+    outs = [helper.make_tensor_value_info(n, onnx.TensorProto.FLOAT, list(np.shape(v))) for n, v in zip(names, got)]
+    forged = tmp_path / "constant.onnx"
+    onnx.save(
+        helper.make_model(helper.make_graph(nodes, "constant", [], outs), opset_imports=[helper.make_opsetid("", 18)]),
+        forged,
+    )
+    (r,) = O.check_artifact(forged, state, cfg, mano, inputs).results
+    assert r.status == "error" and "['rois', 'roots3d']" in r.message, r.message
