@@ -25,12 +25,27 @@ __all__ = [
 ]
 
 
-def _errors(pred, target):  # (..., N, 3) -> e (..., N) = squared distance per point
-    pred = check.tail(check.as_float(pred, "pred"), "pred", ("N", 3))
+def _pair(pred, target, points):  # the checks of max_mse (points: (..., N, 3)) or of mse (non-empty)
+    pred = check.as_float(pred, "pred")
+    if points:
+        check.tail(pred, "pred", ("N", 3))
     target = check.as_float(target, "target")
     check.same_shape(pred, target, "pred", "target")
+    if not points and pred.size == 0:
+        raise ValueError(f"pred: expected a non-empty array, got shape {tuple(pred.shape)}")
+    return pred, target
+
+
+def _errors(pred, target):  # (..., N, 3) checked -> e (..., N) = squared distance per point
     d = pred - target
     return np.sum(d * d, axis=-1)
+
+
+def _max_mse_weights(e):  # LOSS-2 on e (..., N), N >= 1
+    s = e.sum(axis=-1, keepdims=True)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        w = e / s
+    return np.where(s == 0, 1.0 / e.shape[-1], w)  # only exact zeros are uniform: NaN propagates (INPUT-5)
 
 
 def max_mse_weights(pred, target):
@@ -38,11 +53,15 @@ def max_mse_weights(pred, target):
 
     Where every e_i is 0 the weights are uniform 1/N (so they always sum to 1).
     """
-    e = _errors(pred, target)
-    s = e.sum(axis=-1, keepdims=True)
+    return _max_mse_weights(_errors(*_pair(pred, target, True)))
+
+
+def _max_mse(e):  # LOSS-1 per sample on e (..., N), N >= 1 -> (...)
+    m = e.max(axis=-1, keepdims=True)
     with np.errstate(invalid="ignore", divide="ignore"):
-        w = e / s
-    return np.where(s == 0, 1.0 / e.shape[-1], w)  # only exact zeros are uniform: NaN propagates (INPUT-5)
+        r = e / m
+        val = m[..., 0] * np.sum(r * r, axis=-1) / np.sum(r, axis=-1)
+    return np.where(m[..., 0] == 0, 0.0, val)  # only exact zeros give 0: NaN errors give NaN (INPUT-5)
 
 
 def max_mse(pred, target, reduction="mean"):
@@ -52,22 +71,17 @@ def max_mse(pred, target, reduction="mean"):
     so neither e^2 overflows nor underflows.
     """
     check.choice(reduction, "reduction", {"mean", "none"})
-    e = _errors(pred, target)
-    m = e.max(axis=-1, keepdims=True)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        r = e / m
-        val = m[..., 0] * np.sum(r * r, axis=-1) / np.sum(r, axis=-1)
-    val = np.where(m[..., 0] == 0, 0.0, val)  # only exact zeros give 0: NaN errors give NaN (INPUT-5)
+    val = _max_mse(_errors(*_pair(pred, target, True)))
     return float(np.mean(val)) if reduction == "mean" else val
+
+
+def _max_mse_mean(pred, target):  # LOSS-1, reduction "mean", on checked (..., N, 3) arrays of one shape
+    return float(np.mean(_max_mse(_errors(pred, target))))
 
 
 def mse(pred, target):
     """LOSS-3. torch F.mse_loss(reduction="mean"): mean of (pred - target)^2; shapes must match."""
-    pred, target = check.as_float(pred, "pred"), check.as_float(target, "target")
-    check.same_shape(pred, target, "pred", "target")
-    if pred.size == 0:
-        raise ValueError(f"pred: expected a non-empty array, got shape {tuple(pred.shape)}")
-    return _mse(pred, target)
+    return _mse(*_pair(pred, target, False))
 
 
 def _mse(pred, target):  # LOSS-3 on checked arrays of one shape
@@ -175,9 +189,18 @@ def _dicts(pred, gt):  # INPUT-9: pred a dict or a non-empty list of dicts, gt a
     return preds
 
 
+# loss_base -> (points, the pure loss): maxMSE takes (..., N, 3) pairs, mse any non-empty pair
+_BASES = {"maxmse": (True, _max_mse_mean), "mse": (False, _mse)}
+
+
 def _base(loss_base):
-    check.choice(loss_base, "loss_base", {"maxmse", "mse"})
-    return max_mse if loss_base == "maxmse" else mse
+    check.choice(loss_base, "loss_base", set(_BASES))
+    return _BASES[loss_base]
+
+
+def _term(base, pred, target):  # one term: its pair checked once (as max_mse / mse check it), then the pure loss
+    points, fn = base
+    return fn(*_pair(pred, target, points))
 
 
 def mano_loss(pred, gt, *, lambdas=None, loss_base="maxmse"):
@@ -188,28 +211,31 @@ def mano_loss(pred, gt, *, lambdas=None, loss_base="maxmse"):
     regul_manopose_loss, mano_total_loss. loss_base "maxmse" uses maxMSE for verts and joints only.
     """
     lam = _lambdas(MANO_LOSS_LAMBDAS, lambdas)
-    fn = _base(loss_base)
+    base, mse_base = _base(loss_base), _BASES["mse"]
     preds = _dicts(pred, gt)
+    on = [  # (term name, lambda, loss, key) of the supervised terms that are on
+        (name, lam[lk], fn, key)
+        for name, lk, fn, key in (
+            ("mano_mesh3d_loss", "verts3d", base, "verts3d"),
+            ("mano_joints3d_loss", "joints3d", base, "joints3d"),
+            ("manopose_loss", "manopose", mse_base, "mano_pose"),
+            ("manoshape_loss", "manoshape", mse_base, "mano_shape"),
+        )
+        if lam[lk] is not None and key in gt
+    ]
+    g = {key: check.as_float(gt[key], "target") for _, _, _, key in on}  # gt checked once, not per pred
     total, terms = 0.0, {}
     for i, p in enumerate(preds):
-        cur = {}
-        if lam["verts3d"] is not None and "verts3d" in gt:
-            cur["mano_mesh3d_loss"] = lam["verts3d"] * fn(_get(p, "verts3d", "pred"), gt["verts3d"])
-        if lam["joints3d"] is not None and "joints3d" in gt:
-            cur["mano_joints3d_loss"] = lam["joints3d"] * fn(_get(p, "joints3d", "pred"), gt["joints3d"])
-        if lam["manopose"] is not None and "mano_pose" in gt:
-            cur["manopose_loss"] = lam["manopose"] * mse(_get(p, "mano_pose", "pred"), gt["mano_pose"])
-        if lam["manoshape"] is not None and "mano_shape" in gt:
-            cur["manoshape_loss"] = lam["manoshape"] * mse(_get(p, "mano_shape", "pred"), gt["mano_shape"])
+        cur = {name: w * _term(fn, _get(p, key, "pred"), g[key]) for name, w, fn, key in on}
         if lam["regulshape"]:
             s = check.as_float(_get(p, "mano_shape", "pred"), "pred['mano_shape']")
-            cur["regul_manoshape_loss"] = lam["regulshape"] * mse(s, np.zeros_like(s))  # mse: refuses an empty s
+            cur["regul_manoshape_loss"] = lam["regulshape"] * _term(mse_base, s, np.zeros_like(s))  # refuses an empty s
         if lam["regulpose"]:
             q = check.as_float(_get(p, "mano_pose", "pred"), "pred['mano_pose']")
             if q.ndim < 2:
                 raise ValueError(f"pred['mano_pose']: expected shape (B, 16, ...) , got {tuple(q.shape)}")
             q = q[:, 3:]
-            cur["regul_manopose_loss"] = lam["regulpose"] * mse(q, np.zeros_like(q))
+            cur["regul_manopose_loss"] = lam["regulpose"] * _term(mse_base, q, np.zeros_like(q))
         total += sum(cur.values())
         if i == len(preds) - 1:
             terms = cur
@@ -266,19 +292,19 @@ def dynamic_mano_loss(pred, gt, batch, T, *, lambdas=None, loss_base="maxmse", t
     for i, p in enumerate(preds):
         cur = {}
         for kind, key, lk, name in _DYNAMIC_TERMS:
-            f = mse if key == "mano_pose" else base
+            f = _BASES["mse"] if key == "mano_pose" else base
             if lam[lk] is None or key not in g or f"{'t' if kind == 'end2end' else 'fw'}_{key}" not in p:
                 continue
             if kind == "dynamic":
                 fw = _seq(p[f"fw_{key}"], batch, T, f"pred['fw_{key}']")
                 bw = _seq(_get(p, f"bw_{key}", "pred"), batch, T, f"pred['bw_{key}']")
-                cur[name] = lam[lk] * (f(fw[:, :-1], g[key][:, 1:]) + f(bw[:, 1:], g[key][:, :-1]))
+                cur[name] = lam[lk] * (_term(f, fw[:, :-1], g[key][:, 1:]) + _term(f, bw[:, 1:], g[key][:, :-1]))
             elif kind == "temporal":
                 cur[name] = lam[lk] * (
-                    f(p[f"fw_{key}"], _get(p, key, "pred")) + f(_get(p, f"bw_{key}", "pred"), p[key])
+                    _term(f, p[f"fw_{key}"], _get(p, key, "pred")) + _term(f, _get(p, f"bw_{key}", "pred"), p[key])
                 )
             else:
-                cur[name] = lam[lk] * f(p[f"t_{key}"], g[key][:, c])
+                cur[name] = lam[lk] * _term(f, p[f"t_{key}"], g[key][:, c])
         total += sum(cur.values())
         if i == len(preds) - 1:
             terms = cur

@@ -8,7 +8,7 @@ import inspect
 import numpy as np
 import pytest
 
-from deformer_ref import _checks, attention, mano, model, params
+from deformer_ref import _checks, attention, losses, mano, model, params
 
 TINY = model.DeformerConfig.tiny()
 
@@ -54,3 +54,21 @@ def test_small_multi_head_attention_checks_once(count_checks, rng):
     count_checks["n"] = 0
     attention.multi_head_attention(x, x, x, p, 4)
     assert count_checks["n"] <= 15, count_checks["n"]  # 35 before
+
+
+def test_mano_loss_checks_each_pair_once(count_checks, rng):
+    def frame():
+        return {
+            "verts3d": rng.normal(size=(2, 20, 3)),
+            "joints3d": rng.normal(size=(2, 21, 3)),
+            "mano_pose": rng.normal(size=(2, 16, 3, 3)),
+            "mano_shape": rng.normal(size=(2, 10)),
+        }
+
+    gt, preds = frame(), [frame() for _ in range(3)]
+    count_checks["n"] = 0
+    losses.mano_loss(preds, gt)
+    # loss_base (1) and gt's 4 arrays once (4); per pred, each term's pair once: the pred's checks
+    # (maxMSE 3, mse 2) and the checked target's no-op cast (1), 4 + 4 + 3 + 3: 5 + 3 * 14 = 47
+    # (49 through the public losses, which also re-checked reduction per term)
+    assert count_checks["n"] <= 47, count_checks["n"]
