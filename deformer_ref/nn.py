@@ -7,6 +7,8 @@ modules call those on arrays they have checked.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from . import _checks as check
@@ -78,11 +80,20 @@ def _softmax(x, axis=-1, out=None):
     """NN-4: exp(x - m) / sum exp(x - m), m = the max of each slice along `axis`.
 
     x float64 (...); out=x overwrites x (attention's fresh scores), out=None leaves it alone."""
-    with np.errstate(invalid="ignore"):  # -inf - (-inf) and inf - inf are NaN, as documented
-        e = np.subtract(x, np.maximum.reduce(x, axis=axis, keepdims=True), out=out)  # x - m
+    m = np.maximum.reduce(x, axis=axis, keepdims=True)
+    if m.size <= _FEW and math.isfinite(sum(m.ravel().tolist())):  # every max finite: x - m is quiet
+        e = np.subtract(x, m, out=out)  # x - m
+    else:  # -inf - (-inf) and inf - inf are NaN, as documented, and quiet
+        with np.errstate(invalid="ignore"):
+            e = np.subtract(x, m, out=out)
     np.exp(e, out=e)
     e /= np.add.reduce(e, axis=axis, keepdims=True)  # / sum exp(x - m)
     return e
+
+
+# Up to this many slices their maxes are checked in Python first: np.errstate costs as much as a
+# ufunc call on a small x (finite maxes whose sum overflows take the errstate route: same bits)
+_FEW = 64
 
 
 def softmax(x, axis=-1):

@@ -1,5 +1,7 @@
 """nn: NN-1..NN-6."""
 
+import warnings
+
 import numpy as np
 import pytest
 from hypothesis import given
@@ -63,6 +65,19 @@ def test_softmax_shift_invariant_and_masked_row(rng):
     e = np.exp(x)
     np.testing.assert_allclose(nn.softmax(x, axis=0), e / e.sum(0), rtol=1e-13)
     assert np.all(np.isnan(nn.softmax(np.full(4, -np.inf))))
+
+
+@pytest.mark.parametrize("rows", [2, 100])  # nn._FEW = 64: the maxes checked in Python, or errstate always
+def test_softmax_non_finite_rows_are_nan_and_silent(rows, rng):  # NN-4: as torch, no warning
+    x = rng.normal(size=(rows, 5))
+    ref = nn.softmax(x)
+    x[0], x[1, 2] = -np.inf, np.inf
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        got = nn.softmax(x)
+        assert np.isnan(nn.softmax(np.full((rows, 3), np.nan))).all()
+    assert np.isnan(got[:2]).all()
+    np.testing.assert_array_equal(got[2:], ref[2:])  # the other rows: the same bits on either route
 
 
 def test_softmax_accuracy_at_any_magnitude(rng):  # NN-4: the max shift keeps every slice finite and accurate
