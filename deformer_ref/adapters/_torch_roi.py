@@ -1,4 +1,4 @@
-"""A torch ROIAlign with torchvision's kernel semantics (spec/roi.md ROI-1..10, ROI-11..13), for
+"""A torch ROIAlign with torchvision's kernel semantics (spec/roi.md ROI-1..12), for
 ports whose torchvision has no compiled ops (PORT-17); re-exported by deformer_ref.adapters.torch.
 
 Written from spec/roi.md: every step runs in the features' dtype, as torchvision's CPU kernel
@@ -11,9 +11,9 @@ import math
 
 import torch
 
-__all__ = ["roi_align"]
+from ..roi import _MAX_SAMPLES  # ROI-7: samples per box beyond which a box is refused
 
-_MAX_SAMPLES = 1 << 22  # ROI-7: samples per box beyond which a box is refused
+__all__ = ["roi_align"]
 
 
 def _as_rows(boxes, features):
@@ -34,24 +34,10 @@ def _as_rows(boxes, features):
     return boxes.to(features.dtype)
 
 
-def _axis(start, bin_size, bins, grid, taken, size, dt, pure):
-    """ROI-3/4 along one axis -> (in_range, low, high, w_low, w_high), each (bins, taken)."""
-    p = torch.arange(bins, dtype=dt)[:, None]
-    i = torch.arange(taken, dtype=dt)[None, :]
-    g = torch.tensor(float(grid), dtype=dt)
-    c = start + p * bin_size + ((i + 0.5) * (bin_size / g) if pure else (i + 0.5) * bin_size / g)
-    ok = torch.ones_like(c, dtype=torch.bool) if pure else (c >= -1.0) & (c <= size)
-    c = torch.clamp(c, min=0.0)
-    low = torch.floor(c).to(torch.int64)
-    end = low >= size - 1
-    low = torch.where(end, torch.full_like(low, size - 1), low)
-    high = torch.where(end, low, low + 1)
-    frac = torch.where(end, torch.zeros_like(c), c - low.to(dt))
-    return ok, low, high, 1.0 - frac, frac
-
-
-def _one_box(fmap, box, oh, ow, scale, sampling_ratio, aligned, pure):
-    dt, (Cn, H, W) = fmap.dtype, fmap.shape
+def _box_geometry(fmap, box, oh, ow, scale, sampling_ratio, aligned):
+    """ROI-2/3 in the features' dtype: box (4,) x1 y1 x2 y2 -> (y_s, x_s, bin_h, bin_w, g_h, g_w);
+    ROI-7 refuses a box needing more than roi._MAX_SAMPLES samples (an empty grid is ROI-6)."""
+    dt = fmap.dtype
     off = 0.5 if aligned else 0.0
     x1, y1, x2, y2 = (box[k] * torch.tensor(scale, dtype=dt) - off for k in range(4))  # ROI-2, in dt
     roi_w, roi_h = x2 - x1, y2 - y1
@@ -63,27 +49,75 @@ def _one_box(fmap, box, oh, ow, scale, sampling_ratio, aligned, pure):
         gh = gw = sampling_ratio
     else:  # ROI-11: the ceiling of the size quotient in the features' dtype
         gh, gw = int(torch.ceil(roi_h / oh)), int(torch.ceil(roi_w / ow))
-    if gh <= 0 or gw <= 0:  # ROI-6
-        return fmap.new_zeros((Cn, oh, ow))
-    if gh * gw * oh * ow > _MAX_SAMPLES:
+    if gh > 0 and gw > 0 and gh * gw * oh * ow > _MAX_SAMPLES:
         raise ValueError(
             f"boxes: a {float(roi_h):.3g} x {float(roi_w):.3g} ROI needs a {gh} x {gw} sampling grid per bin, "
             f"more than {_MAX_SAMPLES:,} samples per box (pass a sampling_ratio > 0)"
         )
-    th, tw = (min(gh, H), min(gw, W)) if pure and sampling_ratio <= 0 else (gh, gw)  # ROI-10
-    vy, y0, y1_, hy, ly = _axis(y1, bin_h, oh, gh, th, H, dt, pure)
-    vx, x0, x1_, hx, lx = _axis(x1, bin_w, ow, gw, tw, W, dt, pure)
-    ok = vy[:, :, None, None] & vx[None, None, :, :]  # (oh, th, ow, tw)
-    flat = fmap.reshape(Cn, H * W)
-    acc = None
-    for yi, wy in ((y0, hy), (y1_, ly)):
-        for xi, wx in ((x0, hx), (x1_, lx)):
-            # an out-of-range sample reads cell (0, 0) with weight 0 (ROI-8: NaN there propagates)
-            pos = torch.where(ok, yi[:, :, None, None] * W + xi[None, None, :, :], 0)
-            w = torch.where(ok, wy[:, :, None, None] * wx[None, None, :, :], torch.zeros((), dtype=dt))
-            term = flat[:, pos] * w
-            acc = term if acc is None else acc + term
-    return acc.sum(dim=(2, 4)) / float(gh * gw)
+    return y1, x1, bin_h, bin_w, gh, gw
+
+
+def _axis_taps(coord, size):
+    """ROI-4 along one axis: coord (bins, taken) -> (low, high, w_low, w_high). Clamped below at 0;
+    at or past size - 1 both taps are size - 1; weights 1 - l and l, l = coord - low."""
+    c = torch.clamp(coord, min=0.0)
+    low = torch.floor(c).to(torch.int64)
+    end = low >= size - 1
+    low = torch.where(end, torch.full_like(low, size - 1), low)
+    high = torch.where(end, low, low + 1)
+    frac = torch.where(end, torch.zeros_like(c), c - low.to(coord.dtype))
+    return low, high, 1.0 - frac, frac
+
+
+def _tap_mean(fmap, ys, xs, inside, count):
+    """ROI-4/5: the mean over each bin's samples of w1 v1 + w2 v2 + w3 v3 + w4 v4.
+
+    fmap (C, H, W); ys (oh, gh), xs (ow, gw) sample coordinates; inside (oh, gh, ow, gw) bool (an
+    outside sample reads cell (0, 0) with weight 0: ROI-8, NaN there propagates); count: the
+    divisor. -> (C, oh, ow)."""
+    n_ch, H, W = fmap.shape
+    y_lo, y_hi, wy_lo, wy_hi = (a[:, :, None, None] for a in _axis_taps(ys, H))  # (oh, gh, 1, 1)
+    x_lo, x_hi, wx_lo, wx_hi = (a[None, None] for a in _axis_taps(xs, W))  # (1, 1, ow, gw)
+    zero = torch.zeros((), dtype=fmap.dtype)
+
+    def tap(yi, xi, wy, wx):  # flat index and weight of one of the four neighbours
+        return torch.where(inside, yi * W + xi, 0), torch.where(inside, wy * wx, zero)
+
+    (p1, w1), (p2, w2) = tap(y_lo, x_lo, wy_lo, wx_lo), tap(y_lo, x_hi, wy_lo, wx_hi)
+    (p3, w3), (p4, w4) = tap(y_hi, x_lo, wy_hi, wx_lo), tap(y_hi, x_hi, wy_hi, wx_hi)
+    v = fmap.reshape(n_ch, H * W)
+    value = v[:, p1] * w1 + v[:, p2] * w2 + v[:, p3] * w3 + v[:, p4] * w4  # w1 v1 + ... + w4 v4
+    return value.sum(dim=(2, 4)) / count
+
+
+def _kernel_box(fmap, box, oh, ow, scale, sampling_ratio, aligned):
+    """ROI-2..6 (torchvision's kernels) for one box: fmap (C, H, W), box (4,) -> (C, oh, ow)."""
+    dt, (H, W) = fmap.dtype, fmap.shape[1:]
+    y_s, x_s, bin_h, bin_w, gh, gw = _box_geometry(fmap, box, oh, ow, scale, sampling_ratio, aligned)
+    if gh <= 0 or gw <= 0:  # ROI-6: empty grid
+        return fmap.new_zeros((fmap.shape[0], oh, ow))
+    gy, gx = torch.tensor(float(gh), dtype=dt), torch.tensor(float(gw), dtype=dt)
+    i, j = torch.arange(gh, dtype=dt)[None, :], torch.arange(gw, dtype=dt)[None, :]
+    ys = y_s + torch.arange(oh, dtype=dt)[:, None] * bin_h + (i + 0.5) * bin_h / gy  # ROI-3, (oh, gh)
+    xs = x_s + torch.arange(ow, dtype=dt)[:, None] * bin_w + (j + 0.5) * bin_w / gx  # (ow, gw)
+    inside = ((ys >= -1.0) & (ys <= H))[:, :, None, None] & ((xs >= -1.0) & (xs <= W))[None, None]  # ROI-4
+    return _tap_mean(fmap, ys, xs, inside, float(gh * gw))
+
+
+def _pure_torch_box(fmap, box, oh, ow, scale, sampling_ratio, aligned):
+    """ROI-10 (torchvision's pure-PyTorch `_roi_align`) for one box: no out-of-range rule, an
+    adaptive grid truncated to H (W) samples per bin axis, offsets rounded as (i + 0.5) * (bin / g)."""
+    dt, (H, W) = fmap.dtype, fmap.shape[1:]
+    y_s, x_s, bin_h, bin_w, gh, gw = _box_geometry(fmap, box, oh, ow, scale, sampling_ratio, aligned)
+    if gh <= 0 or gw <= 0:  # ROI-6: empty grid
+        return fmap.new_zeros((fmap.shape[0], oh, ow))
+    th, tw = (min(gh, H), min(gw, W)) if sampling_ratio <= 0 else (gh, gw)
+    gy, gx = torch.tensor(float(gh), dtype=dt), torch.tensor(float(gw), dtype=dt)
+    i, j = torch.arange(th, dtype=dt)[None, :], torch.arange(tw, dtype=dt)[None, :]
+    ys = y_s + torch.arange(oh, dtype=dt)[:, None] * bin_h + (i + 0.5) * (bin_h / gy)  # (oh, th)
+    xs = x_s + torch.arange(ow, dtype=dt)[:, None] * bin_w + (j + 0.5) * (bin_w / gx)  # (ow, tw)
+    inside = torch.ones((oh, th, ow, tw), dtype=torch.bool)  # every sample is clamped, none is 0
+    return _tap_mean(fmap, ys, xs, inside, float(gh * gw))
 
 
 def roi_align(features, boxes, output_size, spatial_scale=1.0, sampling_ratio=-1, aligned=False, *, compat=None):
@@ -132,8 +166,6 @@ def roi_align(features, boxes, output_size, spatial_scale=1.0, sampling_ratio=-1
             f"at row {k}"
         )
     oh, ow = int(output_size[0]), int(output_size[1])
-    outs = [
-        _one_box(features[int(r[0])], r[1:], oh, ow, scale, sampling_ratio, aligned, compat == "pure_torch")
-        for r in rows
-    ]
+    one_box = _kernel_box if compat is None else _pure_torch_box
+    outs = [one_box(features[int(r[0])], r[1:], oh, ow, scale, sampling_ratio, aligned) for r in rows]
     return torch.stack(outs) if outs else features.new_zeros((0, features.shape[1], oh, ow))
