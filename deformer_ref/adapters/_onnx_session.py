@@ -162,7 +162,9 @@ class Route:
         opts.graph_optimization_level = LEVELS[self.optimization]
         opts.intra_op_num_threads = self.threads
         opts.inter_op_num_threads = 1
-        opts.log_severity_level = 3
+        opts.log_severity_level = (
+            4  # fatal only: onnxruntime logs colour codes raw to stderr; its errors reach us as exceptions
+        )
         for k, v in self.session_config.items():
             opts.add_session_config_entry(k, v)
         return ort.InferenceSession(model_bytes, sess_options=opts, providers=list(self.providers))
