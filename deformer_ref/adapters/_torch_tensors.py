@@ -87,8 +87,24 @@ def _checked_values(own, pairs, dtype):
         if a.shape != tuple(own[k].shape):
             raise ValueError(f"{where}: given {a.shape}, module {tuple(own[k].shape)}")
         _fits(a, target, where)
-        out[k] = (torch.from_numpy(a).to(target), a)
+        t = torch.from_numpy(a).to(target)
+        if target.is_floating_point and a.size:
+            _no_overflow(a, t, target, where)
+        out[k] = (t, a)
     return out
+
+
+def _no_overflow(a, t, target, where):
+    """PORT-4. Refuse a finite value that became +-inf in `target` (1e300 into float32, 1e39 into
+    bfloat16): an overflow is silent rounding of the worst kind."""
+    finite = torch.from_numpy(np.isfinite(a) if a.dtype.kind == "f" else np.ones(a.shape, dtype=bool))
+    overflow = finite & torch.isinf(t)
+    if bool(overflow.any()):
+        worst = float(np.max(np.abs(a[overflow.numpy()])))
+        raise ValueError(
+            f"{where}: {int(overflow.sum())} finite value(s) overflow {target} (largest magnitude {worst:.6g}, "
+            f"beyond its maximum {torch.finfo(target).max:.6g}); refused, not rounded to inf"
+        )
 
 
 def _snapshot(module):

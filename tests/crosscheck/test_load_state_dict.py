@@ -145,3 +145,23 @@ def test_low_precision_tensors_load_exactly():  # PORT-2, PORT-4
     w = torch.randn(2, 3).to(torch.bfloat16)
     lin = A.load_state_dict(nn.Linear(3, 2), {"weight": w, "bias": torch.zeros(2)}, torch.float64)
     assert torch.equal(lin.weight.detach(), w.double())
+
+
+@pytest.mark.parametrize(
+    ("value", "dtype"),
+    [(1e300, torch.float32), (1e39, torch.bfloat16), (7e4, torch.float16), (2.0**128, torch.float32)],
+)
+def test_a_finite_value_that_overflows_the_dtype_is_refused_by_key(value, dtype):
+    """PORT-4: a finite value beyond the dtype's largest (finfo.max) would load as inf: refused,
+    naming the key, and the module is left as it was. inf itself stays inf (it is not rounding)."""
+    assert value > torch.finfo(dtype).max
+    m = nn.Linear(3, 2, dtype=torch.float32)
+    snap = _snapshot(m)
+    w = np.zeros((2, 3))
+    w[1, 2] = value
+    with pytest.raises(ValueError, match=r"state\['weight'\].*overflow"):
+        A.load_state_dict(m, {"weight": w, "bias": np.zeros(2)}, dtype)
+    assert _same(m, snap)
+    w[1, 2] = np.inf
+    A.load_state_dict(m, {"weight": w, "bias": np.zeros(2)}, dtype)
+    assert torch.isinf(m.weight[1, 2]) and m.weight.dtype == dtype
