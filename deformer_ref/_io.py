@@ -62,11 +62,27 @@ def _kind(mode) -> str:
 
 
 def read_bounded(fh, path, error, max_bytes: int) -> bytes:
-    """Read the whole file object, refusing more than `max_bytes` (the file may grow after fstat)."""
-    data = fh.read(max_bytes + 1)
-    if len(data) > max_bytes:
-        raise error(f"{path}: file larger than the limit of {max_bytes} bytes")
-    return data
+    """Read the whole file object, refusing more than `max_bytes` (the file may grow after fstat).
+
+    Only what the file holds is allocated: the fstat'ed size (bounded by `max_bytes`) plus one
+    byte, read in chunks of at most 16 MiB, so a generous limit (a manifest's declared bytes)
+    never allocates memory the file does not fill.
+    """
+    try:
+        size = os.fstat(fh.fileno()).st_size
+    except (OSError, AttributeError, ValueError):
+        size = 0
+    want = min(max(size, 0), max_bytes) + 1  # the +1 byte sees a file grown past the limit
+    chunks, got = [], 0
+    while True:
+        chunk = fh.read(min(want - got, 1 << 24) if got < want else 1 << 16)
+        if not chunk:
+            break
+        chunks.append(chunk)
+        got += len(chunk)
+        if got > max_bytes:
+            raise error(f"{path}: file larger than the limit of {max_bytes} bytes")
+    return b"".join(chunks)
 
 
 def check_dtype(dt, where, error, extra_kinds: str = "") -> np.dtype:

@@ -77,6 +77,8 @@ def run_case(fn, st, case, atol, rtol, repro, timeout=None, profile=None, who="t
             res.status, res.message = "skip", outcome["error"]
             return res
         res.status, res.message = "error", f"{who} raised {outcome['error']}"
+        if who == "the oracle" and case.user and outcome["kind"] == "MemoryError":
+            res.message = _too_large(case)
         if outcome["kind"] == "KeyboardInterrupt":
             raise _Interrupted(res)
         return res
@@ -120,6 +122,33 @@ def run_case(fn, st, case, atol, rtol, repro, timeout=None, profile=None, who="t
     return res
 
 
+def _missing(c, golden_dir) -> str:
+    """'missing from the store' with the command that writes case `c` (a large case is written only
+    by --include-large --only; a --golden-dir store by the same command with its --golden-dir)."""
+    cmd = "deformer-ref golden regenerate"
+    if c.large:
+        cmd += f" --include-large --only {c.id}"
+    if golden_dir is not None:
+        cmd += f" --golden-dir {printable(shlex.quote(str(golden_dir)))}"
+    return f"missing from the store (run {cmd})"
+
+
+def _too_large(c) -> str:
+    """For a user case, the oracle running out of memory on the stored inputs is the store's sizes
+    being absurd (store damage, GOLD-21), not the oracle's failure."""
+    return (
+        f"store damaged: {store.MANIFEST}: case {c.id}: its stored inputs declare sizes the oracle "
+        "cannot hold in memory (MemoryError; an inflated shape or size in the manifest?)"
+    )
+
+
+def _oracle_failed(c, exc, where="") -> str:
+    """The message of the oracle failing on case `c`'s stored inputs (store damage: _too_large)."""
+    if c.user and isinstance(exc, MemoryError):
+        return _too_large(c)
+    return f"the oracle raised {backends.describe(exc)}{where}"
+
+
 def _checked_case(be, st, c, profile, repro, timeout) -> CaseResult:
     """One case of check(): the backend's function looked up and run; nothing the backend does
     escapes as an exception (a KeyboardInterrupt stops the run with the report so far)."""
@@ -134,7 +163,7 @@ def _checked_case(be, st, c, profile, repro, timeout) -> CaseResult:
             except (StoreDamaged, codec.CaseDamaged) as exc:
                 bad = str(exc) if isinstance(exc, StoreDamaged) else f"store damaged: {exc}"
             except Exception as exc:
-                bad = f"the oracle raised {backends.describe(exc)} on the stored inputs"
+                bad = _oracle_failed(c, exc, " on the stored inputs")
             if bad:
                 return CaseResult(c.id, c.function, "error", repro=repro, message=bad)
         return run_case(fn, st, c, atol, rtol, repro, timeout, profile)
@@ -218,11 +247,7 @@ def verify(golden_dir=None, include_large=None, progress=None) -> Report:
             if progress:
                 progress(f"[{i + 1}/{len(cases)}] {c.id}")
             if c.id not in st.ids():
-                rep.results.append(
-                    CaseResult(
-                        c.id, c.function, "error", message="missing from the store (run deformer-ref golden regenerate)"
-                    )
-                )
+                rep.results.append(CaseResult(c.id, c.function, "error", message=_missing(c, golden_dir)))
                 continue
             fn, seen = registry.oracle_function(c), []
             if c.user:  # keep the oracle's result: its structure fixes the case's outputs (GOLD-22)
@@ -237,7 +262,7 @@ def verify(golden_dir=None, include_large=None, progress=None) -> Report:
             except BaseException as exc:  # the oracle's own comparison failing is the oracle's, never the backend's
                 if isinstance(exc, KeyboardInterrupt):
                     raise
-                res = CaseResult(c.id, c.function, "error", message=f"the oracle raised {backends.describe(exc)}")
+                res = CaseResult(c.id, c.function, "error", message=_oracle_failed(c, exc))
             rep.results.append(res)
     return rep
 

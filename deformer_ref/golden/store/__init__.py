@@ -181,7 +181,7 @@ class Archive:
             raise StoreDamaged(self.name, f"array {member!r} is compressed (the store is uncompressed)")
         dt = np.dtype(dtype)
         want = int(np.prod(shape, dtype=np.int64)) * dt.itemsize
-        if want > self.limit or info.file_size > want + 65536:
+        if want > self.limit or not want <= info.file_size <= want + 65536:
             raise StoreDamaged(
                 self.name, f"array {member!r}: {info.file_size} bytes for a declared {tuple(shape)} {dt.str}"
             )

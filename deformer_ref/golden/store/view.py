@@ -276,15 +276,19 @@ class Store:
         return e
 
     def _check_members(self, case, e):
-        """Every member of the case's file under `<case>/` is one the entry names (GOLD-11, GOLD-16)."""
+        """The members of the case's file under `<case>/` are exactly the ones the entry names (GOLD-11, GOLD-16)."""
         fname = store.file_of(case.component)
         if not os.path.lexists(self.dir / fname):
             return  # reported as a missing file when an array is read
         names = {f"{case.local}/{k}" for k in e["arrays"]}
         names.update(f"{case.local}/out/{o.get('name')}" for o in e["outputs"] if isinstance(o, dict))
-        extra = sorted(set(self._archive(fname).members_of(case.local)) - names)
+        stored = set(self._archive(fname).members_of(case.local))
+        extra = sorted(stored - names)
         if extra:
             raise StoreDamaged(fname, f"case {case.id}: array {extra[0]!r} is in no manifest entry")
+        absent = sorted(names - stored)  # an entry naming an array the file lacks (even an unused one)
+        if absent:
+            raise StoreDamaged(fname, f"missing array {absent[0]!r}")
 
     def model(self, digest):
         if digest not in self._models:
