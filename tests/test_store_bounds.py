@@ -31,11 +31,12 @@ runpy.run_module("deformer_ref", run_name="__main__")
 """
 
 
-def _limited(*args):
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
+def _limited(*args, cwd=ROOT):
+    """deformer-ref *args in a subprocess limited to LIMIT bytes of address space, run in `cwd`."""
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), str(cwd)]))
     code = _RUN.format(limit=LIMIT)
     return subprocess.run(
-        [sys.executable, "-c", code, *args], capture_output=True, text=True, cwd=ROOT, timeout=300, env=env
+        [sys.executable, "-c", code, *args], capture_output=True, text=True, cwd=cwd, timeout=300, env=env
     )
 
 

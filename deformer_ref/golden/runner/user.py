@@ -6,7 +6,9 @@ from __future__ import annotations
 
 from .. import store
 from ..cases import registry
+from ..report.text import describe, one_line, printable, text_of
 from ..store import codec
+from ..store.regen import RefusedWrite
 from ..store.user import write_store
 from . import backends
 
@@ -17,11 +19,24 @@ def write_store_from(spec, directory, progress=None) -> list:
     module, imported as a backend is). Every refusal is a ValueError (one line, exit 2)."""
     try:
         cases = backends.load_backend(spec)
-        return write_store(directory, cases() if callable(cases) else cases, progress=progress)
+        if callable(cases):
+            try:
+                cases = cases()
+            except BaseException as exc:
+                if isinstance(exc, KeyboardInterrupt):
+                    raise
+                raise ValueError(f"cases {printable(spec)}: calling it raised {describe(exc)}") from None
+        return write_store(directory, cases, progress=progress)
     except backends.BackendLoadError as exc:
-        raise ValueError(str(exc).replace("backend", "cases", 1)) from None
-    except TypeError as exc:  # a bad case or input: the oracle's named error
-        raise ValueError(str(exc)) from None
+        raise ValueError(printable(str(exc).replace("backend", "cases", 1))) from None
+    except (TypeError, ValueError) as exc:  # a bad case or input: the oracle's named error, one line
+        raise ValueError(one_line(text_of(exc))) from None
+    except RefusedWrite as exc:
+        raise RefusedWrite(one_line(text_of(exc))) from None
+    except BaseException as exc:  # MemoryError, SystemExit, ...: one named line, exit 2
+        if isinstance(exc, KeyboardInterrupt):
+            raise
+        raise ValueError(f"cases {printable(spec)}: writing the store raised {describe(exc)}") from None
 
 
 def structure_error(st, c, result=None) -> str:

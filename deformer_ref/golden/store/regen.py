@@ -23,15 +23,18 @@ class RefusedWrite(Exception):
 
 
 # -------------------------------------------------------------------------------------- regenerate
-def _built(c, inputs=None):
+def _built(c, inputs=None, check=None):
     """(input spec, input arrays, models, outputs) of case c, computed by the oracle from its
-    builder's inputs (or from `inputs` = (args, kwargs), a user case's)."""
+    builder's inputs (or from `inputs` = (args, kwargs), a user case's); check(spec, arrays), when
+    given, runs on the encoded inputs before anything is decoded or run."""
     args, kwargs = c.build(np.random.default_rng(c.seed)) if inputs is None else inputs
     arrays, models = {}, {}
     spec = {
         "args": [codec.encode(a, f"in/args/{i}", arrays, models) for i, a in enumerate(args)],
         "kwargs": {k: codec.encode(v, f"in/kwargs/{k}", arrays, models) for k, v in kwargs.items()},
     }
+    if check is not None:
+        check(spec, arrays)
     built = {d: codec.model_from_arrays(a, side) for d, (side, a) in models.items()}
     args, kwargs = codec.decode_inputs(spec, arrays.__getitem__, built.__getitem__)  # the stored form is what runs
     outs = codec.flatten(registry.oracle_function(c)(*args, **kwargs))

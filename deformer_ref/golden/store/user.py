@@ -12,18 +12,115 @@ from __future__ import annotations
 import os
 import pathlib
 
+import numpy as np
+
+from ..._guard import text_of
 from .. import store
 from ..cases import registry
-from . import StoreDamaged
+from . import StoreDamaged, codec
 from .regen import RefusedWrite, _built, _entry, write_files
-from .view import Store, forget
+from .view import Store, _check_json_sizes, forget
 
 __all__ = ["write_store"]
 
 
+def _plain(value, what) -> str:
+    """`value` if it is a plain str (a str subclass is refused: its __str__ or __eq__ is code)."""
+    if type(value) is not str:
+        sub = " (a str subclass: pass str(...) of it)" if isinstance(value, str) else ""
+        raise ValueError(f"{what}: expected a string, got {type(value).__name__}{sub}")
+    return value
+
+
 def _case(name, function):
-    cid = name if isinstance(name, str) and "/" in name else f"{str(function).split('.', 1)[0]}/{name}"
+    name = _plain(name, "cases: a case name")
+    function = _plain(function, f"cases[{name!r}]: function (e.g. 'nn.softmax')")
+    cid = name if "/" in name else f"{function.split('.', 1)[0]}/{name}"
     return registry.user_case(cid, function)
+
+
+def _kwargs(name, kwargs) -> dict:
+    out = {}
+    for k, v in kwargs.items():
+        k = _plain(k, f"cases[{name!r}]: a keyword")
+        if not k.isidentifier():
+            raise ValueError(f"cases[{name!r}]: keyword {k!r} is not an identifier")
+        out[k] = v
+    return out
+
+
+def _check_arrays(c, args, kwargs, depth=0):
+    """ValueError before anything is copied: an input array larger than a store file may hold
+    (store.LARGE_CAP, GOLD-18; its nbytes, whatever its strides) could never be read back."""
+    if depth > 64:
+        raise ValueError(f"case {c.id}: inputs nested too deeply")
+    for v in list(args) + list(kwargs.values()):
+        if isinstance(v, np.ndarray) and v.nbytes > store.LARGE_CAP:
+            raise ValueError(
+                f"case {c.id}: an input array of shape {v.shape} {v.dtype} is {v.nbytes} bytes, more than "
+                f"the {store.LARGE_CAP} bytes a user store file may hold"
+            )
+        if isinstance(v, (list, tuple)):
+            _check_arrays(c, v, {}, depth + 1)
+        elif isinstance(v, dict):
+            _check_arrays(c, (), v, depth + 1)
+
+
+def _check_spec(c, spec, arrays):
+    """The bounds verify applies to a user case's JSON inputs (GOLD-21), before the oracle runs."""
+    try:
+        _check_json_sizes(c, spec)
+    except StoreDamaged as exc:
+        raise ValueError(exc.reason) from None
+
+
+def _build(c, args, kwargs):
+    """_built for a user case: every failure but KeyboardInterrupt is a ValueError naming the case
+    (the oracle's own ValueError / TypeError pass as they are)."""
+    try:
+        _check_arrays(c, args, kwargs)
+        return _built(c, (args, kwargs), check=lambda spec, arrays: _check_spec(c, spec, arrays))
+    except (ValueError, TypeError):
+        raise
+    except codec.CaseDamaged as exc:
+        raise ValueError(f"case {c.id}: {text_of(exc)}") from None
+    except MemoryError:
+        raise ValueError(f"case {c.id}: out of memory storing its inputs or running the oracle on them") from None
+    except RecursionError:
+        raise ValueError(f"case {c.id}: inputs nested too deeply") from None
+    except Exception as exc:  # noqa: BLE001 - one line naming the case, never a traceback
+        raise ValueError(f"case {c.id}: the oracle raised {type(exc).__name__}: {text_of(exc)}") from None
+
+
+def _prepare(d):
+    """The ancestors of `d` (d included) that do not exist yet; RefusedWrite if `d` exists and is
+    neither a user store nor an empty directory (GOLD-20: anything else is refused)."""
+    if os.path.lexists(d) and not (d.is_dir() and not d.is_symlink()):
+        raise RefusedWrite(f"refusing to write into {d}: not a directory")
+    if d.is_dir() and not os.path.lexists(d / store.MANIFEST) and any(os.scandir(d)):
+        raise RefusedWrite(
+            f"refusing to write into {d}: it holds files but no {store.MANIFEST}, so it is not a store "
+            "(write a user store into a new or empty directory, or over a user store)"
+        )
+    missing, p = [], d
+    while not os.path.lexists(p) and p != p.parent:
+        missing.append(p)
+        p = p.parent
+    return missing
+
+
+def _undo(d, created, files):
+    """After a failed write into directories this call created: remove what it wrote and them."""
+    for f in list(files) + [store.MANIFEST]:
+        try:
+            os.unlink(d / f)
+        except OSError:
+            pass
+    for p in created:
+        try:
+            os.rmdir(p)
+        except OSError:
+            break
 
 
 def write_store(directory, cases, *, progress=None) -> list:
@@ -60,11 +157,12 @@ def write_store(directory, cases, *, progress=None) -> list:
         function, args, kwargs = value
         if not isinstance(args, (list, tuple)) or not isinstance(kwargs, dict):
             raise TypeError(f"cases[{name!r}]: args must be a list and kwargs a dict")
-        built.append((_case(name, function), list(args), dict(kwargs)))
+        c = _case(name, function)
+        built.append((c, list(args), _kwargs(c.local, kwargs)))
     ids = [c.id for c, _, _ in built]
     if len(set(ids)) != len(ids):
         raise ValueError(f"cases: two names give the same case id ({sorted(ids)})")
-    d.mkdir(parents=True, exist_ok=True)
+    created = _prepare(d)
     old_manifest = {"cases": {}, "models": {}}
     if os.path.lexists(d / store.MANIFEST):
         try:
@@ -78,13 +176,19 @@ def write_store(directory, cases, *, progress=None) -> list:
     for i, (c, args, kwargs) in enumerate(built):
         if progress:
             progress(f"[{i + 1}/{len(built)}] {c.id}")
-        spec, arrays, used, outs = _built(c, (args, kwargs))
+        spec, arrays, used, outs = _build(c, args, kwargs)
         models.update(used)
         entries[c.id] = _entry(c, spec, arrays, outs)
         entries[c.id]["seed"] = None
         f = files.setdefault(store.file_of(c.component), {})
         f.update({f"{c.local}/{k}": v for k, v in arrays.items()})
         f.update({f"{c.local}/out/{n}": a for n, _, a in outs})
-    write_files(d, entries, files, models, old_manifest, user=True)
-    forget(d)
+    d.mkdir(parents=True, exist_ok=True)
+    try:
+        write_files(d, entries, files, models, old_manifest, user=True)
+    except BaseException:
+        _undo(d, created, files if created else ())
+        raise
+    finally:
+        forget(d)
     return ids
