@@ -30,11 +30,13 @@ MODULE = textwrap.dedent(
     def oom(): raise MemoryError
     def exit3(): raise SystemExit(3)
     def exit0(): raise SystemExit(0)
+    bigint = {"bi": ("nn.softmax", [X], {"axis": 10**5000})}
     ok = {"soft": ("nn.softmax", [X], {})}
     """
 )
 
 CASES = {  # attr -> what the refusal names
+    "bigint": "input value 2**16609.. is beyond the user-store bound of 4096",
     "deep": "nested too deeply",
     "esckw": "keyword '\\x1b[2J' is not an identifier",
     "intkw": "a keyword: expected a string, got int",

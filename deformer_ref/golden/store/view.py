@@ -140,8 +140,9 @@ def _check_json_sizes(case, spec, depth=0):
         for v in spec:
             _check_json_sizes(case, v, depth + 1)
     elif isinstance(spec, int) and not isinstance(spec, bool) and abs(spec) > MAX_USER_INT:
+        shown = spec if abs(spec) < 1 << 64 else f"{'-' if spec < 0 else ''}2**{abs(spec).bit_length() - 1}.."
         raise StoreDamaged(
-            store.MANIFEST, f"case {case.id}: input value {spec} is beyond the user-store bound of {MAX_USER_INT}"
+            store.MANIFEST, f"case {case.id}: input value {shown} is beyond the user-store bound of {MAX_USER_INT}"
         )
 
 
