@@ -137,8 +137,9 @@ def write_store(directory, cases, *, progress=None) -> list:
 
     The directory is created if missing; an existing user store there is replaced (its files
     that are no longer used are deleted); anything else is refused (RefusedWrite): the shipped
-    store, a registry store, a directory with store-like files but no manifest. Every file is
-    written atomically, the manifest last.
+    store, a registry store, a non-empty directory with no manifest (user files or store-like
+    files). Every file is written atomically, the manifest last; a failed write removes the
+    directories it created. Every refusal of a case is a ValueError naming it (GOLD-20).
 
         from .. import write_store
         write_store("my_store", {"clip0": ("model.forward", [feats, params, cfg, mano],
