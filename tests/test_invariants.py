@@ -284,3 +284,13 @@ def test_plugin_items_selection_and_failures(tmp_path):
     assert run.returncode == 1, run.stdout[-3000:]
     assert "1 failed, 1 passed" in run.stdout and _shown(run.stdout)
     assert "deformer-ref invariants" in run.stdout and "--only INV-20" in run.stdout
+
+
+def test_plugin_selects_invariants_by_spec_id(tmp_path):
+    # -k matches an invariant item by the spec ID it checks (INV-R6) as well as by INV-n
+    run = _pytest(
+        tmp_path, "--deformer-backend=deformer_ref", "--deformer-invariants", "-k", "ATTN-6", "--collect-only", "-q"
+    )
+    assert run.returncode == 0, run.stdout[-3000:]
+    items = [line for line in run.stdout.splitlines() if "invariant[" in line]
+    assert items and all("INV-6:" in line for line in items), items
