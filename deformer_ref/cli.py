@@ -10,7 +10,6 @@ import sys
 import time
 
 from . import __version__
-from .golden.console import _done, _print_failures, _progress
 
 _ID = re.compile(r"^\s*([A-Z0-9]+-\d+(?:\s*\.\.\s*[A-Z0-9]+-\d+|\.\.\d+|/\d+)*)")
 _SPEC_FILE = {"params": "model"}
@@ -35,6 +34,7 @@ def _cmd_list(args) -> int:
 
 
 def _cmd_regenerate(args) -> int:
+    from .golden.console import _done, _progress
     from .golden.runner import commands as runner
 
     t = time.perf_counter()
@@ -53,6 +53,7 @@ def _cmd_regenerate(args) -> int:
 
 
 def _cmd_verify(args) -> int:
+    from .golden.console import _done, _print_failures, _progress
     from .golden.runner import commands as runner
 
     t = time.perf_counter()
@@ -85,6 +86,7 @@ def _cmd_cases(args) -> int:
 
 
 def _cmd_write_store(args) -> int:
+    from .golden.console import _done, _progress
     from .golden.runner import user as userstore
 
     t, prog = time.perf_counter(), _progress(args.quiet)
