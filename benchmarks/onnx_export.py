@@ -1,7 +1,7 @@
 """Time the ONNX deploy check per golden case (spec/deploy.md DEPLOY-12): export (in memory), session
 creation, one onnxruntime run, and the whole backend call (export, two runs, the two torch runs of
 DEPLOY-4), for both exporters, against the oracle's own time on the case. The model cases use the
-cross-checks' official-layout torch net (tests/crosscheck/test_adapter_torch.py) with the
+cross-checks' official-layout torch net (tests/crosscheck/official_layout.py) with the
 branch-free mano_transform (PORT-25).
 Run: python benchmarks/onnx_export.py [CASE_GLOB ...]   (default: a few of each component)
 """
@@ -46,7 +46,7 @@ def _timed(route, clock):
 
 def main(patterns):
     from deformer_ref.adapters import onnx as O
-    from tests.crosscheck import test_adapter_torch as T
+    from tests.crosscheck import official_layout as T
 
     T.DynamicFusionModule.mano_transform = O.branch_free_mano_transform
     ids = [c.id for p in patterns for c in registry.select(p)]

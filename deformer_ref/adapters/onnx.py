@@ -103,8 +103,7 @@ class ExportBackend(Components):
         if profile not in PROFILE_DTYPES:
             raise ValueError(f"profile: expected one of {sorted(PROFILE_DTYPES)}, got {profile!r}")
         self.profile = profile
-        if profile in REFUSED:
-            raise ProfileRefused(f"profile {profile!r} refused: {REFUSED[profile]}")
+        self._refuse()
 
     def _refuse(self):
         if self.profile in REFUSED:

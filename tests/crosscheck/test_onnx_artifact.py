@@ -106,7 +106,6 @@ def test_a_graph_that_ignores_its_inputs_is_refused(shipped, tmp_path):
     import onnxruntime as ort
 
     sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
-    feeds = {i.name: None for i in sess.get_inputs()}
     feeds = {"rois": inputs["features"].astype(np.float32), "roots3d": inputs["roots3d"].astype(np.float32)}
     names = [o.name for o in sess.get_outputs()]
     got = sess.run(None, {k: v for k, v in feeds.items() if k in {i.name for i in sess.get_inputs()}})

@@ -92,6 +92,7 @@ class DecLayer:
 
 def quat_rodrigues(aa):
     """manopth's +1e-8 quaternion route to rotation matrices, in torch ops: (N, 3) -> (N, 3, 3)."""
+    torch = load_torch()  # the module's torch is None until loaded (test_smplx_mano alone never loads it)
     t = torch.norm(aa + 1e-8, dim=1, keepdim=True)
     q = torch.cat([torch.cos(t / 2), torch.sin(t / 2) * aa / t], 1)
     q = q / q.norm(dim=1, keepdim=True)
