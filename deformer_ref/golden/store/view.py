@@ -169,6 +169,7 @@ class Store:
         self.manifest = store.read_manifest(directory)
         self._ids = frozenset(self.manifest["cases"]) if self.manifest else frozenset()
         self._archives, self._arrays, self._models, self._limits = {}, {}, {}, None
+        self._entries = {}  # entries that passed entry()'s checks: the manifest is fixed for this Store
         self.user_checked = set()  # user cases whose outputs were found to be the oracle's (GOLD-22)
         self.user = bool(self.manifest and self.manifest.get("user") is True)  # a user store (GOLD-20)
         large = directory.name == "large" or self.user
@@ -257,6 +258,9 @@ class Store:
         return self._arrays[key]
 
     def entry(self, case):
+        key = (case.id, case.function, case.user)
+        if key in self._entries:
+            return self._entries[key]
         e = self.manifest["cases"].get(case.id)
         if not isinstance(e, dict):
             raise StoreDamaged(store.MANIFEST, f"case {case.id}: missing or not an object")
@@ -274,6 +278,7 @@ class Store:
         else:
             check_declared(case, e)
         self._check_members(case, e)
+        self._entries[key] = e
         return e
 
     def _check_members(self, case, e):
