@@ -105,7 +105,7 @@ def root_aligned_mpjpe(pred, gt, root=0):
 
 
 def pck_auc(pred, gt, thresholds=None, visible=None):
-    """MET-3. EvalUtil PCK/AUcheck. pred, gt (S, J, 3) sample sets -> (auc, curve (len(thresholds),)).
+    """MET-3. EvalUtil PCK/AUC. pred, gt (S, J, 3) sample sets -> (auc, curve (len(thresholds),)).
 
     Per keypoint j: d = distances over its (visible) samples, pck_j(th) = mean(d <= th),
     auc_j = trapezoid(pck_j, th) / trapezoid(1, th); auc = mean_j auc_j, curve = mean_j pck_j.

@@ -351,6 +351,7 @@ BASE = official_dict(MODEL)
     [
         ("hands_mean", 10**400, "hands_mean: an integer of 401 digits does not fit in 64 bits"),
         ("hands_mean", -(10**400), "hands_mean: an integer of 401 digits"),
+        pytest.param("hands_mean", 10**5000, "hands_mean: an integer of 5001 digits", id="int-beyond-str-limit"),
         ("weights", 2**64, "weights: an integer of 20 digits"),
         ("hands_mean", [10**400] * 45, "hands_mean: expected an array, got list"),
         ("hands_mean", [[10**400]], "hands_mean: expected an array, got list"),

@@ -182,9 +182,17 @@ def _numeric(obj, where, budget, depth=0):
         return np.asarray(obj, dtype=np.float64)
     if isinstance(obj, int) and not isinstance(obj, bool):  # MANO-23: never a raw OverflowError
         if not -(2**63) <= obj < 2**63:
-            raise MANOLoadError(f"{where}: an integer of {len(str(abs(obj)))} digits does not fit in 64 bits")
+            raise MANOLoadError(f"{where}: an integer of {_digits(obj)} digits does not fit in 64 bits")
         return np.asarray(obj, dtype=np.int64)
     raise MANOLoadError(f"{where}: expected an array, got {_kind(obj)}")
+
+
+def _digits(n: int) -> int:
+    """The number of decimal digits of |n|, without str() (which refuses ints of over 4300 digits)."""
+    n, d = abs(n), max(0, int((n.bit_length() - 1) * 0.30102999566398120) - 1) if n else 0
+    while 10**d <= n:
+        d += 1
+    return max(d, 1)
 
 
 def _int_array(obj, where, budget, depth):
