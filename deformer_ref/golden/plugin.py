@@ -103,7 +103,7 @@ class InvariantItem(pytest.Item):
     def repr_failure(self, excinfo):
         exc = excinfo.value
         from .invariants import _core
-        from .runner.backends import describe, text_of
+        from .report.text import describe, text_of
 
         repro = _core.repro_line(self.config.getoption("deformer_backend"), self.profile, self.inv.id)
         if isinstance(exc, AssertionError):

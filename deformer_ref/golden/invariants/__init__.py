@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import importlib
 
-from ... import COMPONENTS
+from ..cases import FILES  # one module per component with cases (params has none)
 from ._core import (
     HYPOTHESIS_PROFILES,
     INVARIANTS,
@@ -29,7 +29,6 @@ from ._core import (
     select,
 )
 
-FILES = tuple(c for c in COMPONENTS if c != "params")  # params has no invariants of its own
 for _name in FILES:
     importlib.import_module(f"{__name__}.{_name}")
 

@@ -18,8 +18,8 @@ from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
 from ..report import md_block
-from ..report.text import md_escape
-from ..runner.backends import call, describe, load_backend, name_of, text_of
+from ..report.text import describe, md_escape, text_of
+from ..runner.backends import call, load_backend, name_of
 
 __all__ = [
     "Invariant",

@@ -12,12 +12,11 @@ import importlib.abc
 import importlib.util
 import sys
 
-from ... import COMPONENTS
+from ..cases import FILES  # one module per component with cases (params has none)
 from ._base import CATALOGUE, mutant, mutate
 
 __all__ = ["FILES", "MUTANTS", "mutant", "mutate"]
 
-FILES = tuple(c for c in COMPONENTS if c != "params")  # params has no mutants of its own
 for _name in FILES:
     importlib.import_module(f"{__name__}.{_name}")
 

@@ -21,7 +21,7 @@ import traceback
 import numpy as np
 
 from ...mano import MANOModel
-from ..report.text import describe, one_line, printable, text_of  # noqa: F401 (backends.describe etc. as before)
+from ..report.text import describe
 
 _HERE = os.path.abspath(__file__)
 _LIBRARY = tuple(
