@@ -320,7 +320,7 @@ def check(
         rep.notes.append("interrupted (KeyboardInterrupt): the remaining cases were not run")
     if only and include_large is None and not os.path.lexists(store.resolve_dir(golden_dir, True) / store.MANIFEST):
         named = {p.strip() for p in only.split(",")}
-        for c in [c for c in _cases_in(_NO_STORE, True, only, rep) if c.id in named]:  # by id, never generated
+        for c in [c for c in registry.CASES if c.large and c.id in named]:  # asked for by id, never generated
             how = f"deformer-ref golden regenerate --include-large --only {c.id}{extra}"
             rep.results.append(
                 CaseResult(
@@ -337,10 +337,3 @@ def case_ids(golden_dir=None, only=None) -> list:
     for st, large in _open_stores(golden_dir, None, rep, open_store):
         ids += [c.id for c in _cases_in(st, large, only, rep)]
     return ids + [r.id for r in rep.results if r.id != "(store)"]
-
-
-class _NoStore:
-    user = False
-
-
-_NO_STORE = _NoStore()
