@@ -158,3 +158,13 @@ def test_report_object_is_accepted():
     )
     pts = _points(_parse(html.render(rep)))
     assert [p.get("data-name") for p in pts] == ["spatial_pos", "spatial_encoder.0"]
+
+
+def test_the_page_and_the_message_pick_the_same_worst_output():
+    # GOLD-33: a NaN headroom ranks above inf in the HTML page as in the one-line message
+    from deformer_ref.golden.report import OutputResult, worst_of
+    from deformer_ref.golden.report.html import _worst
+
+    outs = [OutputResult("out.inf", False, headroom=math.inf), OutputResult("out.nan", False, headroom=math.nan)]
+    as_dict = {"outputs": [{"name": o.name, "headroom": o.headroom} for o in outs]}
+    assert worst_of(outs).name == _worst(as_dict)["name"] == "out.nan"

@@ -76,9 +76,13 @@ class CaseResult:
         return worst_of(self.outputs)
 
 
-def _badness(o):
-    h = o.headroom
+def headroom_rank(h: float):
+    """Sort key of a headroom: NaN above every number (GOLD-33); the reports and the HTML page share it."""
     return (True, math.inf) if math.isnan(h) else (False, h)
+
+
+def _badness(o):
+    return headroom_rank(o.headroom)
 
 
 def worst_of(outputs):

@@ -22,6 +22,7 @@ import json
 import math
 import re
 
+from . import headroom_rank
 from ._html_input import STATUSES, differing, validated
 from .text import printable
 
@@ -77,7 +78,7 @@ def _worst(r):
     outs = _outputs(r)
     if not outs:
         return None
-    return max(outs, key=lambda o: (lambda h: math.inf if math.isnan(h) else h)(_num(_get(o, "headroom", 0.0))))
+    return max(outs, key=lambda o: headroom_rank(_num(_get(o, "headroom", 0.0))))  # as worst_of (GOLD-33)
 
 
 def _el(tag, body="", **attrs) -> str:
