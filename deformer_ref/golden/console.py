@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import sys
 
+from . import store
 from .cases import registry
 from .report import file as reportfile
 from .report.text import printable
@@ -105,11 +106,8 @@ def no_case_hint(args) -> str:
     large = [c.id for c in registry.select(args.only, include_large=True) if c.large]
     if not large:
         return f"no case matches {args.only!r} (deformer-ref golden cases lists them)"
-    gdir = f" --golden-dir {args.golden_dir}" if args.golden_dir else ""
-    return (
-        f"{', '.join(large)}: paper-scale, not in the store; make it with "
-        f"deformer-ref golden regenerate --include-large --only {','.join(large)}{gdir}"
-    )
+    how = store.regenerate_command(large, True, args.golden_dir)
+    return f"{', '.join(large)}: paper-scale, not in the store; make it with {how}"
 
 
 def run_check(args) -> int:

@@ -125,12 +125,7 @@ def run_case(fn, st, case, atol, rtol, repro, timeout=None, profile=None, who="t
 def _missing(c, golden_dir) -> str:
     """'missing from the store' with the command that writes case `c` (a large case is written only
     by --include-large --only; a --golden-dir store by the same command with its --golden-dir)."""
-    cmd = "deformer-ref golden regenerate"
-    if c.large:
-        cmd += f" --include-large --only {c.id}"
-    if golden_dir is not None:
-        cmd += f" --golden-dir {printable(shlex.quote(str(golden_dir)))}"
-    return f"missing from the store (run {cmd})"
+    return f"missing from the store (run {store.regenerate_command([c.id], c.large, golden_dir)})"
 
 
 def _too_large(c) -> str:
@@ -321,7 +316,7 @@ def check(
     if only and include_large is None and not os.path.lexists(store.resolve_dir(golden_dir, True) / store.MANIFEST):
         named = {p.strip() for p in only.split(",")}
         for c in [c for c in registry.CASES if c.large and c.id in named]:  # asked for by id, never generated
-            how = f"deformer-ref golden regenerate --include-large --only {c.id}{extra}"
+            how = store.regenerate_command([c.id], True, golden_dir)
             rep.results.append(
                 CaseResult(
                     c.id, c.function, "error", message=f"not generated: paper-scale cases are made on demand: {how}"

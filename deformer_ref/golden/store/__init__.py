@@ -17,11 +17,13 @@ import json
 import os
 import pathlib
 import platform
+import shlex
 import zipfile
 
 import numpy as np
 
 from ... import _io
+from ..report.text import printable
 
 SCHEMA_VERSION = 2
 MANIFEST = "manifest.json"
@@ -49,6 +51,13 @@ def default_dir() -> pathlib.Path:
     if (src / "pyproject.toml").exists() and (src / "golden").is_dir():
         return src / "golden"
     return pathlib.Path(deformer_ref.__file__).resolve().parent / "_golden_store"  # inside an installed wheel
+
+
+def regenerate_command(case_ids, large: bool, golden_dir=None) -> str:
+    """The command that writes these cases into the store (GOLD-18): paper-scale ones only with
+    --include-large; a --golden-dir store with its --golden-dir (quoted, printable)."""
+    cmd = "deformer-ref golden regenerate" + (" --include-large" if large else "") + f" --only {','.join(case_ids)}"
+    return cmd + (f" --golden-dir {printable(shlex.quote(str(golden_dir)))}" if golden_dir is not None else "")
 
 
 def resolve_dir(golden_dir=None, large=False) -> pathlib.Path:

@@ -63,8 +63,8 @@ def _stored_case(case_id, golden_dir):
             raise KeyError(f"no golden case {printable(case_id)!r} (deformer-ref golden cases lists them)") from None
     st = open_store(store.resolve_dir(golden_dir, c.large))
     if c.id not in st.ids():
-        how = f" --include-large --only {c.id}" if c.large else f" --only {c.id}"
-        raise KeyError(f"golden case {c.id!r} is not in the store at {st.dir} (deformer-ref golden regenerate{how})")
+        how = store.regenerate_command([c.id], c.large, golden_dir)
+        raise KeyError(f"golden case {c.id!r} is not in the store at {st.dir} ({how})")
     return c
 
 
