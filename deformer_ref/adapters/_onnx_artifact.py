@@ -21,8 +21,7 @@ from ..golden import Report
 from ..golden.cases.tolerances import tolerance
 from ..golden.runner.commands import run_case
 from ..golden.store.codec import flatten
-from ._official import side_tensor
-from ._onnx_model import Flat, no_backbone, oracle_dict
+from ._onnx_model import Flat, graph_feeds, no_backbone, oracle_dict
 from ._onnx_session import Route
 from ._torch_model import _defaults, _mapping, _models
 
@@ -50,12 +49,7 @@ def _example(inputs, models):
     side, roots3d = np.asarray(side), np.asarray(roots3d, dtype=np.float64)
     if roots3d.shape != (B, T, 3):
         raise ValueError(f"inputs['roots3d']: expected shape ({B}, {T}, 3), got {roots3d.shape}")
-    feeds = {
-        "rois": feats.astype(np.float32),
-        "side": side_tensor(side, B, T, torch.float32).numpy(),
-        "roots3d": roots3d.astype(np.float32),
-    }
-    return feats, side, roots3d, feeds
+    return feats, side, roots3d, graph_feeds(feats, side, roots3d, B, T)
 
 
 def export_artifact(net, path, config, inputs, *, exporter="dynamo", opset=18) -> str:

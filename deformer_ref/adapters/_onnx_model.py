@@ -17,8 +17,8 @@ import numpy as np
 import torch
 
 from ._official import ROIForward, side_tensor
-from ._torch_model import ModelBackend, _defaults, _mapping, _models, _outputs, default_dtype
-from ._torch_tensors import Captured, load_state_dict, to_torch
+from ._torch_model import ModelBackend, _defaults, _mapping, _models, _outputs, load_net
+from ._torch_tensors import Captured, to_torch
 
 _INPUT = "mano_branch"  # its first positional input is the oracle's pose_input (PORT-7)
 
@@ -103,6 +103,14 @@ def oracle_dict(names, arrays, config, B, T, mode, return_intermediates):
     return out
 
 
+def graph_feeds(feats, side, roots3d, B, T) -> dict:
+    """The model graph's inputs as float32 arrays (DEPLOY-11's layout); roots3d None (train) is no input."""
+    feeds = {"rois": np.asarray(feats, dtype=np.float32), "side": side_tensor(side, B, T, torch.float32).numpy()}
+    if roots3d is not None:
+        feeds["roots3d"] = to_torch(roots3d, torch.float32).numpy()
+    return feeds
+
+
 def model_forward(
     backend, features, params, config, mano, *, side=None, roots3d=None, mode="eval", return_intermediates=False
 ):
@@ -112,16 +120,8 @@ def model_forward(
     models = _models(mano)
     side, roots3d = _defaults(B, T, models, side, roots3d, mode)
     backend._refuse()
-    with default_dtype(torch.float32):
-        net = backend.build(config, models)
-    load_state_dict(net, params, torch.float32, allow_missing=backend.allow_missing)
-    net.eval()
-    feeds = {
-        "rois": feats.astype(np.float32),
-        "side": side_tensor(side, B, T, torch.float32).numpy(),
-        "roots3d": None if roots3d is None else to_torch(roots3d, torch.float32).numpy(),
-    }
-    feeds = {k: v for k, v in feeds.items() if v is not None}
+    net = load_net(backend.build, backend.allow_missing, config, models, params, torch.float32)
+    feeds = graph_feeds(feats, side, roots3d, B, T)
     second = backend.second_input(feeds, both_hands=set(models) == {"right", "left"})
     with no_backbone(net), Flat(net, list(_mapping(config, B, T))).eval() as flat:
         arrays = backend.deploy(flat, feeds, "model", "model.forward", names=lambda: flat.names, second=second)

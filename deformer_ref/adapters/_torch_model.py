@@ -145,6 +145,23 @@ def _backbone_widths_differ(net, params):
     ]
 
 
+def load_net(build, allow_missing, config, models, params, dtype, images=False):
+    """build(config, models) under the run's default dtype, loaded with `params` (PORT-4, PORT-18), in eval mode."""
+    with default_dtype(dtype):  # PORT-18: serialised, restored on exit
+        net = build(config, models)
+    if images:
+        odd = _backbone_widths_differ(net, params)
+        if odd:
+            raise NotImplementedError(
+                f"the net's backbone has other widths than this case's ({odd[0]}: case "
+                f"{tuple(np.shape(params[odd[0]]))}, net {tuple(net.state_dict()[odd[0]].shape)}); "
+                "the official FPN is ResNet-50 only (model/forward_images_paper_scale)"
+            )
+    allow = tuple(p for p in allow_missing if not (images and p == "base_net."))
+    load_state_dict(net, params, dtype, allow_missing=allow)
+    return net.eval()
+
+
 class ModelBackend:
     """PORT-8, PORT-15. A checker backend exposing `model.forward` and `model.forward_images` (the
     oracle's signatures) on top of a torch DeformerNet built by `build(config, mano_models)`."""
@@ -163,19 +180,7 @@ class ModelBackend:
         self.dtype = PROFILE_DTYPES[profile]
 
     def _net(self, config, models, params, dtype, images):
-        with default_dtype(dtype):  # PORT-18: serialised, restored on exit
-            net = self.build(config, models)
-        if images:
-            odd = _backbone_widths_differ(net, params)
-            if odd:
-                raise NotImplementedError(
-                    f"the net's backbone has other widths than this case's ({odd[0]}: case "
-                    f"{tuple(np.shape(params[odd[0]]))}, net {tuple(net.state_dict()[odd[0]].shape)}); "
-                    "the official FPN is ResNet-50 only (model/forward_images_paper_scale)"
-                )
-        allow = tuple(p for p in self.allow_missing if not (images and p == "base_net."))
-        load_state_dict(net, params, dtype, allow_missing=allow)
-        return net.eval()
+        return load_net(self.build, self.allow_missing, config, models, params, dtype, images)
 
     def _setup(self, x, params, config, mano, side, roots3d, mode, images):
         """-> (dtype, x as numpy, B, T, side tensor, roots3d tensor or None, loaded net, hooks)."""
