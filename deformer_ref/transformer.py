@@ -179,7 +179,6 @@ def decoder_layer(
 def encoder(src, params, num_layers, num_heads, *, pos=None, key_padding_mask=None, normalize_before=False):
     """TF-5. layers.{i} applied in turn, then norm.* if params has it. (..., L, E) -> (..., L, E)."""
     num_layers = check.positive_int(num_layers, "num_layers")
-    check.param_dict(params, "params")
     src, pos, mask, pre, h = _check_src(src, pos, key_padding_mask, normalize_before, num_heads)
     return _encoder(src, _stack_params(params, num_layers, src.shape[-1], False), h, pos, mask, pre)
 
