@@ -18,7 +18,7 @@ import torch
 
 from ._official import ROIForward, side_tensor
 from ._torch_model import ModelBackend, _defaults, _mapping, _models, _outputs, load_net
-from ._torch_tensors import Captured, to_torch
+from ._torch_tensors import Captured, capture, to_torch
 
 _INPUT = "mano_branch"  # its first positional input is the oracle's pose_input (PORT-7)
 
@@ -38,39 +38,32 @@ class Flat(torch.nn.Module):
 
     def __init__(self, net, hooks):
         super().__init__()
-        self.fwd, self.names, self._seen = ROIForward(net), None, {}
-        mods = dict(net.named_modules())
-        self._handles = [
-            mods[n].register_forward_hook(lambda m, a, out, n=n: self._seen.setdefault("tap." + n, []).append(out))
-            for n in hooks
-            if n in mods
-        ]
-        if _INPUT in mods:
-            self._handles.append(
-                mods[_INPUT].register_forward_hook(
-                    lambda m, a, out: self._seen.setdefault("input." + _INPUT, []).append(a[0] if a else None)
-                )
-            )
+        self.fwd, self.names = ROIForward(net), None
+        self._hooks = capture(net, hooks, inputs=[_INPUT], strict=False, convert=lambda x: x)  # tensors, traced
+        self._seen = self._hooks.__enter__()  # the hooks are on from here to __exit__
 
     def __enter__(self):
         return self
 
     def __exit__(self, *exc):
         """The hooks come off the wrapped net (it may be the caller's own)."""
-        for h in self._handles:
-            h.remove()
-        self._handles = []
+        if self._hooks is not None:
+            self._hooks.__exit__(None, None, None)
+            self._hooks = None
 
     def forward(self, rois, side, roots3d=None):
         self._seen.clear()
+        self._seen.inputs.clear()
         joints2d, preds, _ = self.fwd(rois, side, roots3d)
         preds = preds[-1] if isinstance(preds, (list, tuple)) else preds
+        seen = {f"tap.{k}": v for k, v in self._seen.items()}
+        seen.update({f"input.{k}": v for k, v in self._seen.inputs.items()})
         if self.names is None:
             keys = [k for k, v in preds.items() if isinstance(v, torch.Tensor)]
-            taps = [k for k, v in self._seen.items() if len(v) == 1 and _first_tensor(v[0]) is not None]
+            taps = [k for k, v in seen.items() if len(v) == 1 and _first_tensor(v[0]) is not None]
             self.names = ["joints2d"] + [f"pred.{k}" for k in keys] + taps
         got = {"joints2d": joints2d, **{f"pred.{k}": v for k, v in preds.items()}}
-        got.update({k: _first_tensor(v[0]) for k, v in self._seen.items() if len(v) == 1})
+        got.update({k: _first_tensor(v[0]) for k, v in seen.items() if len(v) == 1})
         return tuple(got[n] for n in self.names)
 
 

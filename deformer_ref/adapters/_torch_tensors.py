@@ -226,13 +226,16 @@ def _as_numpy_tree(x):
 
 
 @contextlib.contextmanager
-def capture(module, names, *, inputs=(), strict=True):
+def capture(module, names, *, inputs=(), strict=True, convert=None):
     """PORT-5. Forward hooks on the submodules `names` (dotted names of module.named_modules()):
     yields a Captured dict filled while the block runs; hooks are removed on exit.
 
     `inputs`: submodule names whose first positional input is collected too (Captured.inputs).
     strict: a name that is not a submodule raises KeyError (else it is skipped).
+    convert: what is kept of each value (default: numpy, as _as_numpy_tree; the ONNX route keeps
+    the tensors themselves, which it returns from a traced forward).
     """
+    convert = _as_numpy_tree if convert is None else convert
     mods = dict(module.named_modules())
     absent = [n for n in list(names) + list(inputs) if n not in mods]
     if absent and strict:
@@ -241,13 +244,13 @@ def capture(module, names, *, inputs=(), strict=True):
     for n in names:
         if n in mods:
             handles.append(
-                mods[n].register_forward_hook(lambda m, a, out, n=n: got.setdefault(n, []).append(_as_numpy_tree(out)))
+                mods[n].register_forward_hook(lambda m, a, out, n=n: got.setdefault(n, []).append(convert(out)))
             )
     for n in inputs:
         if n in mods:
             handles.append(
                 mods[n].register_forward_hook(
-                    lambda m, a, out, n=n: got.inputs.setdefault(n, []).append(_as_numpy_tree(a[0]) if a else None)
+                    lambda m, a, out, n=n: got.inputs.setdefault(n, []).append(convert(a[0]) if a else None)
                 )
             )
     try:
