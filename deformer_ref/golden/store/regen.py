@@ -44,6 +44,13 @@ def _built(c, inputs=None, check=None):
     return spec, arrays, models, outs
 
 
+def _add_members(files, c, arrays, outs):
+    """Case `c`'s input arrays and outputs into its component's file of `files` (GOLD-1 member names)."""
+    f = files.setdefault(store.file_of(c.component), {})
+    f.update({f"{c.local}/{k}": v for k, v in arrays.items()})
+    f.update({f"{c.local}/out/{n}": a for n, _, a in outs})
+
+
 def _entry(c, spec, arrays, outs):
     return {
         "function": c.function,
@@ -164,9 +171,7 @@ def regenerate(only=None, include_large=False, golden_dir=None, progress=None):
                 continue
             entries[c.id] = {k: v for k, v in e.items() if k != "file"}
             entries[c.id].update(erratum=c.erratum, note=c.note, component=c.component, local=c.local)
-            f = files.setdefault(store.file_of(c.component), {})
-            f.update({f"{c.local}/{k}": v for k, v in arrays.items()})
-            f.update({f"{c.local}/out/{n}": a for n, _, a in outs})
+            _add_members(files, c, arrays, outs)
             for v in _walk_models(args_kw):
                 a = codec.model_arrays(v)
                 models[codec.model_digest(a, v.side)] = (v.side, a)
@@ -176,9 +181,7 @@ def regenerate(only=None, include_large=False, golden_dir=None, progress=None):
             spec, arrays, used, outs = _built(c)
             models.update(used)
             entries[c.id] = _entry(c, spec, arrays, outs)
-            f = files.setdefault(store.file_of(c.component), {})
-            f.update({f"{c.local}/{k}": v for k, v in arrays.items()})
-            f.update({f"{c.local}/out/{n}": a for n, _, a in outs})
+            _add_members(files, c, arrays, outs)
             if c in group:
                 written.append(c.id)
         write_files(d, entries, files, models, old_manifest)

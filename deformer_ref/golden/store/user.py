@@ -18,7 +18,7 @@ from ..._guard import text_of
 from .. import store
 from ..cases import registry
 from . import StoreDamaged, codec
-from .regen import RefusedWrite, _built, _entry, write_files
+from .regen import RefusedWrite, _add_members, _built, _entry, write_files
 from .view import Store, _check_json_sizes, forget
 
 __all__ = ["write_store"]
@@ -181,9 +181,7 @@ def write_store(directory, cases, *, progress=None) -> list:
         models.update(used)
         entries[c.id] = _entry(c, spec, arrays, outs)
         entries[c.id]["seed"] = None
-        f = files.setdefault(store.file_of(c.component), {})
-        f.update({f"{c.local}/{k}": v for k, v in arrays.items()})
-        f.update({f"{c.local}/out/{n}": a for n, _, a in outs})
+        _add_members(files, c, arrays, outs)
     d.mkdir(parents=True, exist_ok=True)
     try:
         write_files(d, entries, files, models, old_manifest, user=True)
